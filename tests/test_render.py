@@ -16,6 +16,7 @@ from biggrasp.render import (
     MeshBank,
     SceneGeometry,
     add_depth_noise,
+    cast_grid,
     cast_rays,
     overhead_camera,
     render_view,
@@ -353,6 +354,35 @@ def test_pinhole_render_equals_cast_rays_on_the_pixel_rays(camera) -> None:
     np.testing.assert_array_equal(ids.ravel(), hits.object_id)
     np.testing.assert_array_equal(depth.ravel(), np.where(hits.object_id >= 0, hits.t, 0.0))
     np.testing.assert_array_equal(normals.reshape(-1, 3), hits.normal)
+
+
+@pytest.mark.parametrize("upward", [False, True])
+def test_grid_cast_equals_cast_rays_bit_for_bit(upward) -> None:
+    """The tile-binned vertical caster gives exactly the generic caster's hits, for grids that start
+    off the table, straddle tile borders and have boxes larger than a tile."""
+    rng = np.random.default_rng(5)
+    instances = []
+    for k in range(1, 13):
+        extents = rng.uniform(0.005, 0.09, size=3)
+        T = pose(rotation(rng), (*rng.uniform(-0.16, 0.16, size=2), rng.uniform(0.01, 0.2)))
+        instances.append(MeshInstance(k, f"box{k}", *_box_arrays(extents), T))
+    # from below, the table would hide everything: cast up at the objects alone
+    geometry = SceneGeometry(MeshBank("cpu"), instances, None if upward else TABLE_M)
+    lo, cell, shape = (-0.2013, -0.1871), 0.0013, (291, 317)
+    z0 = -0.3 if upward else 2.0
+    t, ids = cast_grid(geometry, lo, cell, shape, z0, upward=upward)
+    gy, gx = np.mgrid[0 : shape[0], 0 : shape[1]]
+    origins = np.column_stack([lo[0] + gx.ravel() * cell, lo[1] + gy.ravel() * cell, np.full(gx.size, z0)])
+    hits = cast_rays(geometry, origins, np.tile([0.0, 0.0, 1.0 if upward else -1.0], (gx.size, 1)))
+    assert t.shape == ids.shape == shape and len(np.unique(ids)) >= 10
+    np.testing.assert_array_equal(ids.ravel(), hits.object_id)
+    np.testing.assert_array_equal(t.ravel(), hits.t)
+
+
+def test_grid_cast_rejects_an_empty_grid() -> None:
+    geometry = SceneGeometry(MeshBank("cpu"), [], TABLE_M)
+    with pytest.raises(ValueError, match="non-empty grid"):
+        cast_grid(geometry, (0.0, 0.0), 0.001, (0, 5), 1.0, upward=False)
 
 
 def _box_arrays(extents) -> tuple[np.ndarray, np.ndarray]:

@@ -26,7 +26,7 @@ class ObjectSetConfig(Config):
     scales: tuple[float, ...] = Field((0.5, 0.75, 1.0), min_length=1, description="uniform scale factors")
     # Uniform density; 500 kg/m^3 sits between packaged food (~400) and solid plastic (~1000).
     density_kg_m3: float = Field(500.0, gt=1.0, le=25000.0, description="uniform density, kg/m^3")
-    cache_dir: Path | None = Field(None, description="stable-pose cache; default $BIGGRASP_CACHE_DIR or ~/.cache/biggrasp")
+    cache_dir: Path | None = Field(None, description="cache of stable poses and drop footprints; default $BIGGRASP_CACHE_DIR or ~/.cache/biggrasp")
 
     @field_validator("scales")
     @classmethod

@@ -8,17 +8,14 @@ the translations scale, so one cache entry serves every scale.
 from __future__ import annotations
 
 import hashlib
-import logging
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
+from biggrasp.disk_cache import load_arrays, save_arrays
 from biggrasp.objects.model import mesh_fingerprint
-
-log = logging.getLogger(__name__)
 
 MIN_PROBABILITY = 1.0e-3  # resting facets rarer than this are dropped; the rest is renormalised
 
@@ -67,30 +64,17 @@ def stable_poses(
     ``<cache_dir>/stable_poses/<sha256 of mesh and mass centre>.npz`` and reused; a corrupt cache file
     is recomputed.
     """
-    path = None
+    path, cached = None, None
     if cache_dir is not None:
         key = hashlib.sha256(mesh_fingerprint(mesh).encode() + np.asarray(centre_of_mass, dtype=np.float64).tobytes())
         path = Path(cache_dir) / "stable_poses" / f"{key.hexdigest()}.npz"
-        try:
-            with np.load(path) as data:
-                poses, probs = data["poses"], data["probabilities"]
-        except FileNotFoundError:
-            poses = None
-        except Exception as err:  # noqa: BLE001 - any unreadable cache entry is simply recomputed
-            log.warning("stable-pose cache %s unreadable (%s); recomputing", path, err)
-            poses = None
+        cached = load_arrays(path, ("poses", "probabilities"))
+    if cached is not None:
+        poses, probs = cached["poses"], cached["probabilities"]
     else:
-        poses = None
-    if poses is None:
         poses, probs = canonical_stable_poses(mesh, centre_of_mass)
         if path is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            # Write then rename, so parallel workers never read a half-written file.
-            fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, poses=poses, probabilities=probs)
-            os.chmod(tmp, 0o644)  # mkstemp makes 0600; a shared cache must be readable by others
-            os.replace(tmp, path)
+            save_arrays(path, poses=poses, probabilities=probs)
     scaled = poses.copy()
     scaled[:, :3, 3] *= scale
     return scaled, probs

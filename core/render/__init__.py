@@ -2,7 +2,7 @@
 
 from biggrasp.render.camera import Camera, CameraConfig, overhead_camera
 from biggrasp.render.noise import add_depth_noise
-from biggrasp.render.raycast import MeshBank, RayHits, SceneGeometry, cast_rays
+from biggrasp.render.raycast import MeshBank, RayHits, SceneGeometry, cast_grid, cast_rays
 from biggrasp.render.view import RenderedView, render_view
 
 __all__ = [
@@ -13,6 +13,7 @@ __all__ = [
     "RenderedView",
     "SceneGeometry",
     "add_depth_noise",
+    "cast_grid",
     "cast_rays",
     "overhead_camera",
     "render_view",

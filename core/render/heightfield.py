@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from biggrasp.render.raycast import SceneGeometry, cast_rays
+from biggrasp.render.raycast import SceneGeometry, cast_grid
 
 
 @dataclass(frozen=True)
@@ -84,10 +84,6 @@ def render_heightfield(geometry: SceneGeometry, lo_xy: np.ndarray, hi_xy: np.nda
         raise ValueError(f"need cell_m > 0 and hi_xy > lo_xy, got {cell_m}, {lo_xy}, {hi_xy}")
     nx = int(np.floor((hi_xy[0] - lo_xy[0]) / cell_m + 1e-9)) + 1
     ny = int(np.floor((hi_xy[1] - lo_xy[1]) / cell_m + 1e-9)) + 1
-    gy, gx = np.mgrid[0:ny, 0:nx]
-    origins = np.column_stack([lo_xy[0] + gx.ravel() * cell_m, lo_xy[1] + gy.ravel() * cell_m, np.full(gx.size, top_z)])
-    hits = cast_rays(geometry, origins, np.tile([0.0, 0.0, -1.0], (gx.size, 1)))
-    hit = hits.object_id >= 0
-    height = np.where(hit, top_z - hits.t, 0.0).astype(np.float32).reshape(ny, nx)
-    owner = hits.object_id.astype(np.int32).reshape(ny, nx)
+    t, owner = cast_grid(geometry, lo_xy, cell_m, (ny, nx), top_z, upward=False)
+    height = np.where(owner >= 0, top_z - t, 0.0).astype(np.float32)
     return HeightField(height=height, owner=owner, origin_xy=lo_xy.copy(), cell_m=float(cell_m))

@@ -333,6 +333,28 @@ def _pinhole_kernel(
     out_normal[i] = best_n
 
 
+def _tile_lists(rects: Sequence[tuple[int, int, int, int] | None], tiles_x: int, tiles_y: int) -> tuple[np.ndarray, np.ndarray]:
+    """CSR lists of the instances per tile, from each instance's inclusive tile rectangle (tx0, ty0, tx1, ty1).
+
+    `rects[j]` is None for an instance that covers no tile. Within a tile, instances keep their order
+    (highest first), so a binned kernel visits them in the same order as an unbinned one.
+    """
+    tiles, owners = [np.zeros(0, dtype=np.int64)], [np.zeros(0, dtype=np.int32)]
+    for j, rect in enumerate(rects):
+        if rect is None:
+            continue
+        tx0, ty0, tx1, ty1 = rect
+        ty, tx = np.mgrid[ty0 : ty1 + 1, tx0 : tx1 + 1]
+        tiles.append((ty * tiles_x + tx).ravel())
+        owners.append(np.full(tx.size, j, dtype=np.int32))
+    tile = np.concatenate(tiles)
+    order = np.argsort(tile, kind="stable")
+    start = np.zeros(tiles_x * tiles_y + 1, dtype=np.int32)
+    start[1:] = np.cumsum(np.bincount(tile, minlength=tiles_x * tiles_y))
+    items = np.concatenate(owners)[order]
+    return start, items if len(items) else np.zeros(1, dtype=np.int32)
+
+
 def _bin_instances(geometry: SceneGeometry, K: np.ndarray, T_world_camera: np.ndarray, width: int, height: int):
     """Per image tile, the instances whose projected bounding box overlaps it (CSR arrays).
 
@@ -340,28 +362,23 @@ def _bin_instances(geometry: SceneGeometry, K: np.ndarray, T_world_camera: np.nd
     """
     tiles_x = -(-width // TILE_PX)
     tiles_y = -(-height // TILE_PX)
-    lists: list[list[int]] = [[] for _ in range(tiles_x * tiles_y)]
+    rects = []
     lo, hi = geometry.box_lo.numpy(), geometry.box_hi.numpy()
     T_cw = np.linalg.inv(T_world_camera)
     for j in range(geometry.count):
         corners = np.array([[x, y, z] for x in (lo[j, 0], hi[j, 0]) for y in (lo[j, 1], hi[j, 1]) for z in (lo[j, 2], hi[j, 2])])
         cam = corners @ T_cw[:3, :3].T + T_cw[:3, 3]
         if cam[:, 2].min() <= 1e-6:
-            t0, t1 = (0, 0), (tiles_x - 1, tiles_y - 1)
-        else:
-            uv = (cam @ K.T)[:, :2] / cam[:, 2:3]
-            u0, v0 = np.floor(uv.min(axis=0)).astype(int) - 1
-            u1, v1 = np.ceil(uv.max(axis=0)).astype(int) + 1
-            if u1 < 0 or v1 < 0 or u0 >= width or v0 >= height:
-                continue
-            t0 = (max(u0, 0) // TILE_PX, max(v0, 0) // TILE_PX)
-            t1 = (min(u1, width - 1) // TILE_PX, min(v1, height - 1) // TILE_PX)
-        for ty in range(t0[1], t1[1] + 1):
-            for tx in range(t0[0], t1[0] + 1):
-                lists[ty * tiles_x + tx].append(j)  # instances are already highest first
-    start = np.zeros(len(lists) + 1, dtype=np.int32)
-    start[1:] = np.cumsum([len(items) for items in lists])
-    items = np.array([j for items in lists for j in items] or [0], dtype=np.int32)
+            rects.append((0, 0, tiles_x - 1, tiles_y - 1))
+            continue
+        uv = (cam @ K.T)[:, :2] / cam[:, 2:3]
+        u0, v0 = np.floor(uv.min(axis=0)).astype(int) - 1
+        u1, v1 = np.ceil(uv.max(axis=0)).astype(int) + 1
+        if u1 < 0 or v1 < 0 or u0 >= width or v0 >= height:
+            rects.append(None)
+            continue
+        rects.append((max(u0, 0) // TILE_PX, max(v0, 0) // TILE_PX, min(u1, width - 1) // TILE_PX, min(v1, height - 1) // TILE_PX))
+    start, items = _tile_lists(rects, tiles_x, tiles_y)
     return tiles_x, start, items
 
 
@@ -416,3 +433,94 @@ def render_pinhole(
         out_id.numpy().reshape(height, width),
         out_normal.numpy().reshape(height, width, 3),
     )
+
+
+@wp.kernel
+def _grid_kernel(
+    nx: int,
+    tiles_x: int,
+    lo_x: wp.float64,
+    lo_y: wp.float64,
+    cell: wp.float64,
+    z0: float,
+    dz: float,
+    max_t: float,
+    tile_start: wp.array(dtype=wp.int32),
+    tile_items: wp.array(dtype=wp.int32),
+    scene: _Instances,
+    out_t: wp.array(dtype=float),
+    out_id: wp.array(dtype=wp.int32),
+):
+    i = wp.tid()
+    ix = i % nx
+    iy = i / nx
+    # float64 grid position rounded to float32, as `cast_rays` receives numpy's float64 origins
+    o = wp.vec3(wp.float32(lo_x + wp.float64(ix) * cell), wp.float32(lo_y + wp.float64(iy) * cell), z0)
+    d = wp.vec3(0.0, 0.0, dz)
+    best_t, best_id, best_n = _table_hit(o, d, max_t, scene.table_half)
+    tile = (iy / TILE_PX) * tiles_x + ix / TILE_PX
+    for k in range(tile_start[tile], tile_start[tile + 1]):
+        j = tile_items[k]
+        hit, t, n, face = _instance_hit(j, o, d, best_t, scene)
+        if hit:
+            best_t = t
+            best_id = scene.object_ids[j]
+    out_t[i] = best_t
+    out_id[i] = best_id
+
+
+def cast_grid(
+    geometry: SceneGeometry, lo_xy: Sequence[float], cell_m: float, shape: tuple[int, int], z0: float, upward: bool, max_t: float = 1.0e3
+) -> tuple[np.ndarray, np.ndarray]:
+    """Vertical rays from a regular grid of the plane z = `z0`: `cast_rays` for that case, binned into tiles.
+
+    Ray [iy, ix] starts at (lo_xy[0] + ix cell_m, lo_xy[1] + iy cell_m, z0) and points up or down; the
+    instances are binned into 16 x 16 cell tiles by their boxes first, so a ray only visits the objects
+    above or below it. The hits equal `cast_rays` on the same rays bit for bit.
+
+    Returns
+    -------
+    t : (ny, nx) float32, distance to the hit, metres; inf for no hit.
+    object_id : (ny, nx) int32, -1 no hit, 0 table, k >= 1 object.
+    """
+    ny, nx = int(shape[0]), int(shape[1])
+    if ny < 1 or nx < 1 or not cell_m > 0:
+        raise ValueError(f"need a non-empty grid and cell_m > 0, got shape {shape} and cell {cell_m}")
+    lo_x, lo_y = float(lo_xy[0]), float(lo_xy[1])
+    tiles_x, tiles_y = -(-nx // TILE_PX), -(-ny // TILE_PX)
+    lo, hi = geometry.box_lo.numpy(), geometry.box_hi.numpy()
+    rects = []
+    for j in range(geometry.count):
+        # one cell of slack on each side for the float32 rounding of the ray origins
+        ix0, iy0 = int(np.floor((lo[j, 0] - lo_x) / cell_m)) - 1, int(np.floor((lo[j, 1] - lo_y) / cell_m)) - 1
+        ix1, iy1 = int(np.ceil((hi[j, 0] - lo_x) / cell_m)) + 1, int(np.ceil((hi[j, 1] - lo_y) / cell_m)) + 1
+        if ix1 < 0 or iy1 < 0 or ix0 >= nx or iy0 >= ny:
+            rects.append(None)
+            continue
+        rects.append((max(ix0, 0) // TILE_PX, max(iy0, 0) // TILE_PX, min(ix1, nx - 1) // TILE_PX, min(iy1, ny - 1) // TILE_PX))
+    start, items = _tile_lists(rects, tiles_x, tiles_y)
+    dev = geometry.device
+    out_t = wp.empty(nx * ny, dtype=float, device=dev)
+    out_id = wp.empty(nx * ny, dtype=wp.int32, device=dev)
+    wp.launch(
+        _grid_kernel,
+        dim=nx * ny,
+        inputs=[
+            nx,
+            tiles_x,
+            lo_x,
+            lo_y,
+            float(cell_m),
+            float(np.float32(z0)),
+            1.0 if upward else -1.0,
+            float(max_t),
+            wp.array(start, dtype=wp.int32, device=dev),
+            wp.array(items, dtype=wp.int32, device=dev),
+            geometry.kernel_view,
+        ],
+        outputs=[out_t, out_id],
+        device=dev,
+    )
+    object_id = out_id.numpy().reshape(ny, nx)
+    t = np.where(object_id == NO_HIT_ID, np.float32(np.inf), out_t.numpy().reshape(ny, nx)).astype(np.float32)
+    return t, object_id

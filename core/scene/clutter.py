@@ -19,7 +19,7 @@ from biggrasp.config import Config
 from biggrasp.objects.sets import ObjectSet
 from biggrasp.render.raycast import MeshBank
 from biggrasp.scene.document import PlacedObject, SceneDocument
-from biggrasp.scene.heightmap import PoseFootprint, TableHeightField, centre_supported, pose_footprint
+from biggrasp.scene.heightmap import PoseFootprint, TableHeightField, cached_pose_footprint, centre_supported
 
 GENERATOR_NAME = "stacked"
 
@@ -62,11 +62,12 @@ class StackedClutterGenerator:
         self.bank = bank if bank is not None else MeshBank("cpu")
         self._footprints: dict[tuple[str, int], PoseFootprint] = {}
 
-    def _footprint(self, model, pose_index: int) -> PoseFootprint:
+    def _footprint(self, object_set: ObjectSet, model, pose_index: int) -> PoseFootprint:
         key = (model.key, pose_index)
         fp = self._footprints.get(key)
         if fp is None:
-            fp = pose_footprint(self.bank, model, model.stable_poses[pose_index], self.config.heightmap_cell_m)
+            pose = model.stable_poses[pose_index]
+            fp = cached_pose_footprint(self.bank, model, pose, self.config.heightmap_cell_m, object_set.cache_dir)
             self._footprints[key] = fp
         return fp
 
@@ -89,7 +90,7 @@ class StackedClutterGenerator:
             for _ in range(cfg.max_attempts_per_object):
                 pose_index = int(rng.choice(len(model.stable_probabilities), p=model.stable_probabilities))
                 yaw = float(rng.uniform(0.0, 2.0 * np.pi))
-                fp = self._footprint(model, pose_index)
+                fp = self._footprint(object_set, model, pose_index)
                 # Keep the whole footprint on the table whatever the yaw.
                 reach = half - fp.radius_m - 2.0 * cfg.heightmap_cell_m
                 if reach <= 0.0:

@@ -13,12 +13,15 @@ can hide between two samples.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from biggrasp.disk_cache import load_arrays, save_arrays
 from biggrasp.objects.model import ObjectModel
-from biggrasp.render.raycast import MeshBank, MeshInstance, SceneGeometry, cast_rays
+from biggrasp.render.raycast import MeshBank, MeshInstance, SceneGeometry, cast_grid
 
 
 @dataclass(frozen=True)
@@ -34,6 +37,8 @@ class PoseFootprint:
     top : (ny, nx) float32, highest surface z of each column; -inf where empty.
     radius_m : largest horizontal distance of an occupied cell centre from the vertical axis, metres.
     height_m : highest point above the resting plane, metres.
+    cells_xy : (K, 2) float64 pose-frame x, y of the K occupied cell centres, metres.
+    cells_bottom : (K,) float32, `bottom` at those cells.
     """
 
     cell_m: float
@@ -42,6 +47,8 @@ class PoseFootprint:
     top: np.ndarray
     radius_m: float
     height_m: float
+    cells_xy: np.ndarray
+    cells_bottom: np.ndarray
 
     @property
     def occupied(self) -> np.ndarray:
@@ -55,22 +62,51 @@ def pose_footprint(bank: MeshBank, model: ObjectModel, pose: np.ndarray, cell_m:
     nx = int(np.ceil((hi[0] - lo[0]) / cell_m)) + 3
     ny = int(np.ceil((hi[1] - lo[1]) / cell_m)) + 3
     origin = np.array([lo[0] - cell_m, lo[1] - cell_m])
-    gy, gx = np.mgrid[0:ny, 0:nx]
-    xy = np.stack([origin[0] + gx.ravel() * cell_m, origin[1] + gy.ravel() * cell_m], axis=1)
     geometry = SceneGeometry(bank, [MeshInstance(1, model.key, model.vertices, model.faces, pose)], table_size_m=None)
     below, above = lo[2] - 0.01, hi[2] + 0.01
-    up = cast_rays(geometry, np.column_stack([xy, np.full(len(xy), below)]), np.tile([0.0, 0.0, 1.0], (len(xy), 1)))
-    down = cast_rays(geometry, np.column_stack([xy, np.full(len(xy), above)]), np.tile([0.0, 0.0, -1.0], (len(xy), 1)))
-    bottom = np.where(up.object_id > 0, below + up.t, np.inf).astype(np.float32).reshape(ny, nx)
-    top = np.where(down.object_id > 0, above - down.t, -np.inf).astype(np.float32).reshape(ny, nx)
+    t_up, id_up = cast_grid(geometry, origin, cell_m, (ny, nx), below, upward=True)
+    t_down, id_down = cast_grid(geometry, origin, cell_m, (ny, nx), above, upward=False)
+    bottom = np.where(id_up > 0, below + t_up, np.inf).astype(np.float32)
+    top = np.where(id_down > 0, above - t_down, -np.inf).astype(np.float32)
     bottom[[0, -1], :] = bottom[:, [0, -1]] = np.inf  # empty border (the grid has a cell of margin)
     top[[0, -1], :] = top[:, [0, -1]] = -np.inf
+    return footprint_from_maps(cell_m, origin, bottom, top)
+
+
+# Bump when `pose_footprint` changes what it computes, so older cache entries are not reused.
+FOOTPRINT_VERSION = 1
+
+
+def cached_pose_footprint(bank: MeshBank, model: ObjectModel, pose: np.ndarray, cell_m: float, cache_dir: Path | None) -> PoseFootprint:
+    """`pose_footprint`, kept in ``<cache_dir>/footprints/<sha256 of mesh, pose and cell>.npz`` when `cache_dir` is set."""
+    if cache_dir is None:
+        return pose_footprint(bank, model, pose, cell_m)
+    key = hashlib.sha256(f"{FOOTPRINT_VERSION}:{model.key}:{cell_m!r}:".encode() + np.asarray(pose, dtype=np.float64).tobytes())
+    path = Path(cache_dir) / "footprints" / f"{key.hexdigest()}.npz"
+    maps = load_arrays(path, ("origin_xy", "bottom", "top"))
+    if maps is not None:
+        return footprint_from_maps(cell_m, maps["origin_xy"], maps["bottom"], maps["top"])
+    fp = pose_footprint(bank, model, pose, cell_m)
+    save_arrays(path, origin_xy=fp.origin_xy, bottom=fp.bottom, top=fp.top)
+    return fp
+
+
+def footprint_from_maps(cell_m: float, origin_xy: np.ndarray, bottom: np.ndarray, top: np.ndarray) -> PoseFootprint:
+    """A `PoseFootprint` from its two maps (as `pose_footprint` casts them or a cache stored them)."""
+    origin = np.asarray(origin_xy, dtype=np.float64)
     occupied = np.isfinite(bottom)
     oy, ox = np.nonzero(occupied)
     x, y = origin[0] + ox * cell_m, origin[1] + oy * cell_m
     radius = float(np.sqrt(x * x + y * y).max()) if len(ox) else 0.0
     height = float(top[np.isfinite(top)].max()) if np.isfinite(top).any() else 0.0
-    return PoseFootprint(cell_m=cell_m, origin_xy=origin, bottom=bottom, top=top, radius_m=radius, height_m=height)
+    return PoseFootprint(
+        cell_m=float(cell_m), origin_xy=origin, bottom=bottom, top=top, radius_m=radius, height_m=height,
+        cells_xy=np.column_stack([x, y]), cells_bottom=bottom[occupied],
+    )
+
+
+# Side of the cell blocks on which `TableHeightField.free_distance_m` measures distances.
+FREE_BLOCK = 2
 
 
 @dataclass(frozen=True)
@@ -114,86 +150,96 @@ class TableHeightField:
     def _centre(self, index: np.ndarray) -> np.ndarray:
         return -self.half + (index + 0.5) * self.cell_m
 
-    def _region(self, fp: PoseFootprint, yaw: float, xy: np.ndarray, margin: int):
-        """Table cells covering the rotated footprint, and the footprint values sampled there.
+    def _top_over(self, fp: PoseFootprint, yaw: float, xy: np.ndarray):
+        """Table cells covering the rotated footprint, and the footprint's top map sampled there.
 
-        Returns the table cell indices (ix along x, iy along y), their centres (gx (nx,), gy (ny,))
-        and the footprint's bottom and top maps sampled at every cell, (ny, nx).
+        Returns the table cell indices (ix (nx,) along x, iy (ny,) along y) and the top map, (ny, nx).
+        Every table cell is mapped back into the pose frame and takes the nearest footprint cell, so
+        the raised surface has no holes; the footprint's empty border answers for everything outside it.
         """
         c, s = np.cos(yaw), np.sin(yaw)
-        ny, nx = fp.bottom.shape
+        ny, nx = fp.top.shape
         corners = fp.origin_xy + np.array([[0, 0], [nx - 1, 0], [0, ny - 1], [nx - 1, ny - 1]]) * fp.cell_m
         world = corners @ np.array([[c, s], [-s, c]]) + xy
-        i0 = np.floor((world.min(axis=0) + self.half) / self.cell_m).astype(int) - margin
-        i1 = np.ceil((world.max(axis=0) + self.half) / self.cell_m).astype(int) + margin
+        i0 = np.floor((world.min(axis=0) + self.half) / self.cell_m).astype(int)
+        i1 = np.ceil((world.max(axis=0) + self.half) / self.cell_m).astype(int)
         ix = np.arange(i0[0], i1[0] + 1)
         iy = np.arange(i0[1], i1[1] + 1)
-        gx, gy = self._centre(ix), self._centre(iy)
-        # Inverse-map every table cell into the pose frame and take the nearest footprint cell; the
-        # footprint's empty border answers for everything outside it.
-        dx, dy = (gx - xy[0])[None, :], (gy - xy[1])[:, None]
+        dx, dy = (self._centre(ix) - xy[0])[None, :], (self._centre(iy) - xy[1])[:, None]
         jx = np.clip(np.rint((c * dx + s * dy - fp.origin_xy[0]) / fp.cell_m).astype(np.intp), 0, nx - 1)
         jy = np.clip(np.rint((-s * dx + c * dy - fp.origin_xy[1]) / fp.cell_m).astype(np.intp), 0, ny - 1)
-        flat = jy * nx + jx
-        return ix, iy, gx, gy, fp.bottom.ravel()[flat], fp.top.ravel()[flat]
-
-    def _table_slice(self, ix: np.ndarray, iy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Dilated top and its owner over a region; cells off the table read as empty (-inf, -1)."""
-        if ix[0] >= 0 and iy[0] >= 0 and ix[-1] < self.n and iy[-1] < self.n:
-            window = np.s_[iy[0] : iy[-1] + 1, ix[0] : ix[-1] + 1]
-            return self.top_dilated[window], self.owner_dilated[window]
-        top = np.full((len(iy), len(ix)), -np.inf, dtype=np.float32)
-        owner = np.full(top.shape, -1, dtype=np.int32)
-        okx = (ix >= 0) & (ix < self.n)
-        oky = (iy >= 0) & (iy < self.n)
-        top[np.ix_(oky, okx)] = self.top_dilated[np.ix_(iy[oky], ix[okx])]
-        owner[np.ix_(oky, okx)] = self.owner_dilated[np.ix_(iy[oky], ix[okx])]
-        return top, owner
+        return ix, iy, fp.top.ravel()[jy * nx + jx]
 
     def _dilate(self, y0: int, y1: int, x0: int, x1: int) -> None:
         """Refresh the one-cell dilation (3 x 3 maximum, with the owner of the maximum) of rows y0:y1, columns x0:x1."""
         y0, x0 = max(y0, 0), max(x0, 0)
         y1, x1 = min(y1, self.n), min(x1, self.n)
-        top = np.pad(self.top, 1, constant_values=-np.inf)
-        owner = np.pad(self.owner, 1, constant_values=-1)
+        if y1 <= y0 or x1 <= x0:
+            return
+        # the window plus one cell on each side, padded as empty where that side is off the table
+        wy0, wx0 = max(y0 - 1, 0), max(x0 - 1, 0)
+        pad = ((int(y0 == 0), int(y1 == self.n)), (int(x0 == 0), int(x1 == self.n)))
+        top = np.pad(self.top[wy0 : min(y1 + 1, self.n), wx0 : min(x1 + 1, self.n)], pad, constant_values=-np.inf)
+        owner = np.pad(self.owner[wy0 : min(y1 + 1, self.n), wx0 : min(x1 + 1, self.n)], pad, constant_values=-1)
         h, w = y1 - y0, x1 - x0
         best = np.full((h, w), -np.inf, dtype=np.float32)
         best_owner = np.full((h, w), -1, dtype=np.int32)
         for oy in range(3):
             for ox in range(3):
-                t = top[y0 + oy : y0 + oy + h, x0 + ox : x0 + ox + w]
+                t = top[oy : oy + h, ox : ox + w]
                 higher = t > best
                 best = np.where(higher, t, best)
-                best_owner = np.where(higher, owner[y0 + oy : y0 + oy + h, x0 + ox : x0 + ox + w], best_owner)
+                best_owner = np.where(higher, owner[oy : oy + h, ox : ox + w], best_owner)
         self.top_dilated[y0:y1, x0:x1] = best
         self.owner_dilated[y0:y1, x0:x1] = best_owner
 
     def drop(self, fp: PoseFootprint, yaw: float, xy: np.ndarray, clearance_m: float, contact_tol_m: float) -> Drop:
-        """Lower the footprint at (xy, yaw) until it rests `clearance_m` above what lies below."""
-        xy = np.asarray(xy, dtype=np.float64)
-        ix, iy, gx, gy, bottom, _ = self._region(fp, yaw, xy, margin=1)
-        below, below_owner = self._table_slice(ix, iy)
-        gap = below - bottom  # -inf where the object has no column (bottom = +inf) or off the table
-        lift = float(max(gap.max(), 0.0))
-        cy, cx = np.nonzero((gap >= lift - contact_tol_m) & (below_owner >= 0))
-        occupied = np.isfinite(bottom)
+        """Lower the footprint at (xy, yaw) until it rests `clearance_m` above what lies below.
+
+        Every occupied footprint cell is carried to the world and meets the dilated top of the table
+        cell it falls in; the dilation covers the table cells that the rotated grid steps over. A drop
+        with any column off the table stops there (``inside_table`` False, no contacts).
+        """
+        c, s = np.cos(yaw), np.sin(yaw)
+        px, py = fp.cells_xy[:, 0], fp.cells_xy[:, 1]
+        wx = c * px - s * py + float(xy[0])
+        wy = s * px + c * py + float(xy[1])
         limit = self.half - self.cell_m
-        inside = bool(np.all(np.abs(gx[occupied.any(axis=0)]) <= limit) and np.all(np.abs(gy[occupied.any(axis=1)]) <= limit))
+        if len(px) == 0 or np.abs(wx).max() > limit or np.abs(wy).max() > limit:
+            return Drop(z=0.0, contact_xy=np.zeros((0, 2)), contact_owner=np.zeros(0, dtype=np.int32), inside_table=False)
+        flat = ((wy + self.half) / self.cell_m).astype(np.intp) * self.n + ((wx + self.half) / self.cell_m).astype(np.intp)
+        gap = self.top_dilated.ravel()[flat] - fp.cells_bottom
+        lift = float(max(gap.max(), 0.0))
+        cells = np.unique(flat[gap >= lift - contact_tol_m])
+        iy, ix = np.divmod(cells, self.n)
         return Drop(
             z=lift + clearance_m,
-            contact_xy=np.column_stack([gx[cx], gy[cy]]),
-            contact_owner=below_owner[cy, cx],
-            inside_table=inside,
+            contact_xy=np.column_stack([self._centre(ix), self._centre(iy)]),
+            contact_owner=self.owner_dilated.ravel()[cells],
+            inside_table=True,
         )
 
     def free_distance_m(self) -> np.ndarray | None:
-        """(n, n) distance of every cell centre to the nearest cell covered by an object, metres; None if none is."""
-        free = self.owner_dilated <= 0
-        if free.all():
+        """(n, n) lower bound of every cell centre's distance to the nearest cell covered by an object, metres.
+
+        None if no cell is covered. The transform runs on blocks of `FREE_BLOCK` x `FREE_BLOCK` cells
+        (FREE_BLOCK^2 times fewer cells) and subtracts the largest error that can make: two cell
+        centres of blocks whose centres are d apart lie at least d - (FREE_BLOCK - 1) sqrt(2) cells apart.
+        """
+        covered = self.owner_dilated > 0
+        if not covered.any():
             return None
         from scipy.ndimage import distance_transform_edt
 
-        return distance_transform_edt(free) * self.cell_m
+        k = FREE_BLOCK
+        m = -(-self.n // k)
+        blocks = np.zeros((m, m), dtype=bool)
+        for oy in range(k):
+            for ox in range(k):
+                part = covered[oy::k, ox::k]
+                blocks[: part.shape[0], : part.shape[1]] |= part
+        bound = (distance_transform_edt(~blocks) * k - (k - 1) * np.sqrt(2.0)) * self.cell_m
+        return np.repeat(np.repeat(bound, k, axis=0), k, axis=1)[: self.n, : self.n]
 
     def free_spot(self, rng: np.random.Generator, distance: np.ndarray | None, radius_m: float, reach_m: float) -> np.ndarray | None:
         """A random (x, y) within +-reach_m at least radius_m from every object, or None if there is none.
@@ -213,7 +259,7 @@ class TableHeightField:
     def place(self, fp: PoseFootprint, yaw: float, xy: np.ndarray, z: float, object_id: int) -> None:
         """Raise the table's top surface by the placed object's top map."""
         xy = np.asarray(xy, dtype=np.float64)
-        ix, iy, _, _, _, top = self._region(fp, yaw, xy, margin=0)
+        ix, iy, top = self._top_over(fp, yaw, xy)
         okx = (ix >= 0) & (ix < self.n)
         oky = (iy >= 0) & (iy < self.n)
         sub = np.ix_(iy[oky], ix[okx])

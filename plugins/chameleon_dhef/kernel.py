@@ -50,13 +50,14 @@ class _Pad:
 
 
 @wp.func
-def _height_at(f: _Field, x: float, y: float) -> float:
+def _sample(f: _Field, x: float, y: float):
+    """Height (bilinear) and owner (nearest cell) at (x, y): `HeightField.sample`'s rule; (0, -1) off the grid."""
     ny = f.height.shape[0]
     nx = f.height.shape[1]
     fx = (x - f.ox) / f.cell
     fy = (y - f.oy) / f.cell
     if fx < 0.0 or fy < 0.0 or fx > float(nx - 1) or fy > float(ny - 1):
-        return 0.0
+        return 0.0, -1
     ix0 = wp.clamp(int(wp.floor(fx)), 0, wp.max(nx - 2, 0))
     iy0 = wp.clamp(int(wp.floor(fy)), 0, wp.max(ny - 2, 0))
     tx = wp.clamp(fx - float(ix0), 0.0, 1.0)
@@ -65,20 +66,9 @@ def _height_at(f: _Field, x: float, y: float) -> float:
     iy1 = wp.min(iy0 + 1, ny - 1)
     top = f.height[iy0, ix0] * (1.0 - tx) + f.height[iy0, ix1] * tx
     bottom = f.height[iy1, ix0] * (1.0 - tx) + f.height[iy1, ix1] * tx
-    return top * (1.0 - ty) + bottom * ty
-
-
-@wp.func
-def _owner_at(f: _Field, x: float, y: float) -> int:
-    ny = f.height.shape[0]
-    nx = f.height.shape[1]
-    fx = (x - f.ox) / f.cell
-    fy = (y - f.oy) / f.cell
-    if fx < 0.0 or fy < 0.0 or fx > float(nx - 1) or fy > float(ny - 1):
-        return -1
     jx = wp.clamp(int(wp.floor(fx + 0.5)), 0, nx - 1)
     jy = wp.clamp(int(wp.floor(fy + 0.5)), 0, ny - 1)
-    return f.owner[jy, jx]
+    return top * (1.0 - ty) + bottom * ty, f.owner[jy, jx]
 
 
 @wp.func
@@ -104,8 +94,8 @@ def _walk(f: _Field, pad: _Pad, px: float, py: float, pz: float, target: int, c:
         r1 = float(i + 1) * pad.r_step
         x = px + r1 * c
         y = py + r1 * s
-        z1 = _height_at(f, x, y) - pz
-        o1 = _owner_at(f, x, y)
+        h1, o1 = _sample(f, x, y)
+        z1 = h1 - pz
         dr = r1 - r0
         dz = z1 - z0
         seg = wp.sqrt(dr * dr + dz * dz)
@@ -279,8 +269,7 @@ def _grasp_kernel(
     g = wp.tid()
     px = points[g][0]
     py = points[g][1]
-    pz = _height_at(f, px, py)
-    target = _owner_at(f, px, py)
+    pz, target = _sample(f, px, py)
     sealed = airtight
     acc = wp.vec4d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
     side = wp.float64(0.0)

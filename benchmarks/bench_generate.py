@@ -1,0 +1,124 @@
+"""Dataset generation end to end: scenes/s, the time of each stage and bytes per scene on disk.
+
+    python benchmarks/bench_generate.py [--scenes 128] [--workers 2] [--shard-size 16] [--device cpu]
+                                        [--objects 20] [--out DIR] [--keep]
+
+Runs the user's command, ``python -m biggrasp.cli generate --config C --out DIR --scenes N --workers W``,
+in a fresh process, on 240 x 240 s1 scenes whose config asks for exactly `--objects` built-in objects
+(s1 asks for 10 to 20; the issue's benchmark is 20). It prints:
+  - end to end: wall time of the whole command (start-up, planning, every shard, the MCAP record) and
+    scenes/s from it; also scenes/s after each worker's first shard (its caches and kernels warm);
+  - per scene and worker, the seconds of each stage, from the shard timings the run recorded;
+  - bytes per scene of the stores (``biggrasp dataset info``) and the projection to the paper's 420 K scenes.
+Object footprints are cached in ``$BIGGRASP_CACHE_DIR`` (default ``~/.cache/biggrasp``) like stable
+poses; `--cold-cache` points it at an empty folder to include building them. Nothing is asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+PAPER_SCENES = 420_000
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--scenes", type=int, default=128)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--shard-size", type=int, default=16)
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--objects", type=int, default=20, help="objects asked for per scene (min = max)")
+    parser.add_argument("--out", type=Path, default=None, help="dataset folder (default: a new temporary one)")
+    parser.add_argument("--keep", action="store_true", help="keep the dataset folder")
+    parser.add_argument("--cold-cache", action="store_true", help="start from an empty stable-pose and footprint cache")
+    args = parser.parse_args()
+
+    from biggrasp.data import DatasetReader
+    from biggrasp.data.info import dataset_info
+    from biggrasp.pipeline import PipelineConfig
+    from biggrasp.record import RunRecord
+
+    work = Path(tempfile.mkdtemp(prefix="bench_generate_"))
+    out = args.out or work / "dataset"
+    config = PipelineConfig.for_scenario("s1").model_dump(mode="json")
+    config["clutter"].update(min_objects=args.objects, max_objects=args.objects)
+    config_path = work / "pipeline.json"
+    config_path.write_text(json.dumps(config))
+    env = dict(os.environ)
+    if args.cold_cache:
+        env["BIGGRASP_CACHE_DIR"] = str(work / "cache")
+    command = [
+        sys.executable, "-m", "biggrasp.cli", "generate", "--config", str(config_path), "--out", str(out),
+        "--scenes", str(args.scenes), "--workers", str(args.workers), "--shard-size", str(args.shard_size), "--device", args.device,
+    ]
+    print("command:", " ".join(command[1:]))
+    t0 = time.perf_counter()
+    done = subprocess.run(command, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if done.returncode != 0:
+        sys.exit(f"generate failed ({done.returncode}):\n{done.stderr[-3000:]}")
+    print(done.stdout.strip())
+
+    (record_path,) = sorted(out.glob("generate-*.mcap"))
+    shards = sorted((m.data for m in RunRecord(record_path).messages(["/generate/shard"])), key=lambda s: s["shard"])
+    info = dataset_info(out, histogram_scenes=0)
+    scenes = sum(s["scenes"][1] - s["scenes"][0] for s in shards)
+    grippers = sorted(shards[0]["label_s"])
+    # A worker's first shard carries its set-up (imports, registry, kernels, object caches): warm shards have none.
+    warm = [s for s in shards if s["setup_s"] == 0.0]
+    span = (max(m.log_time_ns for m in RunRecord(record_path).messages(["/generate/shard"])) - _start_ns(record_path)) / 1e9
+
+    print(f"\nmachine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, device {args.device}, "
+          f"{args.workers} workers, {args.scenes} scenes of {args.objects} objects asked, shards of {args.shard_size}")
+    print(f"end to end (whole command, {wall:.1f} s): {scenes / wall:.2f} scenes/s")
+    print(f"from the record's start to its last shard ({span:.1f} s): {scenes / span:.2f} scenes/s")
+    if warm:
+        per_scene_warm = sum(s["seconds"] for s in warm) / sum(s["scenes"][1] - s["scenes"][0] for s in warm)
+        print(f"warm shards ({len(warm)} of {len(shards)}): {per_scene_warm:.3f} s per scene and worker "
+              f"-> {args.workers / per_scene_warm:.2f} scenes/s with {args.workers} workers busy")
+    print("\nper scene and worker, seconds (all shards | warm shards):")
+    stages = [("scene", "scene_s"), ("render", "render_s"), *((f"label {g}", ("label_s", g)) for g in grippers), ("write", "write_s"), ("shard total", "seconds")]
+    for name, key in stages:
+        def mean(rows):
+            n = sum(r["scenes"][1] - r["scenes"][0] for r in rows)
+            total = sum(r[key[0]][key[1]] if isinstance(key, tuple) else r[key] for r in rows)
+            return total / n if n else float("nan")
+        print(f"  {name:<24} {mean(shards):7.3f} | {mean(warm):7.3f}")
+    setup = [s["setup_s"] for s in shards if s["setup_s"]]
+    print(f"  worker set-up, once per worker: {', '.join(f'{x:.2f}' for x in setup)} s")
+
+    total_bytes = sum(info["bytes"].values())
+    per_scene = total_bytes / info["scenes"]
+    reader = DatasetReader(out)
+    objects = [len(reader.read_scene(i, grippers=[]).document.objects) for i in range(min(info["scenes"], 64))]
+    stores = ", ".join(f"{k} {v / info['scenes'] / 1e3:.1f} KB" for k, v in info["bytes"].items())
+    print(f"\nbytes on disk per scene: {stores}; {per_scene / 1e3:.1f} KB in all")
+    for g in grippers:
+        print(f"grasps ({g}): {info['grippers'][g]['grasps']} = {info['grippers'][g]['grasps'] / info['scenes']:.0f} per scene")
+    print(f"objects placed per scene (first {len(objects)} scenes): mean {sum(objects) / len(objects):.1f}, min {min(objects)}, max {max(objects)}")
+    rate = scenes / wall
+    print(f"projection to {PAPER_SCENES:,} scenes: {PAPER_SCENES * per_scene / 1e9:.1f} GB, "
+          f"{PAPER_SCENES / rate / 3600:.1f} h at the end-to-end rate of this run")
+    if not args.keep and args.out is None:
+        shutil.rmtree(work, ignore_errors=True)
+    elif args.keep:
+        print(f"kept {out}")
+
+
+def _start_ns(record_path: Path) -> int:
+    from biggrasp.record import RunRecord
+
+    return min(m.log_time_ns for m in RunRecord(record_path).messages())
+
+
+if __name__ == "__main__":
+    main()

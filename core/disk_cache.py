@@ -1,0 +1,38 @@
+"""Arrays cached on disk as .npz files, shared safely by parallel workers.
+
+Entries are written to a temporary file and renamed into place, so a reader never sees half a file;
+an entry that cannot be read (truncated, corrupt, another layout) counts as missing and is recomputed.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+
+def load_arrays(path: Path, names: tuple[str, ...]) -> dict[str, np.ndarray] | None:
+    """The arrays `names` of the .npz at `path`, or None if it is missing or unreadable."""
+    try:
+        with np.load(path) as data:
+            return {name: data[name] for name in names}
+    except FileNotFoundError:
+        return None
+    except Exception as err:  # noqa: BLE001 - any unreadable cache entry is simply recomputed
+        log.warning("cache entry %s unreadable (%s); recomputing", path, err)
+        return None
+
+
+def save_arrays(path: Path, **arrays: np.ndarray) -> None:
+    """Write `arrays` to the .npz at `path` atomically (write, then rename), zip-compressed."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
+    with os.fdopen(fd, "wb") as f:
+        np.savez_compressed(f, **arrays)
+    os.chmod(tmp, 0o644)  # mkstemp makes 0600; a shared cache must be readable by others
+    os.replace(tmp, path)
