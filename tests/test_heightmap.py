@@ -105,7 +105,7 @@ def test_footprints_are_cached_on_disk_and_a_corrupt_entry_is_recomputed(tmp_pat
 
     monkeypatch.setattr(heightmap, "pose_footprint", refuse)
     again = cached_pose_footprint(bank, model, model.stable_poses[0], CELL, tmp_path)
-    for name in ("bottom", "top", "origin_xy", "cells_xy", "cells_bottom"):
+    for name in ("bottom", "top", "origin_xy", "cells_xy32", "cells_bottom"):
         np.testing.assert_array_equal(getattr(again, name), getattr(first, name))
     assert (again.radius_m, again.height_m) == (first.radius_m, first.height_m)
     monkeypatch.undo()

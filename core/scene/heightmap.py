@@ -37,7 +37,7 @@ class PoseFootprint:
     top : (ny, nx) float32, highest surface z of each column; -inf where empty.
     radius_m : largest horizontal distance of an occupied cell centre from the vertical axis, metres.
     height_m : highest point above the resting plane, metres.
-    cells_xy : (K, 2) float64 pose-frame x, y of the K occupied cell centres, metres.
+    cells_xy32 : (K, 2) float32 pose-frame x, y of the K occupied cell centres, metres.
     cells_bottom : (K,) float32, `bottom` at those cells.
     """
 
@@ -47,7 +47,7 @@ class PoseFootprint:
     top: np.ndarray
     radius_m: float
     height_m: float
-    cells_xy: np.ndarray
+    cells_xy32: np.ndarray
     cells_bottom: np.ndarray
 
     @property
@@ -101,7 +101,7 @@ def footprint_from_maps(cell_m: float, origin_xy: np.ndarray, bottom: np.ndarray
     height = float(top[np.isfinite(top)].max()) if np.isfinite(top).any() else 0.0
     return PoseFootprint(
         cell_m=float(cell_m), origin_xy=origin, bottom=bottom, top=top, radius_m=radius, height_m=height,
-        cells_xy=np.column_stack([x, y]), cells_bottom=bottom[occupied],
+        cells_xy32=np.column_stack([x, y]).astype(np.float32), cells_bottom=bottom[occupied],
     )
 
 
@@ -198,17 +198,27 @@ class TableHeightField:
 
         Every occupied footprint cell is carried to the world and meets the dilated top of the table
         cell it falls in; the dilation covers the table cells that the rotated grid steps over. A drop
-        with any column off the table stops there (``inside_table`` False, no contacts).
+        with any column off the table (within a cell of its edge) stops there (``inside_table`` False,
+        no contacts). Positions are computed in float32 table-cell units (exact to ~1e-4 cells).
         """
-        c, s = np.cos(yaw), np.sin(yaw)
-        px, py = fp.cells_xy[:, 0], fp.cells_xy[:, 1]
-        wx = c * px - s * py + float(xy[0])
-        wy = s * px + c * py + float(xy[1])
-        limit = self.half - self.cell_m
-        if len(px) == 0 or np.abs(wx).max() > limit or np.abs(wy).max() > limit:
+        c, s = np.cos(yaw) / self.cell_m, np.sin(yaw) / self.cell_m
+        px, py = fp.cells_xy32[:, 0], fp.cells_xy32[:, 1]
+        # u, v: the cells' world x, y in table cells from the table's corner
+        u = px * np.float32(c)
+        u -= py * np.float32(s)
+        u += np.float32((xy[0] + self.half) / self.cell_m)
+        v = px * np.float32(s)
+        v += py * np.float32(c)
+        v += np.float32((xy[1] + self.half) / self.cell_m)
+        # the footprint's radius bounds its cells: only a drop near the edge needs their extremes
+        near_edge = max(abs(xy[0]), abs(xy[1])) + fp.radius_m > self.half - 1.001 * self.cell_m
+        if len(u) == 0 or near_edge and (min(u.min(), v.min()) < 1.0 or max(u.max(), v.max()) > self.n - 1):
             return Drop(z=0.0, contact_xy=np.zeros((0, 2)), contact_owner=np.zeros(0, dtype=np.int32), inside_table=False)
-        flat = ((wy + self.half) / self.cell_m).astype(np.intp) * self.n + ((wx + self.half) / self.cell_m).astype(np.intp)
-        gap = self.top_dilated.ravel()[flat] - fp.cells_bottom
+        flat = v.astype(np.intp)
+        flat *= self.n
+        flat += u.astype(np.intp)
+        gap = self.top_dilated.ravel()[flat]
+        gap -= fp.cells_bottom
         lift = float(max(gap.max(), 0.0))
         cells = np.unique(flat[gap >= lift - contact_tol_m])
         iy, ix = np.divmod(cells, self.n)
