@@ -6,6 +6,7 @@ makes many scenes pays for each object only once.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from pydantic import Field
@@ -42,13 +43,38 @@ class PipelineConfig(Config):
         return cls.parse({"clutter": s.clutter.model_dump(), "camera": s.camera.model_dump(), **changes})
 
 
+# Mesh collections made by others, used by name: `--objects household` (29 YCB objects) or `adversarial`
+# (14 Dex-Net/EGAD objects). They are not shipped; MESH_ROOT_ENV names the folder that holds them.
+NAMED_MESH_FOLDERS = ("household", "adversarial")
+MESH_ROOT_ENV = "BIGGRASP_MESH_ROOT"
+
+
+def mesh_root() -> Path | None:
+    """The folder holding the named mesh collections: ``$BIGGRASP_MESH_ROOT``, else ``../shared/meshes``
+    beside the current directory (a checkout next to the project's shared data); None if neither exists."""
+    env = os.environ.get(MESH_ROOT_ENV)
+    if env:
+        return Path(env).expanduser()
+    beside = Path.cwd().parent / "shared" / "meshes"
+    return beside if beside.is_dir() else None
+
+
 def objects_config(spec: str, **changes) -> ObjectSetConfig:
-    """``builtin`` or a folder path -> object-set config."""
+    """``builtin``, a named mesh collection (``household``, ``adversarial``) or a folder path -> object-set config."""
     if spec == "builtin":
         return ObjectSetConfig.parse({"kind": "builtin", **changes})
+    if spec in NAMED_MESH_FOLDERS:
+        root = mesh_root()
+        if root is None or not (root / spec).is_dir():
+            where = f"{MESH_ROOT_ENV}={root}" if os.environ.get(MESH_ROOT_ENV) else f"${MESH_ROOT_ENV} is not set and there is no ../shared/meshes"
+            raise ConfigError(
+                f"--objects {spec}: no {spec!r} mesh folder found ({where}); set {MESH_ROOT_ENV} to the folder that holds "
+                f"{' and '.join(NAMED_MESH_FOLDERS)}, or pass the folder's path"
+            )
+        return ObjectSetConfig.parse({"kind": "folder", "path": str((root / spec).resolve()), **changes})
     path = Path(spec).expanduser()
     if not path.is_dir():
-        raise ConfigError(f"--objects {spec!r}: expected 'builtin' or an existing folder of meshes")
+        raise ConfigError(f"--objects {spec!r}: expected 'builtin', {', '.join(repr(n) for n in NAMED_MESH_FOLDERS)} or an existing folder of meshes")
     return ObjectSetConfig.parse({"kind": "folder", "path": str(path.resolve()), **changes})
 
 

@@ -83,7 +83,7 @@ def test_demo_leaves_a_record_and_pictures_of_stacked_scenes(tmp_path):
     [
         (["render", "{tmp}/missing.json", "--out", "{tmp}/x.npz"], "missing.json: cannot read scene file"),
         (["render", "{tmp}/garbage.json", "--out", "{tmp}/x.npz"], "garbage.json: not a scene document"),
-        (["scene", "--out", "{tmp}/s.json", "--objects", "{tmp}/no_such_folder"], "expected 'builtin' or an existing folder"),
+        (["scene", "--out", "{tmp}/s.json", "--objects", "{tmp}/no_such_folder"], "expected 'builtin', 'household', 'adversarial' or an existing folder"),
         (["scene", "--out", "{tmp}/s.json", "--scenario", "s9"], "unknown scenario 's9'"),
         (["scene", "--out", "{tmp}/s.json", "--config", "{tmp}/bad_config.yaml"], "clutter.max_objects"),
         (["scene", "--out", "{tmp}/s.json", "--objects", "{tmp}/bad_meshes"], "broken.obj"),

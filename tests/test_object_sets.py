@@ -512,3 +512,34 @@ def test_invalid_field_in_file_names_file_and_field(tmp_path) -> None:
 def test_missing_config_file_is_refused(tmp_path) -> None:
     with pytest.raises(ConfigError, match="cannot read config file"):
         ObjectSetConfig.from_file(tmp_path / "absent.yaml")
+
+
+@pytest.mark.parametrize("name", ["household", "adversarial"])
+def test_named_mesh_collections_resolve_under_the_mesh_root(tmp_path, monkeypatch, name) -> None:
+    from biggrasp.pipeline import objects_config
+
+    (tmp_path / name).mkdir()
+    monkeypatch.setenv("BIGGRASP_MESH_ROOT", str(tmp_path))
+    config = objects_config(name, scales=(1.0,))
+    assert config.kind == "folder" and Path(config.path) == (tmp_path / name).resolve()
+    assert config.scales == (1.0,)
+
+
+def test_named_mesh_collection_without_its_folder_says_how_to_point_at_it(tmp_path, monkeypatch) -> None:
+    from biggrasp.pipeline import objects_config
+
+    monkeypatch.setenv("BIGGRASP_MESH_ROOT", str(tmp_path))
+    with pytest.raises(ConfigError, match=r"household.*BIGGRASP_MESH_ROOT=.*set BIGGRASP_MESH_ROOT"):
+        objects_config("household")
+    with pytest.raises(ConfigError, match="'builtin', 'household', 'adversarial' or an existing folder"):
+        objects_config(str(tmp_path / "nowhere"))
+
+
+def test_household_defaults_to_the_shared_meshes_beside_the_checkout(shared_meshes, monkeypatch) -> None:
+    from biggrasp.pipeline import objects_config
+
+    monkeypatch.delenv("BIGGRASP_MESH_ROOT", raising=False)
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])  # the checkout, beside ../shared
+    config = objects_config("household")
+    assert Path(config.path) == (shared_meshes / "household").resolve()
+    assert len(MeshFolderObjectSet(config).keys()) == 29

@@ -26,7 +26,7 @@ def generate(
     out_dir: Annotated[Path, typer.Option("--out", help="dataset folder (created; an existing one of the same layout is resumed)")],
     scenes: Annotated[int, typer.Option("--scenes", help="number of scenes N; scene i has seed --seed + i", min=1)],
     grippers: Annotated[str, typer.Option("--grippers", help="comma-separated grippers that label every scene")] = "chameleon_dhef",
-    objects: Annotated[str, typer.Option("--objects", help="'builtin' (procedural, no download) or a folder of OBJ/STL/PLY meshes in metres")] = "builtin",
+    objects: Annotated[str, typer.Option("--objects", help="'builtin' (procedural, no download), 'household' or 'adversarial' (the YCB and Dex-Net/EGAD meshes under $BIGGRASP_MESH_ROOT, default ../shared/meshes), or a folder of OBJ/STL/PLY meshes in metres")] = "builtin",
     scenario: Annotated[str, typer.Option("--scenario", help="s1: 0.35 m, <=20 objects, 240 px; s2: 0.70 m, 40 objects, 480 px; s3: 0.70 m, 80 objects, 480 px")] = "s1",
     seed: Annotated[int, typer.Option("--seed", help="seed of scene 0", min=0)] = 0,
     workers: Annotated[Optional[int], typer.Option("--workers", help="local processes, one per core (default: every core)", min=1)] = None,

@@ -25,7 +25,7 @@ app = typer.Typer(
 out = Console()
 err = Console(stderr=True)
 
-ObjectsOpt = Annotated[str, typer.Option("--objects", help="'builtin' (procedural, no download) or a folder of OBJ/STL/PLY meshes in metres")]
+ObjectsOpt = Annotated[str, typer.Option("--objects", help="'builtin' (procedural, no download), 'household' or 'adversarial' (the YCB and Dex-Net/EGAD meshes under $BIGGRASP_MESH_ROOT, default ../shared/meshes), or a folder of OBJ/STL/PLY meshes in metres")]
 ScenarioOpt = Annotated[str, typer.Option("--scenario", help="s1: 0.35 m, <=20 objects, 240 px; s2: 0.70 m, 40 objects, 480 px; s3: 0.70 m, 80 objects, 480 px")]
 ConfigOpt = Annotated[Optional[Path], typer.Option("--config", help="YAML/JSON PipelineConfig; --scenario/--objects override it")]
 RecordOpt = Annotated[Optional[Path], typer.Option("--record", help="MCAP run record (default: beside the output)")]
