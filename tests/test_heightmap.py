@@ -61,23 +61,23 @@ def test_drop_with_a_column_off_the_table_is_reported_outside():
 
 
 def test_windowed_dilation_equals_the_dilation_of_the_whole_table():
+    """3 x 3 maximum of the heights and the owner of the maximum: of equal heights (ties made on
+    purpose) the first neighbour row by row."""
     rng = np.random.default_rng(3)
     table = TableHeightField(0.02, 0.001)
     n = table.n
-    for _ in range(100):
-        table.top = rng.random((n, n)).astype(np.float32)
+    for _ in range(60):
+        table.top = rng.integers(0, 4, (n, n)).astype(np.float32) * np.float32(0.01)
         table.owner = rng.integers(0, 6, (n, n)).astype(np.int32)
         y0, x0 = rng.integers(-2, n - 1, 2)
         y1, x1 = y0 + rng.integers(1, n + 3), x0 + rng.integers(1, n + 3)
         table._dilate(y0, y1, x0, x1)
-        top = np.pad(table.top, 1, constant_values=-np.inf)
-        owner = np.pad(table.owner, 1, constant_values=-1)
-        stack = np.stack([top[oy : oy + n, ox : ox + n] for oy in range(3) for ox in range(3)])
-        best = stack.argmax(axis=0)  # first maximum in scan order, as the dilation keeps it
-        owners = np.stack([owner[oy : oy + n, ox : ox + n] for oy in range(3) for ox in range(3)])
-        window = np.s_[max(y0, 0) : max(min(y1, n), 0), max(x0, 0) : max(min(x1, n), 0)]
-        np.testing.assert_array_equal(table.top_dilated[window], stack.max(axis=0)[window])
-        np.testing.assert_array_equal(table.owner_dilated[window], np.take_along_axis(owners, best[None], 0)[0][window])
+        for y in range(max(y0, 0), min(y1, n)):
+            for x in range(max(x0, 0), min(x1, n)):
+                near = [(j, i) for j in range(y - 1, y + 2) for i in range(x - 1, x + 2) if 0 <= j < n and 0 <= i < n]
+                best = max(table.top[j, i] for j, i in near)
+                assert table.top_dilated[y, x] == best
+                assert table.owner_dilated[y, x] == next(table.owner[j, i] for j, i in near if table.top[j, i] == best)
 
 
 def test_free_distance_is_a_tight_lower_bound_of_the_exact_distance():

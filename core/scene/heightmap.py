@@ -130,6 +130,9 @@ class Drop:
 class TableHeightField:
     """Top surface (and its owner) of everything placed on a square table at z = 0.
 
+    `top` (n, n) float32 >= 0 is the highest surface over each cell, metres; `owner` (n, n) int32 what it
+    belongs to (0 the table, k object k).
+
     Parameters
     ----------
     table_size_m : table side, metres; the table is centred at the origin.
@@ -143,7 +146,7 @@ class TableHeightField:
         self.top = np.zeros((self.n, self.n), dtype=np.float32)
         self.owner = np.zeros((self.n, self.n), dtype=np.int32)
         # The surface a dropped object meets: `top` dilated by one cell, so nothing thinner than a
-        # cell slips between two samples; kept up to date by `place`.
+        # cell slips between two samples, and its owner; kept up to date by `place`.
         self.top_dilated = self.top.copy()
         self.owner_dilated = self.owner.copy()
 
@@ -171,7 +174,10 @@ class TableHeightField:
         return ix, iy, fp.top.ravel()[jy * nx + jx]
 
     def _dilate(self, y0: int, y1: int, x0: int, x1: int) -> None:
-        """Refresh the one-cell dilation (3 x 3 maximum, with the owner of the maximum) of rows y0:y1, columns x0:x1."""
+        """Refresh the one-cell dilation of rows y0:y1, columns x0:x1: the 3 x 3 maximum of `top`, and the
+        owner of the first neighbour (row by row) that holds it."""
+        from scipy.ndimage import maximum_filter
+
         y0, x0 = max(y0, 0), max(x0, 0)
         y1, x1 = min(y1, self.n), min(x1, self.n)
         if y1 <= y0 or x1 <= x0:
@@ -182,14 +188,10 @@ class TableHeightField:
         top = np.pad(self.top[wy0 : min(y1 + 1, self.n), wx0 : min(x1 + 1, self.n)], pad, constant_values=-np.inf)
         owner = np.pad(self.owner[wy0 : min(y1 + 1, self.n), wx0 : min(x1 + 1, self.n)], pad, constant_values=-1)
         h, w = y1 - y0, x1 - x0
-        best = np.full((h, w), -np.inf, dtype=np.float32)
-        best_owner = np.full((h, w), -1, dtype=np.int32)
-        for oy in range(3):
-            for ox in range(3):
-                t = top[oy : oy + h, ox : ox + w]
-                higher = t > best
-                best = np.where(higher, t, best)
-                best_owner = np.where(higher, owner[oy : oy + h, ox : ox + w], best_owner)
+        best = maximum_filter(top, size=3, mode="constant", cval=-np.inf)[1 : 1 + h, 1 : 1 + w]
+        best_owner = np.empty((h, w), dtype=np.int32)
+        for oy, ox in reversed([(oy, ox) for oy in range(3) for ox in range(3)]):  # the first in scan order is written last
+            np.copyto(best_owner, owner[oy : oy + h, ox : ox + w], where=top[oy : oy + h, ox : ox + w] == best)
         self.top_dilated[y0:y1, x0:x1] = best
         self.owner_dilated[y0:y1, x0:x1] = best_owner
 
@@ -270,13 +272,15 @@ class TableHeightField:
         """Raise the table's top surface by the placed object's top map."""
         xy = np.asarray(xy, dtype=np.float64)
         ix, iy, top = self._top_over(fp, yaw, xy)
-        okx = (ix >= 0) & (ix < self.n)
-        oky = (iy >= 0) & (iy < self.n)
-        sub = np.ix_(iy[oky], ix[okx])
-        new = (top + np.float32(z))[np.ix_(oky, okx)].astype(np.float32)
-        higher = new > self.top[sub]
-        self.top[sub] = np.where(higher, new, self.top[sub])
-        self.owner[sub] = np.where(higher, object_id, self.owner[sub])
+        # the part of the covered rectangle on the table, in footprint-sample and table coordinates
+        tx = slice(max(int(ix[0]), 0), min(int(ix[-1]) + 1, self.n))
+        ty = slice(max(int(iy[0]), 0), min(int(iy[-1]) + 1, self.n))
+        new = top[ty.start - iy[0] : ty.stop - iy[0], tx.start - ix[0] : tx.stop - ix[0]] + np.float32(z)
+        np.maximum(new, np.float32(0.0), out=new)  # nothing lies below the table (and `_dilate` needs top >= 0)
+        current, owner = self.top[ty, tx], self.owner[ty, tx]  # views
+        higher = new > current
+        current[higher] = new[higher]
+        owner[higher] = object_id
         self._dilate(int(iy[0]) - 1, int(iy[-1]) + 2, int(ix[0]) - 1, int(ix[-1]) + 2)
 
 
