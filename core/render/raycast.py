@@ -290,6 +290,22 @@ def cast_rays(geometry: SceneGeometry, origins: np.ndarray, directions: np.ndarr
 TILE_PX = wp.constant(16)  # pinhole rays are binned per TILE_PX x TILE_PX pixel tile
 
 
+@wp.func
+def _binned_hit(
+    o: wp.vec3, d: wp.vec3, max_t: float, tile: int, tile_start: wp.array(dtype=wp.int32), tile_items: wp.array(dtype=wp.int32), scene: _Instances
+):
+    """Closest hit (t, id, normal) of the table and the instances binned into `tile`, highest first."""
+    best_t, best_id, best_n = _table_hit(o, d, max_t, scene.table_half)
+    for k in range(tile_start[tile], tile_start[tile + 1]):
+        j = tile_items[k]
+        hit, t, n, face = _instance_hit(j, o, d, best_t, scene)
+        if hit:
+            best_t = t
+            best_id = scene.object_ids[j]
+            best_n = n
+    return best_t, best_id, best_n
+
+
 @wp.kernel
 def _pinhole_kernel(
     width: int,
@@ -316,15 +332,7 @@ def _pinhole_kernel(
     # Camera-frame z = 1, so the ray parameter of a hit is its depth along the optical axis.
     d = cam_rot * wp.vec3((u - cx) / fx, (v - cy) / fy, 1.0)
     o = cam_pos
-    best_t, best_id, best_n = _table_hit(o, d, max_depth, scene.table_half)
-    tile = (pv / TILE_PX) * tiles_x + pu / TILE_PX
-    for k in range(tile_start[tile], tile_start[tile + 1]):
-        j = tile_items[k]
-        hit, t, n, face = _instance_hit(j, o, d, best_t, scene)
-        if hit:
-            best_t = t
-            best_id = scene.object_ids[j]
-            best_n = n
+    best_t, best_id, best_n = _binned_hit(o, d, max_depth, (pv / TILE_PX) * tiles_x + pu / TILE_PX, tile_start, tile_items, scene)
     if best_id == -1:
         out_depth[i] = 0.0
     else:
@@ -457,14 +465,7 @@ def _grid_kernel(
     # float64 grid position rounded to float32, as `cast_rays` receives numpy's float64 origins
     o = wp.vec3(wp.float32(lo_x + wp.float64(ix) * cell), wp.float32(lo_y + wp.float64(iy) * cell), z0)
     d = wp.vec3(0.0, 0.0, dz)
-    best_t, best_id, best_n = _table_hit(o, d, max_t, scene.table_half)
-    tile = (iy / TILE_PX) * tiles_x + ix / TILE_PX
-    for k in range(tile_start[tile], tile_start[tile + 1]):
-        j = tile_items[k]
-        hit, t, n, face = _instance_hit(j, o, d, best_t, scene)
-        if hit:
-            best_t = t
-            best_id = scene.object_ids[j]
+    best_t, best_id, best_n = _binned_hit(o, d, max_t, (iy / TILE_PX) * tiles_x + ix / TILE_PX, tile_start, tile_items, scene)
     out_t[i] = best_t
     out_id[i] = best_id
 
