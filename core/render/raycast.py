@@ -20,7 +20,8 @@ wp.config.log_level = wp.LOG_WARNING  # no banner or per-module load lines in co
 
 # No fused multiply-add: CPU and CUDA then round every operation the same way, so labels agree
 # across devices to float32 rounding instead of differing where a rule sits on a threshold.
-wp.set_module_options({"fuse_fp": False})
+# Nothing here is differentiated, so no adjoint code is generated (it halved the compile time).
+wp.set_module_options({"fuse_fp": False, "enable_backward": False})
 
 TABLE_ID = 0
 NO_HIT_ID = -1

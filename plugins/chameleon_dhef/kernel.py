@@ -17,7 +17,8 @@ from biggrasp.render.heightfield import HeightField
 
 # No fused multiply-add: CPU and CUDA then round every operation the same way, so labels agree
 # across devices to float32 rounding instead of differing where a rule sits on a threshold.
-wp.set_module_options({"fuse_fp": False})
+# Nothing here is differentiated, so no adjoint code is generated (it halved the compile time).
+wp.set_module_options({"fuse_fp": False, "enable_backward": False})
 
 MAX_VERTICES = 48  # per ray; ChameleonSpec.max_vertices must not exceed it
 _chain = wp.types.vector(length=MAX_VERTICES, dtype=wp.float32)
