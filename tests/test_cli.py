@@ -9,7 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
+from biggrasp.errors import ConfigError
 from biggrasp.record import RunRecord, image_to_array
 from biggrasp.scene import SceneDocument
 
@@ -107,3 +109,31 @@ def test_plugins_lists_the_bundled_plugin():
     rows = json.loads(result.stdout)
     builtin = next(r for r in rows if r["name"] == "builtin")
     assert builtin["distribution"] == "biggrasp"
+
+
+def test_config_file_keeps_its_objects_and_clutter_unless_the_command_names_them(tmp_path) -> None:
+    """--config is the base; only an explicit --scenario or --objects replaces its part of it."""
+    from biggrasp.cli.main import _pipeline_config
+    from biggrasp.pipeline import PipelineConfig
+
+    meshes = tmp_path / "meshes"
+    meshes.mkdir()
+    path = tmp_path / "pipeline.yaml"
+    path.write_text(yaml.safe_dump({
+        "objects": {"kind": "folder", "path": str(meshes), "scales": [1.0]},
+        "clutter": {"table_size_m": 0.5, "min_objects": 3, "max_objects": 5, "max_attempts_per_object": 7},
+        "camera": {"width_px": 320, "height_px": 320},
+    }))
+    kept = _pipeline_config(None, None, path)
+    assert kept.objects.kind == "folder" and Path(kept.objects.path) == meshes and kept.objects.scales == (1.0,)
+    assert (kept.clutter.table_size_m, kept.clutter.max_objects, kept.camera.width_px) == (0.5, 5, 320)
+    both = _pipeline_config("s2", "builtin", path)
+    assert (both.clutter.table_size_m, both.clutter.min_objects, both.clutter.max_objects) == (0.70, 40, 40)
+    assert (both.camera.width_px, both.camera.height_px) == (480, 480)
+    assert both.clutter.max_attempts_per_object == 7  # what the scenario does not set stays the file's
+    assert both.objects.kind == "builtin" and both.objects.scales == (1.0,)
+    # Without a file: the scenario's config with the built-in objects, as before.
+    for name in ("s1", "s3"):
+        assert _pipeline_config(None if name == "s1" else name, None, None) == PipelineConfig.for_scenario(name)
+    with pytest.raises(ConfigError, match="unknown scenario 's9'"):
+        _pipeline_config("s9", None, None)

@@ -48,7 +48,7 @@ def reference(env, registry):
 
     root, config = env
     out = root / "reference"
-    layout = plan_dataset(out, num_scenes=N_SCENES, grippers=[GRIPPER], pipeline=_pipeline_config("s1", "builtin", config, "cpu"),
+    layout = plan_dataset(out, num_scenes=N_SCENES, grippers=[GRIPPER], pipeline=_pipeline_config(None, None, config, "cpu"),
                           base_seed=BASE_SEED, scenes_per_shard=PER_SHARD, registry=registry)
     results = run_generation(out, layout, workers=1, ray_address=None, progress=None, registry=registry)
     assert sorted(r["shard"] for r in results) == list(range(N_SCENES // PER_SHARD))
@@ -251,7 +251,7 @@ def test_append_gripper_adds_labels_to_existing_scenes_and_resumes(env, referenc
     shutil.copytree(reference, out)
     before = fingerprints(out)
     registry = probe_registry()
-    pipeline = _pipeline_config("s1", "builtin", config, "cpu")
+    pipeline = _pipeline_config(None, None, config, "cpu")
 
     def plan(grippers, **kw):
         return plan_dataset(out, num_scenes=N_SCENES, grippers=grippers, pipeline=pipeline, base_seed=BASE_SEED, scenes_per_shard=PER_SHARD,
@@ -320,7 +320,7 @@ def test_append_gripper_refuses_a_stored_scene_that_renders_differently(env, ref
     out = tmp_path / "drift"
     shutil.copytree(reference, out)
     registry = probe_registry()
-    plan_dataset(out, num_scenes=N_SCENES, grippers=[GRIPPER, PROBE], pipeline=_pipeline_config("s1", "builtin", config, "cpu"), base_seed=BASE_SEED,
+    plan_dataset(out, num_scenes=N_SCENES, grippers=[GRIPPER, PROBE], pipeline=_pipeline_config(None, None, config, "cpu"), base_seed=BASE_SEED,
                  scenes_per_shard=PER_SHARD, registry=registry, append=True)
     generator = ShardGenerator(out, registry)
     render = generator.pipeline.render

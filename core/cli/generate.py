@@ -26,15 +26,15 @@ def generate(
     out_dir: Annotated[Path, typer.Option("--out", help="dataset folder (created; an existing one of the same layout is resumed)")],
     scenes: Annotated[int, typer.Option("--scenes", help="number of scenes N; scene i has seed --seed + i", min=1)],
     grippers: Annotated[str, typer.Option("--grippers", help="comma-separated grippers that label every scene")] = "chameleon_dhef",
-    objects: Annotated[str, typer.Option("--objects", help="'builtin' (procedural, no download), 'household' or 'adversarial' (the YCB and Dex-Net/EGAD meshes under $BIGGRASP_MESH_ROOT, default ../shared/meshes), or a folder of OBJ/STL/PLY meshes in metres")] = "builtin",
-    scenario: Annotated[str, typer.Option("--scenario", help="s1: 0.35 m, <=20 objects, 240 px; s2: 0.70 m, 40 objects, 480 px; s3: 0.70 m, 80 objects, 480 px")] = "s1",
+    objects: Annotated[Optional[str], typer.Option("--objects", help="default builtin; 'builtin' (procedural, no download), 'household' or 'adversarial' (the YCB and Dex-Net/EGAD meshes under $BIGGRASP_MESH_ROOT, default ../shared/meshes), or a folder of OBJ/STL/PLY meshes in metres")] = None,
+    scenario: Annotated[Optional[str], typer.Option("--scenario", help="default s1; s1: 0.35 m, <=20 objects, 240 px; s2: 0.70 m, 40 objects, 480 px; s3: 0.70 m, 80 objects, 480 px")] = None,
     seed: Annotated[int, typer.Option("--seed", help="seed of scene 0", min=0)] = 0,
     workers: Annotated[Optional[int], typer.Option("--workers", help="local processes, one per core (default: every core)", min=1)] = None,
     ray_address: Annotated[Optional[str], typer.Option("--ray-address", help="run shards as Ray tasks: 'auto' (the running cluster), host:port, or 'local' (a new local instance); needs the 'cluster' extra")] = None,
     shard_size: Annotated[int, typer.Option("--shard-size", help="scenes per shard file (fixed at creation)", min=1)] = 64,
     sets: Annotated[Optional[list[str]], typer.Option("--set", help="override a gripper spec field: KEY=VALUE (SI units), repeatable; one gripper only")] = None,
     device: Annotated[str, typer.Option("--device", help="Warp device: cpu or cuda")] = "cpu",
-    config: Annotated[Optional[Path], typer.Option("--config", help="YAML/JSON PipelineConfig; --scenario/--objects override it")] = None,
+    config: Annotated[Optional[Path], typer.Option("--config", help="YAML/JSON PipelineConfig; an explicit --scenario or --objects overrides its part")] = None,
     append_gripper: Annotated[bool, typer.Option("--append-gripper", help="add the --grippers that the existing dataset lacks to its scenes (all else must match); resumable")] = False,
 ) -> None:
     """Generate a dataset of labelled scenes (zarr, sharded); running it again finishes an interrupted one."""

@@ -25,22 +25,28 @@ app = typer.Typer(
 out = Console()
 err = Console(stderr=True)
 
-ObjectsOpt = Annotated[str, typer.Option("--objects", help="'builtin' (procedural, no download), 'household' or 'adversarial' (the YCB and Dex-Net/EGAD meshes under $BIGGRASP_MESH_ROOT, default ../shared/meshes), or a folder of OBJ/STL/PLY meshes in metres")]
-ScenarioOpt = Annotated[str, typer.Option("--scenario", help="s1: 0.35 m, <=20 objects, 240 px; s2: 0.70 m, 40 objects, 480 px; s3: 0.70 m, 80 objects, 480 px")]
-ConfigOpt = Annotated[Optional[Path], typer.Option("--config", help="YAML/JSON PipelineConfig; --scenario/--objects override it")]
+ObjectsOpt = Annotated[Optional[str], typer.Option("--objects", help="default builtin; 'builtin' (procedural, no download), 'household' or 'adversarial' (the YCB and Dex-Net/EGAD meshes under $BIGGRASP_MESH_ROOT, default ../shared/meshes), or a folder of OBJ/STL/PLY meshes in metres")]
+ScenarioOpt = Annotated[Optional[str], typer.Option("--scenario", help="default s1; s1: 0.35 m, <=20 objects, 240 px; s2: 0.70 m, 40 objects, 480 px; s3: 0.70 m, 80 objects, 480 px")]
+ConfigOpt = Annotated[Optional[Path], typer.Option("--config", help="YAML/JSON PipelineConfig; an explicit --scenario or --objects overrides its part")]
 RecordOpt = Annotated[Optional[Path], typer.Option("--record", help="MCAP run record (default: beside the output)")]
 
 
-def _pipeline_config(scenario: str, objects: str, config: Path | None, device: str = "cpu"):
+def _pipeline_config(scenario: str | None, objects: str | None, config: Path | None, device: str = "cpu"):
+    """The run's PipelineConfig: the --config file (default: scenario s1 with built-in objects), then an
+    explicit --scenario (its table, object counts and image size) and --objects on top."""
     from biggrasp.pipeline import PipelineConfig, objects_config
+    from biggrasp.scene.scenarios import SCENARIOS
 
-    base = PipelineConfig.from_file(config) if config is not None else PipelineConfig()
-    scen = PipelineConfig.for_scenario(scenario)
+    base = PipelineConfig.from_file(config) if config is not None else PipelineConfig.for_scenario("s1")
     data = base.model_dump(mode="json")
-    data["clutter"] = {**data["clutter"], **scen.clutter.model_dump(mode="json")} if config is None else data["clutter"]
-    data["camera"] = scen.camera.model_dump(mode="json") if config is None else data["camera"]
-    cache = data["objects"].get("cache_dir")
-    data["objects"] = objects_config(objects, density_kg_m3=data["objects"]["density_kg_m3"], scales=data["objects"]["scales"], cache_dir=cache).model_dump(mode="json")
+    if scenario is not None:
+        PipelineConfig.for_scenario(scenario)  # refuses an unknown name, listing the known ones
+        chosen = SCENARIOS[scenario]
+        data["clutter"].update(chosen.clutter.model_dump(mode="json", exclude_unset=True))
+        data["camera"].update(chosen.camera.model_dump(mode="json", exclude_unset=True))
+    if objects is not None:
+        kept = data["objects"]
+        data["objects"] = objects_config(objects, density_kg_m3=kept["density_kg_m3"], scales=kept["scales"], cache_dir=kept.get("cache_dir")).model_dump(mode="json")
     data["device"] = device
     return PipelineConfig.parse(data)
 
@@ -73,8 +79,8 @@ def plugins(as_json: Annotated[bool, typer.Option("--json", help="print JSON")] 
 def scene(
     out_path: Annotated[Path, typer.Option("--out", help="scene document to write (.json)")],
     seed: Annotated[int, typer.Option(help="scene seed", min=0)] = 0,
-    objects: ObjectsOpt = "builtin",
-    scenario: ScenarioOpt = "s1",
+    objects: ObjectsOpt = None,
+    scenario: ScenarioOpt = None,
     config: ConfigOpt = None,
     record: RecordOpt = None,
 ) -> None:
@@ -316,8 +322,8 @@ def demo(
     out_dir: Annotated[Path, typer.Option("--out", help="output folder")] = Path("out/demo"),
     scenes: Annotated[int, typer.Option(help="number of scenes", min=1, max=10000)] = 3,
     seed: Annotated[int, typer.Option(help="seed of the first scene; scene i uses seed + i", min=0)] = 0,
-    objects: ObjectsOpt = "builtin",
-    scenario: ScenarioOpt = "s1",
+    objects: ObjectsOpt = None,
+    scenario: ScenarioOpt = None,
     config: ConfigOpt = None,
     device: Annotated[str, typer.Option(help="Warp device: cpu or cuda")] = "cpu",
     grippers: Annotated[Optional[str], typer.Option("--grippers", help="comma-separated grippers to label with (default: every registered one)")] = None,
