@@ -276,7 +276,6 @@ class TableHeightField:
         tx = slice(max(int(ix[0]), 0), min(int(ix[-1]) + 1, self.n))
         ty = slice(max(int(iy[0]), 0), min(int(iy[-1]) + 1, self.n))
         new = top[ty.start - iy[0] : ty.stop - iy[0], tx.start - ix[0] : tx.stop - ix[0]] + np.float32(z)
-        np.maximum(new, np.float32(0.0), out=new)  # nothing lies below the table (and `_dilate` needs top >= 0)
         current, owner = self.top[ty, tx], self.owner[ty, tx]  # views
         higher = new > current
         current[higher] = new[higher]
