@@ -21,7 +21,7 @@ from biggrasp.render.raycast import MeshBank
 from biggrasp.render.view import RenderedView, render_view
 from biggrasp.scene.clutter import GENERATOR_NAME, ClutterConfig
 from biggrasp.scene.document import SceneDocument
-from biggrasp.scene.scenarios import SCENARIOS
+from biggrasp.scene.scenarios import scenario
 from biggrasp.scene.scene import Scene, resolve_scene
 
 
@@ -37,9 +37,7 @@ class PipelineConfig(Config):
     @classmethod
     def for_scenario(cls, name: str, **changes) -> "PipelineConfig":
         """The config of a paper scenario (s1, s2, s3) with optional field overrides."""
-        if name not in SCENARIOS:
-            raise ConfigError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
-        s = SCENARIOS[name]
+        s = scenario(name)
         return cls.parse({"clutter": s.clutter.model_dump(), "camera": s.camera.model_dump(), **changes})
 
 

@@ -35,13 +35,12 @@ def _pipeline_config(scenario: str | None, objects: str | None, config: Path | N
     """The run's PipelineConfig: the --config file (default: scenario s1 with built-in objects), then an
     explicit --scenario (its table, object counts and image size) and --objects on top."""
     from biggrasp.pipeline import PipelineConfig, objects_config
-    from biggrasp.scene.scenarios import SCENARIOS
+    from biggrasp.scene.scenarios import scenario as find_scenario
 
     base = PipelineConfig.from_file(config) if config is not None else PipelineConfig.for_scenario("s1")
     data = base.model_dump(mode="json")
     if scenario is not None:
-        PipelineConfig.for_scenario(scenario)  # refuses an unknown name, listing the known ones
-        chosen = SCENARIOS[scenario]
+        chosen = find_scenario(scenario)
         data["clutter"].update(chosen.clutter.model_dump(mode="json", exclude_unset=True))
         data["camera"].update(chosen.camera.model_dump(mode="json", exclude_unset=True))
     if objects is not None:

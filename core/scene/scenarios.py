@@ -7,6 +7,7 @@ from types import MappingProxyType
 from pydantic import Field
 
 from biggrasp.config import Config
+from biggrasp.errors import ConfigError
 from biggrasp.render.camera import CameraConfig
 from biggrasp.scene.clutter import ClutterConfig
 
@@ -42,3 +43,10 @@ SCENARIOS = MappingProxyType(
         ),
     }
 )
+
+
+def scenario(name: str) -> Scenario:
+    """The scenario called `name`; a ConfigError listing the known ones otherwise."""
+    if name not in SCENARIOS:
+        raise ConfigError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
+    return SCENARIOS[name]
