@@ -69,13 +69,15 @@ def main() -> None:
     print(done.stdout.strip())
 
     (record_path,) = sorted(out.glob("generate-*.mcap"))
-    shards = sorted((m.data for m in RunRecord(record_path).messages(["/generate/shard"])), key=lambda s: s["shard"])
+    messages = list(RunRecord(record_path).messages())
+    shard_messages = [m for m in messages if m.topic == "/generate/shard"]
+    shards = sorted((m.data for m in shard_messages), key=lambda s: s["shard"])
     info = dataset_info(out, histogram_scenes=0)
     scenes = sum(s["scenes"][1] - s["scenes"][0] for s in shards)
     grippers = sorted(shards[0]["label_s"])
     # A worker's first shard carries its set-up (imports, registry, kernels, object caches): warm shards have none.
     warm = [s for s in shards if s["setup_s"] == 0.0]
-    span = (max(m.log_time_ns for m in RunRecord(record_path).messages(["/generate/shard"])) - _start_ns(record_path)) / 1e9
+    span = (max(m.log_time_ns for m in shard_messages) - min(m.log_time_ns for m in messages)) / 1e9
 
     print(f"\nmachine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, device {args.device}, "
           f"{args.workers} workers, {args.scenes} scenes of {args.objects} objects asked, shards of {args.shard_size}")
@@ -112,12 +114,6 @@ def main() -> None:
         shutil.rmtree(work, ignore_errors=True)
     elif args.keep:
         print(f"kept {out}")
-
-
-def _start_ns(record_path: Path) -> int:
-    from biggrasp.record import RunRecord
-
-    return min(m.log_time_ns for m in RunRecord(record_path).messages())
 
 
 if __name__ == "__main__":
