@@ -61,9 +61,11 @@ def main() -> None:
         "--scenes", str(args.scenes), "--workers", str(args.workers), "--shard-size", str(args.shard_size), "--device", args.device,
     ]
     print("command:", " ".join(command[1:]))
+    started_ns = time.time_ns()
     t0 = time.perf_counter()
     done = subprocess.run(command, env=env, capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    ended_ns = time.time_ns()
     if done.returncode != 0:
         sys.exit(f"generate failed ({done.returncode}):\n{done.stderr[-3000:]}")
     print(done.stdout.strip())
@@ -77,12 +79,15 @@ def main() -> None:
     grippers = sorted(shards[0]["label_s"])
     # A worker's first shard carries its set-up (imports, registry, kernels, object caches): warm shards have none.
     warm = [s for s in shards if s["setup_s"] == 0.0]
-    span = (max(m.log_time_ns for m in shard_messages) - min(m.log_time_ns for m in messages)) / 1e9
+    first_ns, last_shard_ns = min(m.log_time_ns for m in messages), max(m.log_time_ns for m in shard_messages)
+    span = (last_shard_ns - first_ns) / 1e9
 
     print(f"\nmachine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, device {args.device}, "
           f"{args.workers} workers, {args.scenes} scenes of {args.objects} objects asked, shards of {args.shard_size}")
     print(f"end to end (whole command, {wall:.1f} s): {scenes / wall:.2f} scenes/s")
     print(f"from the record's start to its last shard ({span:.1f} s): {scenes / span:.2f} scenes/s")
+    print(f"  before the record's start (start-up, planning): {(first_ns - started_ns) / 1e9:.1f} s; "
+          f"after the last shard (first-scene pictures, sizes, exit): {(ended_ns - last_shard_ns) / 1e9:.1f} s")
     if warm:
         per_scene_warm = sum(s["seconds"] for s in warm) / sum(s["scenes"][1] - s["scenes"][0] for s in warm)
         print(f"warm shards ({len(warm)} of {len(shards)}): {per_scene_warm:.3f} s per scene and worker "

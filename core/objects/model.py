@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -58,9 +59,9 @@ class ObjectModel:
     stable_probabilities: np.ndarray
     convex_parts: tuple[trimesh.Trimesh, ...] = field(default=())
 
-    @property
+    @cached_property
     def key(self) -> str:
-        """Content hash of the scaled mesh: identifies the object's geometry in caches."""
+        """Content hash of the scaled mesh: identifies the object's geometry in caches (computed once)."""
         return mesh_fingerprint(self.mesh)
 
     @property

@@ -19,7 +19,7 @@ from biggrasp.config import Config
 from biggrasp.objects.sets import ObjectSet
 from biggrasp.render.raycast import MeshBank
 from biggrasp.scene.document import PlacedObject, SceneDocument
-from biggrasp.scene.heightmap import PoseFootprint, TableHeightField, cached_pose_footprint, centre_supported
+from biggrasp.scene.heightmap import PoseFootprint, TableHeightField, cached_pose_footprint
 
 GENERATOR_NAME = "stacked"
 
@@ -87,8 +87,10 @@ class StackedClutterGenerator:
             model = object_set.model(keys[int(rng.integers(len(keys)))], float(scales[int(rng.integers(len(scales)))]))
             on_table = slot < first_layer or not placed
             clearance = table.free_distance_m() if on_table else None
+            pose_cdf = np.cumsum(model.stable_probabilities)
+            pose_cdf /= pose_cdf[-1]
             for _ in range(cfg.max_attempts_per_object):
-                pose_index = int(rng.choice(len(model.stable_probabilities), p=model.stable_probabilities))
+                pose_index = int(np.searchsorted(pose_cdf, rng.random(), side="right"))
                 yaw = float(rng.uniform(0.0, 2.0 * np.pi))
                 fp = self._footprint(object_set, model, pose_index)
                 # Keep the whole footprint on the table whatever the yaw.
@@ -143,15 +145,14 @@ class StackedClutterGenerator:
         """
         cfg = self.config
         for _ in range(1 + cfg.slide_steps):
-            drop = table.drop(fp, yaw, xy, cfg.clearance_m, cfg.contact_tol_m)
+            drop = table.drop(fp, yaw, xy, cfg.clearance_m, cfg.contact_tol_m, cfg.support_margin_m)
             if not drop.inside_table or len(drop.contact_xy) == 0 or drop.z + fp.height_m > cfg.max_height_m:
                 return None
-            supports = [int(o) for o in np.unique(drop.contact_owner)]
-            if on_table and supports != [0]:
+            if on_table and drop.supports != (0,):
                 return None
-            if centre_supported(drop.contact_xy, xy, cfg.support_margin_m):
-                return xy, drop, supports
-            xy = np.clip(drop.contact_xy.mean(axis=0), -reach, reach)
+            if drop.centre_supported:
+                return xy, drop, list(drop.supports)
+            xy = np.clip(drop.contact_centroid_xy, -reach, reach)
         return None
 
 

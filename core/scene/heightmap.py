@@ -22,6 +22,7 @@ import numpy as np
 from biggrasp.disk_cache import load_arrays, save_arrays
 from biggrasp.objects.model import ObjectModel
 from biggrasp.render.raycast import MeshBank, MeshInstance, SceneGeometry, cast_grid
+from biggrasp.scene.drop_kernel import DropScratch, FootprintCells
 
 
 @dataclass(frozen=True)
@@ -37,8 +38,14 @@ class PoseFootprint:
     top : (ny, nx) float32, highest surface z of each column; -inf where empty.
     radius_m : largest horizontal distance of an occupied cell centre from the vertical axis, metres.
     height_m : highest point above the resting plane, metres.
-    cells_xy32 : (K, 2) float32 pose-frame x, y of the K occupied cell centres, metres.
+    cells_xy32 : (K, 2) float32 pose-frame x, y of the K occupied cell centres, metres, grouped by
+        block: the cells of block b are ``block_start[b]:block_start[b + 1]``.
     cells_bottom : (K,) float32, `bottom` at those cells.
+    block_start : (B + 1,) int32 offsets of the B non-empty blocks of `DROP_BLOCK` x `DROP_BLOCK` cells.
+    block_xy32 : (B, 2) float32 pose-frame x, y of each block's centre, metres.
+    block_bottom : (B,) float32, lowest `bottom` of each block.
+    block_probe : (B,) int32, the cell (index into `cells_*`) of each block's lowest bottom.
+    kernel_cells : the cells and blocks as Warp arrays for `drop_kernel`.
     """
 
     cell_m: float
@@ -49,6 +56,11 @@ class PoseFootprint:
     height_m: float
     cells_xy32: np.ndarray
     cells_bottom: np.ndarray
+    block_start: np.ndarray
+    block_xy32: np.ndarray
+    block_bottom: np.ndarray
+    block_probe: np.ndarray
+    kernel_cells: FootprintCells
 
     @property
     def occupied(self) -> np.ndarray:
@@ -99,14 +111,41 @@ def footprint_from_maps(cell_m: float, origin_xy: np.ndarray, bottom: np.ndarray
     x, y = origin[0] + ox * cell_m, origin[1] + oy * cell_m
     radius = float(np.sqrt(x * x + y * y).max()) if len(ox) else 0.0
     height = float(top[np.isfinite(top)].max()) if np.isfinite(top).any() else 0.0
+    k = DROP_BLOCK
+    block_of_cell = (oy // k) * (-(-bottom.shape[1] // k)) + ox // k
+    order = np.argsort(block_of_cell, kind="stable")
+    blocks, block_start = np.unique(block_of_cell[order], return_index=True)
+    cells_bottom = bottom[occupied][order]
+    block_bottom = np.minimum.reduceat(cells_bottom, block_start) if len(order) else np.zeros(0, dtype=np.float32)
+    # the first cell of each block that holds its lowest bottom
+    is_low = cells_bottom == np.repeat(block_bottom, np.diff(np.append(block_start, len(order))))
+    low_index = np.flatnonzero(is_low)
+    block_probe = low_index[np.searchsorted(low_index, block_start)]
+    by, bx = np.divmod(blocks, -(-bottom.shape[1] // k))
+    centre = (np.column_stack([bx, by]) * k + (k - 1) / 2.0) * cell_m + origin
+    blocks = {
+        "cells_xy32": np.column_stack([x, y])[order].astype(np.float32), "cells_bottom": cells_bottom,
+        "block_start": np.append(block_start, len(order)).astype(np.int32), "block_xy32": centre.astype(np.float32),
+        "block_bottom": block_bottom.astype(np.float32), "block_probe": block_probe.astype(np.int32),
+    }
     return PoseFootprint(
         cell_m=float(cell_m), origin_xy=origin, bottom=bottom, top=top, radius_m=radius, height_m=height,
-        cells_xy32=np.column_stack([x, y]).astype(np.float32), cells_bottom=bottom[occupied],
+        kernel_cells=FootprintCells.wrap(**blocks), **blocks,
     )
 
 
-# Side of the cell blocks on which `TableHeightField.free_distance_m` measures distances.
-FREE_BLOCK = 2
+# Side, in footprint cells, of the blocks a drop bounds before it looks at their cells.
+DROP_BLOCK = 8
+# Every cell of a block falls within this many table cells (along x and along y) of the cell its centre
+# falls in: half the block's diagonal, (DROP_BLOCK - 1) / sqrt(2) cells, plus one for the rounding down.
+DROP_REACH = int(np.ceil((DROP_BLOCK - 1) / np.sqrt(2.0))) + 1
+
+
+# Side, in table cells, of the table's coarse blocks: `TableHeightField.free_distance_m` measures on them and
+# `TableHeightField.drop` bounds footprint blocks with them.
+TABLE_BLOCK = 4
+# A footprint block's cells fall within this many coarse blocks (along x and y) of its centre's block.
+DROP_REACH_BLOCKS = -(-DROP_REACH // TABLE_BLOCK)
 
 
 @dataclass(frozen=True)
@@ -119,12 +158,18 @@ class Drop:
     contact_xy : (K, 2) world x, y of the cells where it touches, metres.
     contact_owner : (K,) int32, what it touches there: 0 table, k object id.
     inside_table : every occupied column lies on the table.
+    centre_supported : the mass centre lies at least the support margin inside the contacts' convex hull.
+    contact_centroid_xy : (2,) mean world x, y of the contact cells, metres (0, 0 without contacts).
+    supports : what it touches, each once, ascending (0 the table, k object k).
     """
 
     z: float
     contact_xy: np.ndarray
     contact_owner: np.ndarray
     inside_table: bool
+    centre_supported: bool
+    contact_centroid_xy: np.ndarray
+    supports: tuple[int, ...]
 
 
 class TableHeightField:
@@ -149,6 +194,14 @@ class TableHeightField:
         # cell slips between two samples, and its owner; kept up to date by `place`.
         self.top_dilated = self.top.copy()
         self.owner_dilated = self.owner.copy()
+        # Per coarse block of TABLE_BLOCK x TABLE_BLOCK cells, kept up to date by `place`: whether an
+        # object covers one of its cells (see `free_distance_m`), and the highest dilated surface within
+        # DROP_REACH_BLOCKS blocks, which bounds what a footprint block can meet (see `drop`).
+        m = -(-self.n // TABLE_BLOCK)
+        self.covered_blocks = np.zeros((m, m), dtype=bool)
+        self.block_top = np.zeros((m, m), dtype=np.float32)
+        self.block_window = np.zeros((m, m), dtype=np.float32)
+        self._drop = DropScratch(self.top_dilated, self.block_window, TABLE_BLOCK)
 
     def _centre(self, index: np.ndarray) -> np.ndarray:
         return -self.half + (index + 0.5) * self.cell_m
@@ -168,105 +221,136 @@ class TableHeightField:
         i1 = np.ceil((world.max(axis=0) + self.half) / self.cell_m).astype(int)
         ix = np.arange(i0[0], i1[0] + 1)
         iy = np.arange(i0[1], i1[1] + 1)
-        dx, dy = (self._centre(ix) - xy[0])[None, :], (self._centre(iy) - xy[1])[:, None]
-        jx = np.clip(np.rint((c * dx + s * dy - fp.origin_xy[0]) / fp.cell_m).astype(np.intp), 0, nx - 1)
-        jy = np.clip(np.rint((-s * dx + c * dy - fp.origin_xy[1]) / fp.cell_m).astype(np.intp), 0, ny - 1)
-        return ix, iy, fp.top.ravel()[jy * nx + jx]
+        dx, dy = (self._centre(ix) - xy[0]) / fp.cell_m, (self._centre(iy) - xy[1]) / fp.cell_m
+
+        def nearest(along_x: np.ndarray, along_y: np.ndarray, size: int) -> np.ndarray:
+            """Index of the nearest footprint cell, from its float32 position in cells split by axis."""
+            index = along_x.astype(np.float32)[None, :] + along_y.astype(np.float32)[:, None]
+            np.rint(index, out=index)
+            np.clip(index, 0, size - 1, out=index)
+            return index.astype(np.int32)
+
+        jx = nearest(c * dx - fp.origin_xy[0] / fp.cell_m, s * dy, nx)
+        jy = nearest(-s * dx, c * dy - fp.origin_xy[1] / fp.cell_m, ny)
+        jy *= nx
+        jy += jx
+        return ix, iy, fp.top.ravel()[jy]
 
     def _dilate(self, y0: int, y1: int, x0: int, x1: int) -> None:
         """Refresh the one-cell dilation of rows y0:y1, columns x0:x1: the 3 x 3 maximum of `top`, and the
         owner of the first neighbour (row by row) that holds it."""
-        from scipy.ndimage import maximum_filter
-
         y0, x0 = max(y0, 0), max(x0, 0)
         y1, x1 = min(y1, self.n), min(x1, self.n)
         if y1 <= y0 or x1 <= x0:
             return
-        # the window plus one cell on each side, padded as empty where that side is off the table
-        wy0, wx0 = max(y0 - 1, 0), max(x0 - 1, 0)
-        pad = ((int(y0 == 0), int(y1 == self.n)), (int(x0 == 0), int(x1 == self.n)))
-        top = np.pad(self.top[wy0 : min(y1 + 1, self.n), wx0 : min(x1 + 1, self.n)], pad, constant_values=-np.inf)
-        owner = np.pad(self.owner[wy0 : min(y1 + 1, self.n), wx0 : min(x1 + 1, self.n)], pad, constant_values=-1)
-        h, w = y1 - y0, x1 - x0
-        best = maximum_filter(top, size=3, mode="constant", cval=-np.inf)[1 : 1 + h, 1 : 1 + w]
-        best_owner = np.empty((h, w), dtype=np.int32)
-        for oy, ox in reversed([(oy, ox) for oy in range(3) for ox in range(3)]):  # the first in scan order is written last
-            np.copyto(best_owner, owner[oy : oy + h, ox : ox + w], where=top[oy : oy + h, ox : ox + w] == best)
-        self.top_dilated[y0:y1, x0:x1] = best
-        self.owner_dilated[y0:y1, x0:x1] = best_owner
+        # the window plus one cell on each side, empty where that side is off the table
+        wy0, wx0, wy1, wx1 = max(y0 - 1, 0), max(x0 - 1, 0), min(y1 + 1, self.n), min(x1 + 1, self.n)
+        h, w = y1 - y0 + 2, x1 - x0 + 2
+        top = np.full((h, w), -np.inf, dtype=np.float32)
+        owner = np.full((h, w), -1, dtype=np.int32)
+        inner = (slice(wy0 - y0 + 1, wy1 - y0 + 1), slice(wx0 - x0 + 1, wx1 - x0 + 1))
+        top[inner] = self.top[wy0:wy1, wx0:wx1]
+        owner[inner] = self.owner[wy0:wy1, wx0:wx1]
+        # One maximum over (height, earliest place). The key's high 32 bits hold the float32 height's bit
+        # pattern, which orders as the heights do (all >= 0 but the -inf padding, which orders below
+        # them); its low 32 bits hold the place counted backwards, so of equal heights the earliest wins.
+        key = top.view(np.int32).astype(np.int64)
+        key <<= 32
+        key |= np.arange(top.size - 1, -1, -1, dtype=np.int64).reshape(h, w)
+        rows = np.maximum(np.maximum(key[:-2], key[1:-1]), key[2:])
+        best = np.maximum(np.maximum(rows[:, :-2], rows[:, 1:-1]), rows[:, 2:])
+        self.top_dilated[y0:y1, x0:x1] = (best >> 32).astype(np.int32).view(np.float32)
+        best &= np.int64(0xFFFFFFFF)
+        self.owner_dilated[y0:y1, x0:x1] = owner.ravel()[top.size - 1 - best]
 
-    def drop(self, fp: PoseFootprint, yaw: float, xy: np.ndarray, clearance_m: float, contact_tol_m: float) -> Drop:
+    def drop(self, fp: PoseFootprint, yaw: float, xy: np.ndarray, clearance_m: float, contact_tol_m: float, support_margin_m: float) -> Drop:
         """Lower the footprint at (xy, yaw) until it rests `clearance_m` above what lies below.
 
         Every occupied footprint cell is carried to the world and meets the dilated top of the table
-        cell it falls in; the dilation covers the table cells that the rotated grid steps over. A drop
-        with any column off the table (within a cell of its edge) stops there (``inside_table`` False,
-        no contacts). Positions are computed in float32 table-cell units (exact to ~1e-4 cells).
+        cell it falls in; the dilation covers the table cells that the rotated grid steps over. The
+        lift is the largest (surface below - bottom of the cell) over the cells, at least 0, and the
+        contacts are the table cells where that gap is within `contact_tol_m` of the lift. A drop with
+        any column off the table (within a cell of its edge) stops there (``inside_table`` False, no
+        contacts). Positions are computed in float32 table-cell units (exact to ~1e-4 cells). The mass
+        centre, on the vertical through `xy`, is supported if it lies at least `support_margin_m` inside
+        the convex hull of the contact cells' centres.
+
+        Only the cells that can decide the result are looked at: each footprint block has an upper
+        bound of its gaps (the highest surface near its centre, `block_window`, over its lowest bottom)
+        and gives a lower bound of the lift (the gap of its lowest cell). A block whose upper bound is
+        below the lift's lower bound minus the tolerance holds neither the largest gap nor a contact.
+        The work runs in `drop_kernel`.
         """
-        c, s = np.cos(yaw) / self.cell_m, np.sin(yaw) / self.cell_m
-        px, py = fp.cells_xy32[:, 0], fp.cells_xy32[:, 1]
-        # u, v: the cells' world x, y in table cells from the table's corner
-        u = px * np.float32(c)
-        u -= py * np.float32(s)
-        u += np.float32((xy[0] + self.half) / self.cell_m)
-        v = px * np.float32(s)
-        v += py * np.float32(c)
-        v += np.float32((xy[1] + self.half) / self.cell_m)
-        # the footprint's radius bounds its cells: only a drop near the edge needs their extremes
+        c, s = np.float32(np.cos(yaw) / self.cell_m), np.float32(np.sin(yaw) / self.cell_m)
+        u0, v0 = np.float32((xy[0] + self.half) / self.cell_m), np.float32((xy[1] + self.half) / self.cell_m)
+        # the footprint's radius bounds its cells: only a drop near the edge needs to look at all of them
         near_edge = max(abs(xy[0]), abs(xy[1])) + fp.radius_m > self.half - 1.001 * self.cell_m
-        if len(u) == 0 or near_edge and (min(u.min(), v.min()) < 1.0 or max(u.max(), v.max()) > self.n - 1):
-            return Drop(z=0.0, contact_xy=np.zeros((0, 2)), contact_owner=np.zeros(0, dtype=np.int32), inside_table=False)
-        flat = v.astype(np.intp)
-        flat *= self.n
-        flat += u.astype(np.intp)
-        gap = self.top_dilated.ravel()[flat]
-        gap -= fp.cells_bottom
-        lift = float(max(gap.max(), 0.0))
-        cells = np.unique(flat[gap >= lift - contact_tol_m])
-        iy, ix = np.divmod(cells, self.n)
+        outside = Drop(z=0.0, contact_xy=np.zeros((0, 2)), contact_owner=np.zeros(0, dtype=np.int32), inside_table=False,
+                       centre_supported=False, contact_centroid_xy=np.zeros(2), supports=())
+        if len(fp.cells_bottom) == 0:
+            return outside
+        centre = ((xy[1] + self.half) / self.cell_m - 0.5, (xy[0] + self.half) / self.cell_m - 0.5)  # (row, column)
+        found = self._drop.run(fp.kernel_cells, c, s, u0, v0, near_edge, contact_tol_m, centre, support_margin_m / self.cell_m)
+        if not found.inside:
+            return outside
+        touching = np.sort(found.contacts)
+        contact_xy = np.empty((len(touching), 2))
+        contact_xy[:, 1], contact_xy[:, 0] = np.divmod(touching, self.n)
+        contact_xy += 0.5  # the cells' centres, as `_centre` computes them
+        contact_xy *= self.cell_m
+        contact_xy -= self.half
+        owner = self.owner_dilated.ravel()[touching]
+        row, col = found.contact_mean
         return Drop(
-            z=lift + clearance_m,
-            contact_xy=np.column_stack([self._centre(ix), self._centre(iy)]),
-            contact_owner=self.owner_dilated.ravel()[cells],
+            z=found.lift_m + clearance_m,
+            contact_xy=contact_xy,
+            contact_owner=owner,
             inside_table=True,
+            centre_supported=found.centre_supported,
+            contact_centroid_xy=np.array([(col + 0.5) * self.cell_m - self.half, (row + 0.5) * self.cell_m - self.half]),
+            supports=tuple(np.flatnonzero(np.bincount(owner)).tolist()) if len(owner) else (),
         )
 
     def free_distance_m(self) -> np.ndarray | None:
-        """(n, n) lower bound of every cell centre's distance to the nearest cell covered by an object, metres.
+        """(m, m) lower bound of the distance from every cell centre of each block of `TABLE_BLOCK` x `TABLE_BLOCK`
+        cells to the nearest cell covered by an object, metres; m = ceil(n / TABLE_BLOCK).
 
-        None if no cell is covered. The transform runs on blocks of `FREE_BLOCK` x `FREE_BLOCK` cells
-        (FREE_BLOCK^2 times fewer cells) and subtracts the largest error that can make: two cell
-        centres of blocks whose centres are d apart lie at least d - (FREE_BLOCK - 1) sqrt(2) cells apart.
+        None if no cell is covered. The transform runs on the blocks (TABLE_BLOCK^2 times fewer cells than
+        the table) and subtracts the largest error that makes: two cell centres of blocks whose centres
+        are d apart lie at least d - (TABLE_BLOCK - 1) sqrt(2) cells apart.
         """
-        covered = self.owner_dilated > 0
-        if not covered.any():
+        if not self.covered_blocks.any():
             return None
         from scipy.ndimage import distance_transform_edt
 
-        k = FREE_BLOCK
-        m = -(-self.n // k)
-        blocks = np.zeros((m, m), dtype=bool)
-        for oy in range(k):
-            for ox in range(k):
-                part = covered[oy::k, ox::k]
-                blocks[: part.shape[0], : part.shape[1]] |= part
-        bound = (distance_transform_edt(~blocks) * k - (k - 1) * np.sqrt(2.0)) * self.cell_m
-        return np.repeat(np.repeat(bound, k, axis=0), k, axis=1)[: self.n, : self.n]
+        k = TABLE_BLOCK
+        return (distance_transform_edt(~self.covered_blocks) * k - (k - 1) * np.sqrt(2.0)) * self.cell_m
 
     def free_spot(self, rng: np.random.Generator, distance: np.ndarray | None, radius_m: float, reach_m: float) -> np.ndarray | None:
-        """A random (x, y) within +-reach_m at least radius_m from every object, or None if there is none.
+        """A random cell centre (x, y) within +-reach_m at least radius_m from every object, or None if there is none.
 
-        `distance` comes from `free_distance_m` (None: the table is empty, any point will do).
+        `distance` comes from `free_distance_m` (None: the table is empty, any point will do). Every
+        admissible cell is equally likely.
         """
         if distance is None:
             return rng.uniform(-reach_m, reach_m, size=2)
-        lo = int(np.ceil((self.half - reach_m) / self.cell_m))
+        k = TABLE_BLOCK
+        lo = int(np.searchsorted(self._centre(np.arange(self.n)), -reach_m))  # the first cell centred within reach
         hi = self.n - lo
-        iy, ix = np.nonzero(distance[lo:hi, lo:hi] >= radius_m)
-        if len(ix) == 0:
+        if hi <= lo:
             return None
-        k = int(rng.integers(len(ix)))
-        return np.array([self._centre(ix[k] + lo), self._centre(iy[k] + lo)])
+        first, last = lo // k, -(-hi // k)
+        starts = np.maximum(np.arange(first, last) * k, lo)
+        sizes = np.minimum(np.arange(first + 1, last + 1) * k, hi) - starts  # cells of each block row (column) in range
+        by, bx = np.nonzero(distance[first:last, first:last] >= radius_m)
+        if len(by) == 0:
+            return None
+        cells = sizes[by] * sizes[bx]
+        end = np.cumsum(cells)
+        pick = int(rng.integers(int(end[-1])))
+        b = int(np.searchsorted(end, pick, side="right"))
+        row, col = divmod(pick - int(end[b] - cells[b]), int(sizes[bx[b]]))
+        return np.array([self._centre(starts[bx[b]] + col), self._centre(starts[by[b]] + row)])
 
     def place(self, fp: PoseFootprint, yaw: float, xy: np.ndarray, z: float, object_id: int) -> None:
         """Raise the table's top surface by the placed object's top map."""
@@ -281,19 +365,39 @@ class TableHeightField:
         current[higher] = new[higher]
         owner[higher] = object_id
         self._dilate(int(iy[0]) - 1, int(iy[-1]) + 2, int(ix[0]) - 1, int(ix[-1]) + 2)
+        self._refresh_blocks(int(iy[0]) - 1, int(iy[-1]) + 2, int(ix[0]) - 1, int(ix[-1]) + 2)
+
+    def _refresh_blocks(self, y0: int, y1: int, x0: int, x1: int) -> None:
+        """Recompute the coarse-block maps after the dilation changed rows y0:y1, columns x0:x1."""
+        from scipy.ndimage import maximum_filter
+
+        k, m = TABLE_BLOCK, self.block_top.shape[0]
+        by0, bx0 = max(y0, 0) // k, max(x0, 0) // k
+        by1, bx1 = -(-min(y1, self.n) // k), -(-min(x1, self.n) // k)
+        if by1 <= by0 or bx1 <= bx0:
+            return
+        h, w = by1 - by0, bx1 - bx0
+        top = np.zeros((h * k, w * k), dtype=np.float32)  # the table's last blocks may hang over its edge
+        owner = np.zeros((h * k, w * k), dtype=np.int32)
+        part = (slice(by0 * k, by1 * k), slice(bx0 * k, bx1 * k))
+        top[: min(h * k, self.n - by0 * k), : min(w * k, self.n - bx0 * k)] = self.top_dilated[part]
+        owner[: min(h * k, self.n - by0 * k), : min(w * k, self.n - bx0 * k)] = self.owner_dilated[part]
+        self.block_top[by0:by1, bx0:bx1] = _block_max(top, k)
+        self.covered_blocks[by0:by1, bx0:bx1] = _block_max(owner, k) > 0
+        r = DROP_REACH_BLOCKS
+        wy0, wx0, wy1, wx1 = max(by0 - r, 0), max(bx0 - r, 0), min(by1 + r, m), min(bx1 + r, m)
+        ry0, rx0 = max(wy0 - r, 0), max(wx0 - r, 0)
+        # 'nearest' only repeats blocks of the table's own edge, which the window holds anyway
+        best = maximum_filter(self.block_top[ry0 : min(wy1 + r, m), rx0 : min(wx1 + r, m)], size=2 * r + 1, mode="nearest")
+        self.block_window[wy0:wy1, wx0:wx1] = best[wy0 - ry0 : wy1 - ry0, wx0 - rx0 : wx1 - rx0]
 
 
-def centre_supported(contact_xy: np.ndarray, centre_xy: np.ndarray, margin_m: float) -> bool:
-    """True if `centre_xy` lies at least `margin_m` inside the convex hull of the contact points."""
-    from scipy.spatial import ConvexHull, QhullError
-
-    pts = contact_xy  # distinct grid cell centres
-    if len(pts) < 3:
-        return False
-    if np.any(centre_xy < pts.min(axis=0) + margin_m) or np.any(centre_xy > pts.max(axis=0) - margin_m):
-        return False  # outside the contacts' bounding box, so outside their hull: no Qhull needed
-    try:
-        hull = ConvexHull(pts)
-    except QhullError:  # collinear contacts: a knife edge, not a support
-        return False
-    return bool(np.all(hull.equations[:, :2] @ centre_xy + hull.equations[:, 2] <= -margin_m))
+def _block_max(a: np.ndarray, k: int) -> np.ndarray:
+    """(h k, w k) -> (h, w): the maximum of each k x k block (strided maxima: faster than a reshaped max)."""
+    cols = a[:, 0::k].copy()
+    for i in range(1, k):
+        np.maximum(cols, a[:, i::k], out=cols)
+    out = cols[0::k].copy()
+    for i in range(1, k):
+        np.maximum(out, cols[i::k], out=out)
+    return out
