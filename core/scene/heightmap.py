@@ -106,31 +106,37 @@ def cached_pose_footprint(bank: MeshBank, model: ObjectModel, pose: np.ndarray, 
 def footprint_from_maps(cell_m: float, origin_xy: np.ndarray, bottom: np.ndarray, top: np.ndarray) -> PoseFootprint:
     """A `PoseFootprint` from its two maps (as `pose_footprint` casts them or a cache stored them)."""
     origin = np.asarray(origin_xy, dtype=np.float64)
-    occupied = np.isfinite(bottom)
-    oy, ox = np.nonzero(occupied)
+    height = float(top[np.isfinite(top)].max()) if np.isfinite(top).any() else 0.0
+    # the cells block by block (blocks row by row, cells row by row within a block)
+    k = DROP_BLOCK
+    ny, nx = bottom.shape
+    nby, nbx = -(-ny // k), -(-nx // k)
+    padded = np.full((nby * k, nbx * k), np.inf, dtype=np.float32)
+    padded[:ny, :nx] = bottom
+    by_block = padded.reshape(nby, k, nbx, k).transpose(0, 2, 1, 3).ravel()
+    where = np.flatnonzero(np.isfinite(by_block))
+    block, within = np.divmod(where, k * k)
+    oy = (block // nbx) * k + within // k
+    ox = (block % nbx) * k + within % k
     x, y = origin[0] + ox * cell_m, origin[1] + oy * cell_m
     radius = float(np.sqrt(x * x + y * y).max()) if len(ox) else 0.0
-    height = float(top[np.isfinite(top)].max()) if np.isfinite(top).any() else 0.0
-    k = DROP_BLOCK
-    block_of_cell = (oy // k) * (-(-bottom.shape[1] // k)) + ox // k
-    order = np.argsort(block_of_cell, kind="stable")
-    blocks, block_start = np.unique(block_of_cell[order], return_index=True)
-    cells_bottom = bottom[occupied][order]
-    block_bottom = np.minimum.reduceat(cells_bottom, block_start) if len(order) else np.zeros(0, dtype=np.float32)
+    cells_bottom = by_block[where]
+    counts = np.bincount(block, minlength=nby * nbx)
+    blocks = np.flatnonzero(counts)
+    block_start = np.concatenate([[0], np.cumsum(counts[blocks])])
+    block_bottom = np.minimum.reduceat(cells_bottom, block_start[:-1]) if len(where) else np.zeros(0, dtype=np.float32)
     # the first cell of each block that holds its lowest bottom
-    is_low = cells_bottom == np.repeat(block_bottom, np.diff(np.append(block_start, len(order))))
-    low_index = np.flatnonzero(is_low)
-    block_probe = low_index[np.searchsorted(low_index, block_start)]
-    by, bx = np.divmod(blocks, -(-bottom.shape[1] // k))
-    centre = (np.column_stack([bx, by]) * k + (k - 1) / 2.0) * cell_m + origin
-    blocks = {
-        "cells_xy32": np.column_stack([x, y])[order].astype(np.float32), "cells_bottom": cells_bottom,
-        "block_start": np.append(block_start, len(order)).astype(np.int32), "block_xy32": centre.astype(np.float32),
+    low = np.flatnonzero(cells_bottom == np.repeat(block_bottom, counts[blocks]))
+    block_probe = low[np.searchsorted(low, block_start[:-1])]
+    centre = (np.column_stack([blocks % nbx, blocks // nbx]) * k + (k - 1) / 2.0) * cell_m + origin
+    arrays = {
+        "cells_xy32": np.column_stack([x, y]).astype(np.float32), "cells_bottom": cells_bottom,
+        "block_start": block_start.astype(np.int32), "block_xy32": centre.astype(np.float32),
         "block_bottom": block_bottom.astype(np.float32), "block_probe": block_probe.astype(np.int32),
     }
     return PoseFootprint(
         cell_m=float(cell_m), origin_xy=origin, bottom=bottom, top=top, radius_m=radius, height_m=height,
-        kernel_cells=FootprintCells.wrap(**blocks), **blocks,
+        kernel_cells=FootprintCells.wrap(**arrays), **arrays,
     )
 
 
