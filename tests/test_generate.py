@@ -340,3 +340,19 @@ def test_append_gripper_flag_of_the_command(env, reference):
     refused = run([*command(reference, config), "--append-gripper"])
     assert refused.returncode == 2
     assert f"no gripper to append: {GRIPPER} already in the dataset" in refused.stderr
+
+
+def test_local_workers_get_one_numeric_thread_each_unless_the_user_set_one(monkeypatch):
+    """Workers are one process per core: their BLAS/OpenMP pools get one thread, a user's setting is kept,
+    and the parent's environment is left as it was."""
+    from biggrasp.data.generate import WORKER_THREAD_VARIABLES, single_threaded_workers
+
+    for name in WORKER_THREAD_VARIABLES:
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
+    probe = "import os; print(os.environ.get('OPENBLAS_NUM_THREADS'), os.environ.get('OMP_NUM_THREADS'), os.environ.get('MKL_NUM_THREADS'))"
+    with single_threaded_workers():
+        seen = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout.split()
+    assert seen == ["1", "3", "1"]
+    assert "OPENBLAS_NUM_THREADS" not in os.environ and "MKL_NUM_THREADS" not in os.environ
+    assert os.environ["OMP_NUM_THREADS"] == "3"

@@ -9,7 +9,9 @@ killed at any moment is finished by running it again.
 from __future__ import annotations
 
 import functools
+import os
 import time
+from contextlib import contextmanager
 
 import numpy as np
 from collections.abc import Callable, Sequence
@@ -275,28 +277,55 @@ def run_generation(
     return _run_pool(out_dir, shards, min(workers, len(shards)), report)
 
 
+# Thread pools of the numeric libraries (OpenBLAS, OpenMP, MKL): each local worker is one core's process, and a
+# pool of a core's worth of threads in every worker oversubscribes the machine.
+WORKER_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextmanager
+def single_threaded_workers():
+    """While active, processes started from here get one thread per numeric library, unless the user's
+    environment already sets one (then that value is kept). The environment is restored on exit."""
+    added = [name for name in WORKER_THREAD_VARIABLES if name not in os.environ]
+    for name in added:
+        os.environ[name] = "1"
+    try:
+        yield
+    finally:
+        for name in added:
+            os.environ.pop(name, None)
+
+
 def _run_pool(out_dir: Path, shards: list[int], workers: int, report: Callable[[dict[str, Any]], None]) -> list[dict[str, Any]]:
     import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures import ProcessPoolExecutor
 
-    results = []
     context = multiprocessing.get_context("spawn")  # fork would copy Warp's and zarr's threads and state
     # Each worker builds its generator in its first shard, so a failure there is reported with its own message.
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
-    try:
-        pending = {pool.submit(generate_shard, str(out_dir), shard): shard for shard in shards}
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                shard = pending.pop(future)
-                try:
-                    info = future.result()
-                except Exception as err:  # noqa: BLE001 - includes a worker that died (BrokenProcessPool)
-                    raise _shard_error(out_dir, shard, err) from err
-                report(info)
-                results.append(info)
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+    with single_threaded_workers():  # the workers start at the first submit and inherit the environment then
+        try:
+            return _collect(pool, out_dir, shards, report)
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _collect(pool, out_dir: Path, shards: list[int], report: Callable[[dict[str, Any]], None]) -> list[dict[str, Any]]:
+    """Submit every shard to `pool` and report each as it finishes; the first failure is raised naming its shard."""
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    results = []
+    pending = {pool.submit(generate_shard, str(out_dir), shard): shard for shard in shards}
+    while pending:
+        done, _ = wait(pending, return_when=FIRST_COMPLETED)
+        for future in done:
+            shard = pending.pop(future)
+            try:
+                info = future.result()
+            except Exception as err:  # noqa: BLE001 - includes a worker that died (BrokenProcessPool)
+                raise _shard_error(out_dir, shard, err) from err
+            report(info)
+            results.append(info)
     return results
 
 
