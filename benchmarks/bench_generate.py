@@ -8,6 +8,7 @@ in a fresh process, on 240 x 240 s1 scenes whose config asks for exactly `--obje
 (s1 asks for 10 to 20; the issue's benchmark is 20). It prints:
   - end to end: wall time of the whole command (start-up, planning, every shard, the MCAP record) and
     scenes/s from it; also scenes/s after each worker's first shard (its caches and kernels warm);
+  - how long the command ran before the record's first message (start-up, planning) and after the last shard;
   - per scene and worker, the seconds of each stage, from the shard timings the run recorded;
   - bytes per scene of the stores (``biggrasp dataset info``) and the projection to the paper's 420 K scenes.
 Object footprints are cached in ``$BIGGRASP_CACHE_DIR`` (default ``~/.cache/biggrasp``) like stable
