@@ -7,6 +7,7 @@ import pytest
 from scipy.ndimage import distance_transform_edt
 
 from biggrasp.scene import heightmap
+from biggrasp.scene.drop_reference import hull_inside_distance, reference_drop
 from biggrasp.scene.heightmap import TABLE_BLOCK, TableHeightField, cached_pose_footprint, footprint_from_maps
 
 CELL = 0.0005
@@ -119,38 +120,6 @@ def test_footprints_are_cached_on_disk_and_a_corrupt_entry_is_recomputed(tmp_pat
         np.testing.assert_array_equal(data["top"], first.top)
 
 
-def numpy_drop(table: TableHeightField, fp, yaw: float, xy: np.ndarray, contact_tol_m: float):
-    """The plain NumPy drop over every footprint cell: (inside the table, lift m, sorted contact cells)."""
-    c, s = np.float32(np.cos(yaw) / table.cell_m), np.float32(np.sin(yaw) / table.cell_m)
-    px, py = fp.cells_xy32[:, 0], fp.cells_xy32[:, 1]
-    u = px * c
-    u -= py * s
-    u += np.float32((xy[0] + table.half) / table.cell_m)
-    v = px * s
-    v += py * c
-    v += np.float32((xy[1] + table.half) / table.cell_m)
-    if min(u.min(), v.min()) < 1.0 or max(u.max(), v.max()) > table.n - 1:
-        return False, 0.0, np.zeros(0, dtype=np.intp)
-    flat = v.astype(np.intp) * table.n + u.astype(np.intp)
-    gap = table.top_dilated.ravel()[flat] - fp.cells_bottom
-    lift = float(max(gap.max(), 0.0))
-    return True, lift, np.unique(flat[gap >= lift - contact_tol_m])
-
-
-def qhull_supported(contact_xy: np.ndarray, centre_xy: np.ndarray, margin_m: float) -> bool | None:
-    """Qhull's answer to the support test; None when the centre lies within 1e-9 m of the margin."""
-    from scipy.spatial import ConvexHull, QhullError
-
-    if len(contact_xy) < 3:
-        return False
-    try:
-        hull = ConvexHull(contact_xy)
-    except QhullError:  # all contacts on one line
-        return False
-    inside = -(hull.equations[:, :2] @ centre_xy + hull.equations[:, 2]).max()
-    return None if abs(inside - margin_m) < 1e-9 else bool(inside >= margin_m)
-
-
 @pytest.fixture(scope="module")
 def object_footprints(builtin_pipeline, pose_cache):
     objects = builtin_pipeline.object_set
@@ -178,19 +147,18 @@ def test_drop_equals_the_numpy_drop_over_every_cell(object_footprints):
         for _ in range(50):
             fp = object_footprints[rng.integers(len(object_footprints))]
             yaw, xy = rng.uniform(0, 2 * np.pi), rng.uniform(-0.12, 0.12, 2)
-            inside, lift, cells = numpy_drop(table, fp, yaw, xy, TOL)
+            expected = reference_drop(table, fp, yaw, xy, CLEARANCE, TOL, MARGIN)
             drop = table.drop(fp, yaw, xy, CLEARANCE, TOL, MARGIN)
-            assert drop.inside_table == inside
-            if not inside:
+            assert drop.inside_table == expected.inside_table
+            if not expected.inside_table:
                 edge += 1
                 continue
             checked += 1
-            assert drop.z == lift + CLEARANCE
-            expected = np.column_stack([table._centre(cells % table.n), table._centre(cells // table.n)])
-            np.testing.assert_array_equal(drop.contact_xy, expected)
-            np.testing.assert_array_equal(drop.contact_owner, table.owner_dilated.ravel()[cells])
-            assert drop.supports == tuple(np.unique(drop.contact_owner).tolist())
-            np.testing.assert_allclose(drop.contact_centroid_xy, expected.mean(axis=0), rtol=0, atol=1e-12)
+            assert drop.z == expected.z
+            np.testing.assert_array_equal(drop.contact_xy, expected.contact_xy)
+            np.testing.assert_array_equal(drop.contact_owner, expected.contact_owner)
+            assert drop.supports == expected.supports
+            np.testing.assert_allclose(drop.contact_centroid_xy, expected.contact_centroid_xy, rtol=0, atol=1e-12)
     assert checked > 150 and edge > 20
 
 
@@ -207,8 +175,9 @@ def test_support_test_agrees_with_qhull_on_pillars():
             table.place(box_footprint(side, side * rng.uniform(0.5, 2.0), 0.02), rng.uniform(0, np.pi), rng.uniform(-0.025, 0.025, 2), 0.0, object_id=k)
         xy = rng.uniform(-0.01, 0.01, 2)
         drop = table.drop(plate, rng.uniform(0, np.pi), xy, CLEARANCE, TOL, MARGIN)
-        expected = qhull_supported(drop.contact_xy, xy, MARGIN)
-        if expected is not None:
+        inside = hull_inside_distance(drop.contact_xy, xy)
+        if abs(inside - MARGIN) > 1e-9:  # Qhull's and the kernel's rounding may differ on the margin itself
+            expected = bool(inside >= MARGIN)
             assert drop.centre_supported == expected, f"trial {trial}: {len(drop.contact_xy)} contacts"
             answers[expected] += 1
     assert answers[True] > 15 and answers[False] > 15
