@@ -30,10 +30,8 @@ def hull_inside_distance(contact_xy: np.ndarray, centre_xy: np.ndarray) -> float
 def reference_drop(table: TableHeightField, fp: PoseFootprint, yaw: float, xy: np.ndarray, clearance_m: float,
                    contact_tol_m: float, support_margin_m: float) -> Drop:
     """`TableHeightField.drop`, over every cell of the footprint."""
-    outside = Drop(z=0.0, contact_xy=np.zeros((0, 2)), contact_owner=np.zeros(0, dtype=np.int32), inside_table=False,
-                   centre_supported=False, contact_centroid_xy=np.zeros(2), supports=())
     if len(fp.cells_bottom) == 0:
-        return outside
+        return Drop.off_table()
     c, s = np.float32(np.cos(yaw) / table.cell_m), np.float32(np.sin(yaw) / table.cell_m)
     px, py = fp.cells_xy32[:, 0], fp.cells_xy32[:, 1]
     u = px * c
@@ -43,7 +41,7 @@ def reference_drop(table: TableHeightField, fp: PoseFootprint, yaw: float, xy: n
     v += py * c
     v += np.float32((xy[1] + table.half) / table.cell_m)
     if min(u.min(), v.min()) < 1.0 or max(u.max(), v.max()) > table.n - 1:
-        return outside
+        return Drop.off_table()
     flat = v.astype(np.intp) * table.n + u.astype(np.intp)
     gap = table.top_dilated.ravel()[flat] - fp.cells_bottom
     lift = float(max(gap.max(), 0.0))

@@ -177,6 +177,12 @@ class Drop:
     contact_centroid_xy: np.ndarray
     supports: tuple[int, ...]
 
+    @classmethod
+    def off_table(cls) -> "Drop":
+        """A drop with a column off the table: no rest, no contacts."""
+        return cls(z=0.0, contact_xy=np.zeros((0, 2)), contact_owner=np.zeros(0, dtype=np.int32), inside_table=False,
+                   centre_supported=False, contact_centroid_xy=np.zeros(2), supports=())
+
 
 class TableHeightField:
     """Top surface (and its owner) of everything placed on a square table at z = 0.
@@ -291,29 +297,23 @@ class TableHeightField:
         u0, v0 = np.float32((xy[0] + self.half) / self.cell_m), np.float32((xy[1] + self.half) / self.cell_m)
         # the footprint's radius bounds its cells: only a drop near the edge needs to look at all of them
         near_edge = max(abs(xy[0]), abs(xy[1])) + fp.radius_m > self.half - 1.001 * self.cell_m
-        outside = Drop(z=0.0, contact_xy=np.zeros((0, 2)), contact_owner=np.zeros(0, dtype=np.int32), inside_table=False,
-                       centre_supported=False, contact_centroid_xy=np.zeros(2), supports=())
         if len(fp.cells_bottom) == 0:
-            return outside
+            return Drop.off_table()
         centre = ((xy[1] + self.half) / self.cell_m - 0.5, (xy[0] + self.half) / self.cell_m - 0.5)  # (row, column)
         found = self._drop.run(fp.kernel_cells, c, s, u0, v0, near_edge, contact_tol_m, centre, support_margin_m / self.cell_m)
         if not found.inside:
-            return outside
+            return Drop.off_table()
         touching = np.sort(found.contacts)
-        contact_xy = np.empty((len(touching), 2))
-        contact_xy[:, 1], contact_xy[:, 0] = np.divmod(touching, self.n)
-        contact_xy += 0.5  # the cells' centres, as `_centre` computes them
-        contact_xy *= self.cell_m
-        contact_xy -= self.half
+        iy, ix = np.divmod(touching, self.n)
         owner = self.owner_dilated.ravel()[touching]
         row, col = found.contact_mean
         return Drop(
             z=found.lift_m + clearance_m,
-            contact_xy=contact_xy,
+            contact_xy=self._centre(np.column_stack([ix, iy])),
             contact_owner=owner,
             inside_table=True,
             centre_supported=found.centre_supported,
-            contact_centroid_xy=np.array([(col + 0.5) * self.cell_m - self.half, (row + 0.5) * self.cell_m - self.half]),
+            contact_centroid_xy=self._centre(np.array([col, row])),
             supports=tuple(np.flatnonzero(np.bincount(owner)).tolist()) if len(owner) else (),
         )
 
