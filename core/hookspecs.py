@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 import pluggy
 
 if TYPE_CHECKING:
-    from biggrasp.registry import GripperDefinition, ObjectSetDefinition, SceneGeneratorDefinition
+    from biggrasp.registry import GripperDefinition, ObjectSetDefinition, QualityMetricDefinition, SceneGeneratorDefinition
 
 PROJECT = "biggrasp"
 HOOK_PREFIX = "biggrasp_"
@@ -42,15 +42,38 @@ def biggrasp_grippers() -> list[GripperDefinition]:
 
     - ``name``: unique gripper name used on the command line (``--gripper NAME``);
     - ``spec_model``: a `biggrasp.config.Config` subclass whose defaults are the physical gripper
-      (SI units in field names), validated on construction;
-    - ``contact_model``: ``(spec, device) -> ContactModel``, whose ``label(view, scene)`` returns
-      the per-pixel `biggrasp.contact.LabelMaps` of a `biggrasp.render.RenderedView`;
-    - ``network_head``: ``(spec) -> torch.nn.Module`` factory of the gripper's output head on the
-      shared BIG-Net backbone, or None while the gripper has no trained head;
-    - ``executor``: ``(spec) -> Executor`` that holds objects in SAPIEN, or None while the gripper
-      cannot be simulated; stages that need a missing part refuse the gripper by name;
-    - ``dataset_maps``: the label maps a dataset stores (None: every map ``label`` returns), so
-      maps that can be derived from others cost no disk.
+      (SI units in field names), validated on construction; ``spec_model()`` must succeed;
+    - ``contact_model``: ``(spec, device) -> ContactModel`` (`biggrasp.contact.ContactModel`: ``label(view,
+      scene) -> LabelMaps``, ``evaluate(scene, poses) -> GraspResults``, ``grasp_at(view, scene, xy,
+      approach) -> GraspResults``); what it returns is checked against the protocol when it is made;
+    - ``map_specs``: ``(spec) -> list[MapSpec]``, every map ``label`` returns (`biggrasp.maps.MapSpec`:
+      channels, dtype in memory and on disk, unit, bounds, precision, picture), including ``quality``
+      with bounds within [0, 1];
+    - ``default_metric``: the name of a registered quality metric (`biggrasp_quality_metrics`) that fills
+      ``quality``;
+    - ``network_head``: ``(spec) -> NetworkHeadSpec`` (`biggrasp.heads`): the outputs, activations, losses
+      and grasp decoding of the gripper's head on the shared BIG-Net backbone, or None while it has none;
+    - ``executor``: ``(spec) -> Executor`` (`biggrasp.executor.Executor`) that holds objects in the picking
+      simulation, or None while the gripper cannot be simulated; stages that need a missing part refuse
+      the gripper by name;
+    - ``dataset_maps``: the label maps a dataset stores (None: every declared map), so maps that can be
+      derived from others cost no disk.
+
+    The registry checks each definition when it is built (spec defaults, map specs, the head against the
+    maps, the default metric, ``dataset_maps``) and refuses a plugin whose definition does not satisfy the
+    contract, naming the plugin, the gripper and what is wrong.
+    """
+
+
+@hookspec
+def biggrasp_quality_metrics() -> list[QualityMetricDefinition]:
+    """Register quality metrics.
+
+    Return a list of `biggrasp.registry.QualityMetricDefinition`: a unique ``name`` (``label --metric``,
+    ``compare --metric``, a gripper's ``default_metric``), ``compute``: ``(GraspResults, QualityContext) ->
+    (G,) float32`` in [0, 1] (`biggrasp.quality`: forces, seal, wrench limits, the target's mass and mass
+    centre, the grasps' image positions), and ``needs_wrench`` when it reads `GraspResults.wrench`, so
+    grippers without wrench limits are refused by name rather than given zeros.
     """
 
 

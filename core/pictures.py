@@ -80,40 +80,84 @@ def save_grid_png(views: list[RenderedView], path: str | Path, titles: list[str]
     return path
 
 
+HOLD_RGB = (0.15, 0.65, 0.25)
+MISS_RGB = (0.80, 0.25, 0.20)
+BACKGROUND = 0.92
+
+
+def label_panels(labels) -> list[tuple[str, np.ndarray, dict]]:
+    """The pictures of a gripper's maps as (title, image, imshow keywords), from their `MapSpec`s alone.
+
+    Each declared map is drawn as its spec says: 'scalar' in its colour map over its display range,
+    'rgb' as colour (display range mapped to 0..1), 'binary' green where 1 and red where 0 (with the share
+    of 1s in the title), 'channels' one scalar panel per channel, 'none' not at all. Labels without specs
+    (read from a dataset) draw every one-channel map over its own range. Outside the mask is blank.
+    """
+    mask = labels.mask
+    panels: list[tuple[str, np.ndarray, dict]] = []
+    specs = labels.specs
+    if not specs:
+        for name, data in labels.maps.items():
+            if np.ndim(data) == 2:
+                panels.append((name, np.where(mask, np.asarray(data, dtype=np.float32), np.nan), {"cmap": "inferno"}))
+        return panels
+    for name, spec in specs.items():
+        data = np.asarray(labels.maps[name])
+        unit = "" if spec.unit == "1" else f" ({spec.unit})"
+        lo, hi = spec.display_range
+        if spec.draw == "scalar":
+            panels.append((f"{name}{unit}", np.where(mask, data.astype(np.float32), np.nan), {"cmap": spec.cmap, "vmin": lo, "vmax": hi}))
+        elif spec.draw == "channels":
+            for channel, label in zip(data, spec.channel_labels()):
+                panels.append((f"{name}_{label}{unit}", np.where(mask, channel.astype(np.float32), np.nan), {"cmap": spec.cmap, "vmin": lo, "vmax": hi}))
+        elif spec.draw == "rgb":
+            rgb = np.clip((np.moveaxis(data.astype(np.float32), 0, -1) - lo) / (hi - lo), 0.0, 1.0)
+            names = "".join(spec.channel_labels()) if spec.channel_names else "012"
+            panels.append((f"{name} (rgb = {names})", np.where(mask[..., None], rgb, 1.0), {}))
+        elif spec.draw == "binary":
+            ones = data > 0.5
+            rgb = np.full(mask.shape + (3,), BACKGROUND)
+            rgb[mask & ones] = HOLD_RGB
+            rgb[mask & ~ones] = MISS_RGB
+            share = float(ones[mask].mean()) if mask.any() else 0.0
+            panels.append((f"{name}: {100 * share:.0f} %", rgb, {}))
+    return panels
+
+
 def save_labels_png(view: RenderedView, labels, path: str | Path, title: str = "") -> Path:
-    """Depth, quality, gripping step and direction side by side (like BIG-Net's Fig. 2), and where the
-    labels say the grasp lifts its object (``holds``) when they have that map."""
+    """The depth, then every map the gripper declares a picture for (`label_panels`), side by side."""
     plt = _pyplot()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    panels = [("depth (mm)", np.where(view.depth > 0, view.depth * 1000.0, np.nan), "viridis_r")]
-    if "quality" in labels.maps:
-        panels.append(("Q", np.where(labels.mask, labels.maps["quality"], np.nan), "inferno"))
-    if "step" in labels.maps:
-        panels.append(("S (mm)", np.where(labels.mask, labels.maps["step"] * 1000.0, np.nan), "cividis"))
-    extra = ("direction" in labels.maps) + ("holds" in labels.maps)
-    fig, axes = plt.subplots(1, len(panels) + extra, figsize=(4.2 * (len(panels) + extra), 4.4), constrained_layout=True, squeeze=False)
+    panels = [("depth (mm)", np.where(view.depth > 0, view.depth * 1000.0, np.nan), {"cmap": "viridis_r"}), *label_panels(labels)]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 4.4), constrained_layout=True, squeeze=False)
     axes = axes[0]
-    for ax, (name, data, cmap) in zip(axes, panels):
-        im = ax.imshow(data, cmap=cmap)
-        fig.colorbar(im, ax=ax, shrink=0.8)
+    for ax, (name, data, style) in zip(axes, panels):
+        im = ax.imshow(data, **style)
+        if data.ndim == 2:
+            fig.colorbar(im, ax=ax, shrink=0.8)
         ax.set_title(name)
-    k = len(panels)
-    if "direction" in labels.maps:
-        d = np.moveaxis(labels.maps["direction"], 0, -1)
-        rgb = np.where(labels.mask[..., None], np.clip(d * 0.5 + 0.5, 0.0, 1.0), 1.0)
-        axes[k].imshow(rgb)
-        axes[k].set_title("D (rgb = xyz, world)")
-        k += 1
-    if "holds" in labels.maps:
-        holds = np.asarray(labels.maps["holds"]) > 0.5
-        rgb = np.full(labels.mask.shape + (3,), 0.92)
-        rgb[labels.mask & holds] = (0.15, 0.65, 0.25)
-        rgb[labels.mask & ~holds] = (0.80, 0.25, 0.20)
-        if "sealed" in labels.maps:
-            sealed = np.asarray(labels.maps["sealed"]) > 0.5
-            rgb[labels.mask & holds & sealed] = (0.05, 0.40, 0.75)
-        axes[k].imshow(rgb)
-        share = float(holds[labels.mask].mean()) if labels.mask.any() else 0.0
-        axes[k].set_title(f"lifts its object: {100 * share:.0f} % (blue: sealed)" if "sealed" in labels.maps else f"lifts its object: {100 * share:.0f} %")
+    return _save(plt, fig, axes, path, title)
+
+
+def save_side_by_side_png(view: RenderedView, labels_by_gripper: dict, path: str | Path, maps: tuple[str, ...] = ("quality", "holds"), title: str = "") -> Path:
+    """One scene, several grippers: the depth, then per gripper (one row each) the named maps that it has,
+    drawn as its specs say."""
+    plt = _pyplot()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for gripper, labels in labels_by_gripper.items():
+        rows.append((gripper, label_panels(labels.select([m for m in maps if m in labels.maps]))))
+    cols = 1 + max((len(p) for _, p in rows), default=0)
+    fig, axes = plt.subplots(max(len(rows), 1), cols, figsize=(3.6 * cols, 3.6 * max(len(rows), 1)), constrained_layout=True, squeeze=False)
+    depth = np.where(view.depth > 0, view.depth * 1000.0, np.nan)
+    for r, (gripper, panels) in enumerate(rows):
+        axes[r, 0].imshow(depth, cmap="viridis_r")
+        axes[r, 0].set_title(f"{gripper}: depth (mm)", fontsize=9)
+        for c, (name, data, style) in enumerate(panels, start=1):
+            axes[r, c].imshow(data, **style)
+            axes[r, c].set_title(f"{gripper}: {name}", fontsize=9)
+        for c in range(1 + len(panels), cols):
+            axes[r, c].axis("off")
     return _save(plt, fig, axes, path, title)

@@ -61,7 +61,7 @@ def supplement_forces(folder: Path) -> list[dict]:
             spec = gripper.spec_model.parse({"step_limit_m": s_mm / 1000.0})
             model = gripper.contact_model(spec, "cpu")
             view = render_view(scene.geometry(model.bank), overhead_camera(CameraConfig(), scene.table_size_m))
-            got = model.grasp_at(view, scene, np.zeros(2), approach=np.array([0.0, 0.0, 1.0]))
+            got = model.grasp_at(view, scene, np.zeros(2), approach=np.array([0.0, 0.0, 1.0])).row(0)
             expected = (SUPPLEMENT_CLOSED_N if kind == "closed" else SUPPLEMENT_TUBES_N)[(r_mm, s_mm)]
             rows.append({"object": kind, "radius_mm": r_mm, "step_mm": s_mm, "supplement_n": expected, **got, "ratio": got["force_z_n"] / expected})
     return rows

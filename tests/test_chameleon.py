@@ -161,7 +161,7 @@ def cylinder_mesh(tmp_path_factory):
 
 
 def test_grasp_command_reports_the_forces_of_one_grasp(cylinder_mesh):
-    result = _biggrasp("grasp", "--mesh", str(cylinder_mesh), "--at", "0", "0", "--approach", "0", "0", "1", "--step-mm", "15", "--json")
+    result = _biggrasp("grasp", "--mesh", str(cylinder_mesh), "--at", "0", "0", "--approach", "0", "0", "1", "--set", "step_limit_m=0.015", "--gripper", "chameleon_dhef", "--json")
     assert result.returncode == 0, result.stderr
     got = json.loads(result.stdout)
     for key in ("force_vac_n", "force_wrap_n", "force_infl_n", "force_z_n", "quality", "quality_mass_centre", "direction", "step_m", "sealed",
@@ -176,14 +176,14 @@ def test_grasp_command_reports_the_forces_of_one_grasp(cylinder_mesh):
 
 
 def test_grasp_command_tilted_approach_on_a_cylinder_side(cylinder_mesh):
-    result = _biggrasp("grasp", "--mesh", str(cylinder_mesh), "--at", "0", "0", "--approach", "0.5", "0", "0.866", "--json")
+    result = _biggrasp("grasp", "--mesh", str(cylinder_mesh), "--at", "0", "0", "--approach", "0.5", "0", "0.866", "--gripper", "chameleon_dhef", "--json")
     assert result.returncode == 0, result.stderr
     got = json.loads(result.stdout)
     np.testing.assert_allclose(got["approach"], [0.5, 0.0, 0.866], atol=1e-3)
 
 
 def test_grasp_command_on_the_bare_table_finds_no_object(cylinder_mesh):
-    result = _biggrasp("grasp", "--mesh", str(cylinder_mesh), "--at", "0.1", "0.1", "--json")
+    result = _biggrasp("grasp", "--mesh", str(cylinder_mesh), "--at", "0.1", "0.1", "--gripper", "chameleon_dhef", "--json")
     assert result.returncode == 0, result.stderr
     got = json.loads(result.stdout)
     assert got["target"] == 0 and not got["sealed"] and not got["holds"]
@@ -194,7 +194,7 @@ def test_grasp_command_on_the_bare_table_finds_no_object(cylinder_mesh):
 def test_grasp_command_loads_the_named_file_beside_a_namesake(tmp_path):
     trimesh.creation.cylinder(radius=0.008, height=0.06, sections=64).export(tmp_path / "cylinder.stl")
     trimesh.creation.box((0.02, 0.02, 0.02)).export(tmp_path / "cylinder.obj")
-    result = _biggrasp("grasp", "--mesh", str(tmp_path / "cylinder.stl"), "--at", "0", "0", "--json")
+    result = _biggrasp("grasp", "--mesh", str(tmp_path / "cylinder.stl"), "--at", "0", "0", "--gripper", "chameleon_dhef", "--json")
     assert result.returncode == 0, result.stderr
     assert json.loads(result.stdout)["grasp_point_m"][2] == pytest.approx(0.06, abs=1e-5)
 
@@ -215,7 +215,7 @@ def test_grasp_command_loads_the_named_file_beside_a_namesake(tmp_path):
     ],
 )
 def test_grasp_command_bad_input_is_one_line(cylinder_mesh, args, message):
-    result = _biggrasp("grasp", "--mesh", str(cylinder_mesh), *args)
+    result = _biggrasp("grasp", "--mesh", str(cylinder_mesh), "--gripper", "chameleon_dhef", *args)
     assert result.returncode == 2 and "Traceback" not in result.stderr
     errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
     assert len(errors) == 1 and message in errors[0], result.stderr
@@ -245,11 +245,11 @@ def test_label_command_writes_the_maps_a_picture_and_statistics(tmp_path):
 
 def test_label_command_vertical_approach(tmp_path):
     assert _biggrasp("scene", "--out", str(tmp_path / "s.json"), "--seed", "3").returncode == 0
-    result = _biggrasp("label", str(tmp_path / "s.json"), "--approach", "vertical", "--out", str(tmp_path / "l.npz"), "--json")
+    result = _biggrasp("label", str(tmp_path / "s.json"), "--gripper", "chameleon_dhef", "--approach", "vertical", "--out", str(tmp_path / "l.npz"), "--json")
     assert result.returncode == 0, result.stderr
     with np.load(tmp_path / "l.npz") as data:
         assert np.all(data["approach"][2][data["mask"]] == 1.0)
-    bad = _biggrasp("label", str(tmp_path / "s.json"), "--approach", "sideways", "--out", str(tmp_path / "l.npz"))
+    bad = _biggrasp("label", str(tmp_path / "s.json"), "--gripper", "chameleon_dhef", "--approach", "sideways", "--out", str(tmp_path / "l.npz"))
     assert bad.returncode == 2 and "approach" in bad.stderr and "Traceback" not in bad.stderr
 
 
@@ -258,7 +258,7 @@ def test_grasp_command_works_on_a_saved_scene(tmp_path, builtin_scenes):
     path = scene.document.save(tmp_path / "scene.json")
     top = max(scene.document.objects, key=lambda o: o.centre_of_mass_m[2])
     x, y = top.centre_of_mass_m[:2]
-    result = _biggrasp("grasp", "--scene", str(path), "--at", f"{x}", f"{y}", "--json")
+    result = _biggrasp("grasp", "--scene", str(path), "--at", f"{x}", f"{y}", "--gripper", "chameleon_dhef", "--json")
     assert result.returncode == 0, result.stderr
     got = json.loads(result.stdout)
     assert got["target"] >= 1 and 0 < got["quality"] <= 1 and 0 <= got["quality_mass_centre"] <= got["quality"]
@@ -267,6 +267,6 @@ def test_grasp_command_works_on_a_saved_scene(tmp_path, builtin_scenes):
 
 def test_label_command_refuses_a_scene_that_does_not_parse(tmp_path):
     (tmp_path / "bad.json").write_text("{]")
-    result = _biggrasp("label", str(tmp_path / "bad.json"), "--out", str(tmp_path / "l.npz"))
+    result = _biggrasp("label", str(tmp_path / "bad.json"), "--gripper", "chameleon_dhef", "--out", str(tmp_path / "l.npz"))
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert "bad.json: not a scene document" in result.stderr

@@ -86,6 +86,22 @@ DATASET_ERRORS = {  # copies of a good dataset, each damaged in one way
 }
 VERIFY_ONLY = {"spec_attribute", "fingerprint", "missing_entry"}  # `info` reads what it needs; `verify` checks all
 
+GRIPPER_OPTION_NONE = "<no gripper option>"  # marks a case that must run without the gripper option its command needs
+GRIPPER_OPTIONS = {"label": "--gripper", "grasp": "--gripper", "generate": "--grippers"}
+DEFAULT_GRIPPER = "chameleon_dhef"
+
+
+def with_gripper(case: Case) -> Case:
+    """The case with ``--gripper(s) chameleon_dhef`` added where its command needs one and it names none, so each
+    case fails for the reason it was written for; a case marked `GRIPPER_OPTION_NONE` runs without it."""
+    option = GRIPPER_OPTIONS.get(case.argv[0])
+    if GRIPPER_OPTION_NONE in case.argv:
+        return Case(tuple(a for a in case.argv if a != GRIPPER_OPTION_NONE), case.expect, case.fresh, case.contains)
+    if option is None or option in case.argv or len(case.argv) == 1:
+        return case
+    return Case((*case.argv, option, DEFAULT_GRIPPER), case.expect, case.fresh, case.contains)
+
+
 CASES: list[Case] = [
     # --- the command line itself
     c("bogus-command", contains="No such command"),
@@ -167,6 +183,15 @@ CASES: list[Case] = [
     c("label", "{d}/scene.json", "--out", "{o}/l.npz", "--size", BIG),
     c("label", "{d}/scene.json", "--out", "{o}/l.npz", "--device", "bogus"),
     c("label", "{d}/scene.json", "--out", "{o}/l.npz", "--device", "cuda:7"),
+    c("label", "{d}/scene.json", "--out", "{o}/l.npz", GRIPPER_OPTION_NONE, contains="Missing option '--gripper'"),
+    c("label", "{d}/scene.json", "--out", "{o}/l.npz", "--metric", "bogus", contains="unknown quality metric 'bogus'"),
+    c("label", "{d}/scene.json", "--out", "{o}/l.npz", "--metric", "wrench_resistance", contains="needs wrench limits"),
+    c("label", "{d}/scene.json", "--out", "{o}/l.npz", "--metric", ""),
+    c("label", "{d}/scene.json", "--out", "{o}/l.npz", "--gripper", "suction", "--set", "strain_limit=0", contains="strain_limit"),
+    c("label", "{d}/scene.json", "--out", "{o}/l.npz", "--gripper", "suction", "--set", "line_steps=2", contains="line_steps"),
+    c("label", "{d}/scene.json", "--out", "{o}/l.npz", "--gripper", "jaw", "--set", "grasp_depth_m=0.5", contains="grasp_depth_m"),
+    c("label", "{d}/scene.json", "--out", "{o}/l.npz", "--gripper", "jaw", "--approach", "sideways", contains="approach"),
+    c("label", "{d}/scene.json", "--out", "{d}/a_folder", contains="is a folder"),
     # --- grasp
     c("grasp"),
     c("grasp", "--mesh", "{d}/cylinder.stl"),
@@ -183,9 +208,14 @@ CASES: list[Case] = [
     c("grasp", "--at", "0", "0", "--mesh", "{d}/cylinder.stl", "--scale", "0"),
     c("grasp", "--at", "0", "0", "--mesh", "{d}/cylinder.stl", "--scale", "1000"),
     c("grasp", "--at", "0", "0", "--mesh", "{d}/cylinder.stl", "--scale", "nan"),
-    c("grasp", "--at", "0", "0", "--mesh", "{d}/cylinder.stl", "--step-mm", "0"),
-    c("grasp", "--at", "0", "0", "--mesh", "{d}/cylinder.stl", "--step-mm", "-1"),
-    c("grasp", "--at", "0", "0", "--mesh", "{d}/cylinder.stl", "--step-mm", "inf"),
+    c("grasp", "--at", "0", "0", "--mesh", "{d}/cylinder.stl", "--set", "step_limit_m=0", contains="step_limit_m"),
+    c("grasp", "--at", "0", "0", "--mesh", "{d}/cylinder.stl", "--set", "step_limit_m=-1", contains="step_limit_m"),
+    c("grasp", "--at", "0", "0", "--mesh", "{d}/cylinder.stl", "--set", "step_limit_m=inf", contains="step_limit_m"),
+    c("grasp", "--at", "0", "0", "--mesh", "{d}/cylinder.stl", "--step-mm", "15", contains="No such option"),
+    c("grasp", "--at", "0", "0", "--mesh", "{d}/cylinder.stl", GRIPPER_OPTION_NONE, contains="Missing option '--gripper'"),
+    c("grasp", "--at", "0", "0", "--mesh", "{d}/cylinder.stl", "--gripper", "suction", "--set", "cup_radius_m=0", contains="cup_radius_m"),
+    c("grasp", "--at", "0", "0", "--mesh", "{d}/cylinder.stl", "--gripper", "jaw", "--set", "min_depth_m=0.5", contains="min_depth_m"),
+    c("grasp", "--at", "0", "0", "--mesh", "{d}/cylinder.stl", "--gripper", "jaw", "--set", "angles=0", contains="angles"),
     c("grasp", "--at", "0", "0", "--mesh", "{d}/cylinder.stl", "--gripper", "bogus"),
     c("grasp", "--at", "0", "0", "--mesh", "{d}/cylinder.stl", "--set", "bogus=1"),
     c("grasp", "--at", "0", "0", "--mesh", "{d}/cylinder.stl", "--set", "airtight=maybe"),
@@ -254,6 +284,9 @@ CASES: list[Case] = [
       contains="no Ray cluster answered within 3 s"),
     c("generate", "--out", "{o}/ds", "--scenes", "2", "--ray-timeout", "0"),
     c("generate", "--out", "{o}/ds", "--scenes", "2", "--ray-timeout", "nan"),
+    c("generate", "--out", "{o}/ds", "--scenes", "2", GRIPPER_OPTION_NONE, contains="Missing option '--grippers'"),
+    c("generate", "--out", "{o}/ds", "--scenes", "2", "--grippers", "suction,jaw", "--set", "friction=0.5", contains="one gripper"),
+    c("generate", "--out", "{o}/ds", "--scenes", "2", "--grippers", "jaw", "--set", "max_opening_m=-1", "--config", "{d}/small.yaml", contains="max_opening_m"),
     # --- dataset info / verify
     c("dataset", "info"),
     c("dataset", "info", "{d}/no_such_dataset"),
@@ -289,6 +322,7 @@ CASES: list[Case] = [
     c("demo", "--out", "{o}/demo", "--config", "{d}/configs/invalid.yaml"),
     c("demo", "--out", "{o}/demo", "--config", "{d}/configs/latin1.yaml"),
 ]
+CASES = [with_gripper(case) for case in CASES]
 
 
 # ---------------------------------------------------------------------------------------------- the files
@@ -457,7 +491,8 @@ def corpus(tmp_path_factory, server):
     make_meshes(d)
     made = server.run(["scene", "--out", str(d / "scene.json"), "--seed", "1"])
     assert made["code"] == 0, made["stderr"]
-    made = server.run(["generate", "--out", str(d / "ds"), "--scenes", "2", "--shard-size", "1", "--workers", "1", "--config", str(d / "small.yaml")])
+    made = server.run(["generate", "--out", str(d / "ds"), "--grippers", DEFAULT_GRIPPER, "--scenes", "2", "--shard-size", "1", "--workers", "1",
+                       "--config", str(d / "small.yaml")])
     assert made["code"] == 0, made["stderr"]
     make_scenes(d)
     make_broken_datasets(d)

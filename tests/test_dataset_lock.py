@@ -162,7 +162,7 @@ def race(tmp_path, registry, trials: int) -> dict[str, Counter]:
                 out = tmp_path / f"{kind.replace(' ', '_')}_{trial}"
                 start = time.time() + 0.5
                 for server, more in zip(servers, extra):
-                    server.send(["generate", "--out", out, "--scenes", RACE_SCENES, "--shard-size", 1, "--workers", 1, "--config", config, *more], start_at=start)
+                    server.send(["generate", "--out", out, "--grippers", "chameleon_dhef", "--scenes", RACE_SCENES, "--shard-size", 1, "--workers", 1, "--config", config, *more], start_at=start)
                 replies = [server.receive(300) for server in servers]
                 assert all(r is not None for r in replies), f"{kind} trial {trial}: a run hung"
                 for r in replies:

@@ -43,7 +43,7 @@ def one_error(err: str) -> str:
 def test_generate_on_a_full_disk_fails_in_one_line_and_leaves_no_empty_record(small_disk, tmp_path, capsys):
     config = tmp_path / "small.yaml"
     config.write_text("clutter: {min_objects: 1, max_objects: 2}\n")
-    args = ["generate", "--out", str(small_disk / "ds"), "--scenes", "2", "--shard-size", "1", "--workers", "1", "--config", str(config)]
+    args = ["generate", "--out", str(small_disk / "ds"), "--grippers", "chameleon_dhef", "--scenes", "2", "--shard-size", "1", "--workers", "1", "--config", str(config)]
     assert run(args) == 0
     capsys.readouterr()
     fill(small_disk)
@@ -71,7 +71,7 @@ def test_outputs_on_a_read_only_file_system_are_one_error(small_disk, tmp_path, 
     for args in (["scene", "--out", str(small_disk / "s.json")],
                  ["render", str(tmp_path / "s.json"), "--out", str(tmp_path / "v.npz"), "--png", str(small_disk / "v.png")],
                  ["demo", "--out", str(small_disk / "demo")],
-                 ["generate", "--out", str(small_disk / "ds"), "--scenes", "2"]):
+                 ["generate", "--out", str(small_disk / "ds"), "--grippers", "chameleon_dhef", "--scenes", "2"]):
         capsys.readouterr()
         assert run(args) == 2
         assert "Read-only file system" in one_error(capsys.readouterr().err)

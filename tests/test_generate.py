@@ -32,7 +32,7 @@ def env(tmp_path_factory):
 
 
 def command(out: Path, config: Path, *extra: str, workers: int = 2) -> list[str]:
-    return [sys.executable, "-m", "biggrasp.cli", "generate", "--out", str(out), "--scenes", str(N_SCENES), "--shard-size", str(PER_SHARD),
+    return [sys.executable, "-m", "biggrasp.cli", "generate", "--out", str(out), "--grippers", GRIPPER, "--scenes", str(N_SCENES), "--shard-size", str(PER_SHARD),
             "--seed", str(BASE_SEED), "--workers", str(workers), "--config", str(config), *extra]
 
 
@@ -232,11 +232,14 @@ PROBE = "probe"
 
 
 def probe_registry():
-    """The installed plugins plus an embedded 'probe' gripper: quality = surface normal z on the mask."""
+    """The installed plugins plus an embedded 'probe' gripper: force and quality = surface normal z on the mask."""
     import types
 
     from biggrasp.config import Config
     from biggrasp.contact import LabelMaps
+    from biggrasp.grasps import GraspPoses, GraspResults
+    from biggrasp.labelling import label_image
+    from biggrasp.maps import MapSpec
     from biggrasp.plugin_manager import load_registry
     from biggrasp.registry import GripperDefinition
 
@@ -246,13 +249,28 @@ def probe_registry():
     class ProbeModel:
         def __init__(self, spec, device="cpu"):
             self.spec = spec
+            self.device = device
+
+        def evaluate(self, scene, poses):  # the force is the approach axis' z, which label() sets to the normal
+            nz = np.clip(poses.approach[:, 2], 0.0, 1.0).astype(np.float32)
+            return GraspResults(poses=poses, target=np.ones(len(poses), np.int32), contact=nz > 0, force_n=nz, max_force_n=1.0, safety=1.0)
 
         def label(self, view, scene):
-            quality = np.where(view.mask, view.normals[..., 2], 0.0).astype(np.float32)
-            return LabelMaps(mask=np.asarray(view.mask, dtype=bool), maps={"quality": quality}, units={"quality": "1"})
+            mask = np.asarray(view.mask, dtype=bool)
+            n = view.normals[mask].astype(np.float64)
+            up = n[:, 2] > 0.05
+            axes = np.where(up[:, None], n / np.linalg.norm(n, axis=1)[:, None], [0.0, 0.0, 1.0])
+            results = self.evaluate(scene, GraspPoses.from_approach(view.points_world()[mask], axes))
+            quality = label_image(np.where(up, results.force_n, np.float32(0)), mask)
+            return LabelMaps(mask=mask, maps={"quality": quality}, results=results, metric="force_ratio")
+
+        def grasp_at(self, view, scene, xy, approach=None):
+            return self.evaluate(scene, GraspPoses.from_approach(np.array([[xy[0], xy[1], 0.0]]), np.array([[0.0, 0.0, 1.0]])))
 
     module = types.ModuleType("embedded_probe")
-    module.biggrasp_grippers = lambda: [GripperDefinition(name=PROBE, spec_model=ProbeSpec, contact_model=ProbeModel, description="test probe")]
+    module.biggrasp_grippers = lambda: [GripperDefinition(name=PROBE, spec_model=ProbeSpec, contact_model=ProbeModel, default_metric="force_ratio",
+                                                          map_specs=lambda spec: [MapSpec(name="quality", unit="1", bounds=(0.0, 1.0), precision=1e-3)],
+                                                          description="test probe")]
     return load_registry(extra_plugins=[(PROBE, module)])
 
 
@@ -322,7 +340,7 @@ def test_append_gripper_adds_labels_to_existing_scenes_and_resumes(env, referenc
     # the appended labels equal labelling the scenes made from their seeds
     stored, ref = DatasetReader(out), DatasetReader(reference)
     direct = ScenePipeline(pipeline, registry)
-    model = registry.gripper(PROBE).contact_model(None)
+    model = registry.gripper(PROBE).contact_model(None, "cpu")
     dtype = layout.grippers[PROBE].maps["quality"].dtype
     for i in range(N_SCENES):
         record = stored.read_scene(i)

@@ -14,6 +14,7 @@ import pytest
 from biggrasp.errors import PluginError
 from biggrasp.hookspecs import hookimpl
 from biggrasp.plugin_manager import load_registry
+from biggrasp.maps import MapSpec
 from biggrasp.registry import GripperDefinition
 
 HERE = Path(__file__).resolve().parent
@@ -71,8 +72,21 @@ def test_hook_must_return_a_list():
         load_registry(extra_plugins=[("scalar", _module("scalar", biggrasp_grippers=lambda: "probe"))])
 
 
+def _definition(name: str, **changes) -> GripperDefinition:
+    """A gripper definition that satisfies the contract (the installed probe's parts), with `changes`."""
+    import dataclasses
+
+    sys.path.insert(0, str(HERE / "plugin_dist"))
+    try:
+        from biggrasp_probe.plugin import ProbeContactModel, ProbeSpec, probe_maps
+    finally:
+        sys.path.remove(str(HERE / "plugin_dist"))
+    base = GripperDefinition(name=name, spec_model=ProbeSpec, contact_model=ProbeContactModel, map_specs=probe_maps, default_metric="force_ratio")
+    return dataclasses.replace(base, **changes)
+
+
 def test_a_name_registered_twice_names_both_plugins():
-    definition = GripperDefinition(name="twin", spec_model=object, contact_model=object)
+    definition = _definition("twin")
     first = _module("first", biggrasp_grippers=lambda: [definition])
     second = _module("second", biggrasp_grippers=lambda: [definition])
     with pytest.raises(PluginError, match=r"'twin' is registered by both 'first' and 'second'"):
@@ -80,7 +94,7 @@ def test_a_name_registered_twice_names_both_plugins():
 
 
 def test_embedded_plugin_registers_a_gripper():
-    definition = GripperDefinition(name="embedded", spec_model=object, contact_model=object)
+    definition = _definition("embedded")
     registry = load_registry(extra_plugins=[("emb", _module("emb", biggrasp_grippers=lambda: [definition]))])
     assert registry.gripper("embedded") is definition
     assert next(p for p in registry.plugins if p.name == "emb").provides == {"grippers": ("embedded",)}
@@ -153,3 +167,73 @@ def test_cli_reports_a_broken_plugin_in_one_line(installed_plugins):
     assert result.returncode == 2
     assert "Traceback" not in result.stderr
     assert "error: plugin 'broken'" in result.stderr
+
+
+# ---------------------------------------------------------------------------------------------- the gripper contract
+
+
+def _bad_maps(spec):
+    from biggrasp.maps import MapSpec
+
+    return [MapSpec(name="direction", channels=3, unit="1", bounds=(-1.0, 1.0), precision=1e-3, draw="rgb")]
+
+
+def _quality_over_one(spec):
+    from biggrasp.maps import MapSpec
+
+    return [MapSpec(name="quality", unit="1", bounds=(0.0, 2.0), precision=1e-3)]
+
+
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        ({"spec_model": object}, "spec_model must be a biggrasp.config.Config subclass"),
+        ({"contact_model": int}, "has no label(), evaluate(), grasp_at()"),
+        ({"map_specs": _bad_maps}, "declares no 'quality' map"),
+        ({"map_specs": _quality_over_one}, "bounds within [0, 1]"),
+        ({"map_specs": lambda spec: ["quality"]}, "map_specs(spec) fails: TypeError: expected MapSpec"),
+        ({"map_specs": lambda spec: [MapSpec(name="quality", unit="1", bounds=(0.0, 1.0), precision=1e-5)]}, "MapSpec"),
+        ({"default_metric": "nope"}, "default_metric 'nope' is not a registered quality metric"),
+        ({"default_metric": "wrench_resistance"}, "needs wrench limits, and the gripper does not report them"),
+        ({"dataset_maps": ("quality", "steps")}, "steps undeclared"),
+        ({"network_head": lambda spec: "a head"}, "must return a biggrasp.heads.NetworkHeadSpec"),
+    ],
+)
+def test_a_gripper_that_breaks_the_contract_is_refused_by_name(changes, message):
+    bad = _module("bad", biggrasp_grippers=lambda: [_definition("broken_gripper", **changes)])
+    with pytest.raises(PluginError) as err:
+        load_registry(extra_plugins=[("bad", bad)])
+    assert "plugin 'bad': gripper 'broken_gripper' does not satisfy the contract" in str(err.value)
+    assert message in str(err.value)
+
+
+def test_a_network_head_that_predicts_undeclared_maps_is_refused():
+    from biggrasp.heads import GraspDecoding, HeadBranch, HeadOutput, NetworkHeadSpec
+
+    def head(spec):
+        return NetworkHeadSpec(branches=[HeadBranch(name="q", outputs=[HeadOutput(map="quality", channels=1, activation="sigmoid"),
+                                                                      HeadOutput(map="step", channels=1, activation="sigmoid")])],
+                               decoding=GraspDecoding(angle_maps=("cos2phi", "sin2phi")))
+
+    bad = _module("bad", biggrasp_grippers=lambda: [_definition("headless", network_head=head)])
+    with pytest.raises(PluginError, match=r"output 'step' is not a declared map.*decoding.angle_maps 'cos2phi' is not a declared map"):
+        load_registry(extra_plugins=[("bad", bad)])
+
+
+def test_a_quality_metric_hook_must_return_definitions():
+    bad = _module("bad", biggrasp_quality_metrics=lambda: [("my_metric", print)])
+    with pytest.raises(PluginError, match="plugin 'bad': biggrasp_quality_metrics\\(\\) returned .* without a name"):
+        load_registry(extra_plugins=[("bad", bad)])
+
+
+def test_an_embedded_quality_metric_can_be_a_grippers_default(registry):
+    import numpy as np
+
+    from biggrasp.registry import QualityMetricDefinition
+
+    metric = QualityMetricDefinition("contact_only", lambda results, context: results.contact.astype(np.float32))
+    module = _module("metrics", biggrasp_quality_metrics=lambda: [metric], biggrasp_grippers=lambda: [_definition("probe2", default_metric="contact_only")])
+    loaded = load_registry(extra_plugins=[("metrics", module)])
+    assert loaded.quality_metric("contact_only") is metric
+    assert set(loaded.metrics_for("probe2")) == {"contact_only", "force_ratio", "mass_centre", "lift"}
+    assert set(loaded.metrics_for("suction")) == set(loaded.quality_metrics)

@@ -45,6 +45,8 @@ def info(
         for map_name, h in g["histograms"].items():
             lo, hi = h["range"]
             out.print(f"    {map_name:14s} [{lo:g}, {hi:g}] over {h['scenes']} scenes: {' '.join(str(c) for c in h['counts'])}")
+        for map_name, share in g["shares"].items():
+            out.print(f"    {map_name:14s} share of labelled pixels that are 1: " + ("-" if share is None else f"{share:.4f}"))
     for store, size in summary["bytes"].items():
         per = summary["bytes_per_scene"][store]
         out.print(f"  {store:28s} {size / 1e6:10.2f} MB" + (f"  ({per / 1e3:.1f} KB per scene)" if per else ""))

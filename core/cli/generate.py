@@ -30,7 +30,7 @@ err = Console(stderr=True)
 def generate(
     out_dir: Annotated[Path, typer.Option("--out", help="dataset folder (created; an existing one of the same layout is resumed)")],
     scenes: Annotated[int, typer.Option("--scenes", help="number of scenes N; scene i has seed --seed + i (checked against the free disk space)", min=1, max=MAX_SCENES)],
-    grippers: Annotated[str, typer.Option("--grippers", help="comma-separated grippers that label every scene")] = "chameleon_dhef",
+    grippers: Annotated[str, typer.Option("--grippers", help="comma-separated grippers that label every scene (see 'biggrasp plugins')")],
     objects: Annotated[Optional[str], typer.Option("--objects", help="default builtin; 'builtin' (procedural, no download), 'household' or 'adversarial' (the YCB and Dex-Net/EGAD meshes under $BIGGRASP_MESH_ROOT, default shared/meshes beside the biggrasp checkout), or a folder of OBJ/STL/PLY meshes in metres")] = None,
     scenario: Annotated[Optional[str], typer.Option("--scenario", help="default s1; s1: 0.35 m, <=20 objects, 240 px; s2: 0.70 m, 40 objects, 480 px; s3: 0.70 m, 80 objects, 480 px")] = None,
     seed: Annotated[int, typer.Option("--seed", help="seed of scene 0; every seed --seed + i must be <= 2**63 - 1", min=0, max=MAX_SEED)] = 0,

@@ -179,19 +179,36 @@ def render(
 
 GripperOpt = Annotated[str, typer.Option("--gripper", help="registered gripper (see 'biggrasp plugins')")]
 SetOpt = Annotated[Optional[list[str]], typer.Option("--set", help="override a gripper spec field: KEY=VALUE (SI units), repeatable")]
+MetricOpt = Annotated[Optional[str], typer.Option("--metric", help="quality metric that fills 'quality' (see 'biggrasp plugins'; default: the gripper's own)")]
 
 
-def _gripper_spec(registry, name: str, overrides: list[str] | None, step_mm: float | None = None):
-    """The gripper definition and its validated spec with --set / --step-mm applied."""
+def _gripper_spec(registry, name: str, overrides: list[str] | None):
+    """The gripper definition and its validated spec with --set applied."""
     from biggrasp.cli.options import parse_sets
 
     definition = registry.gripper(name)
-    values: dict[str, str | float] = dict(parse_sets(overrides))
-    if step_mm is not None:
-        if "step_limit_m" not in definition.spec_model.model_fields:
-            raise ConfigError(f"gripper {name!r} has no gripping step to limit (--step-mm)")
-        values["step_limit_m"] = step_mm / 1000.0
-    return definition, definition.spec_model.parse(values)
+    return definition, definition.spec_model.parse(dict(parse_sets(overrides)))
+
+
+def single_grasp_row(registry, definition, results, view, scene) -> dict:
+    """One grasp's JSON-ready values: the gripper's results (`GraspResults.row`), every quality metric that
+    applies to it at the grasp's image position (``quality_<metric>``), its target's weight, whether it holds
+    and the pixel it projects to."""
+    import numpy as np
+
+    from biggrasp.labelling import metric_values
+    from biggrasp.quality import QualityContext, grasp_holds, target_weights_n
+
+    row = results.row(0)
+    uv = view.camera.project(results.poses.position[:1])[0]
+    context = QualityContext.of(view, scene, uv[None])
+    for name, metric in registry.metrics_for(definition.name).items():
+        row[f"quality_{name}"] = float(metric_values(definition.name, results, metric, context)[0])
+    row["default_metric"] = definition.default_metric
+    row["weight_n"] = float(target_weights_n(results.target, context.masses_kg)[0])
+    row["holds"] = bool(grasp_holds(results, context)[0])
+    row["pixel"] = [int(v) for v in np.rint(uv)]
+    return row
 
 
 def _finite(option: str, values) -> None:
@@ -204,12 +221,11 @@ def _finite(option: str, values) -> None:
 @app.command()
 def grasp(
     at: Annotated[tuple[float, float], typer.Option("--at", help="grasp point: the surface above world X Y in metres")],
-    gripper: GripperOpt = "chameleon_dhef",
+    gripper: GripperOpt,
     approach: Annotated[Optional[tuple[float, float, float]], typer.Option("--approach", help="approach axis AX AY AZ (world, pointing away from the surface; the gripper moves along its negative); default: the gripper's own rule")] = None,
     mesh: Annotated[Optional[Path], typer.Option("--mesh", help="one mesh (metres) placed on the table: lowest point at z = 0, centred at the origin")] = None,
     scale: Annotated[float, typer.Option("--scale", help="scale factor of --mesh", min=0.01, max=100.0)] = 1.0,
     scene_path: Annotated[Optional[Path], typer.Option("--scene", help="a saved scene document instead of --mesh")] = None,
-    step_mm: Annotated[Optional[float], typer.Option("--step-mm", help="limit the gripping step: the pad does not wrap below -S mm", min=0.01)] = None,
     sets: SetOpt = None,
     as_json: Annotated[bool, typer.Option("--json", help="print JSON only")] = False,
     device: Annotated[str, typer.Option(help="Warp device: cpu or cuda")] = "cpu",
@@ -218,6 +234,8 @@ def grasp(
     """Evaluate one grasp of a gripper on a mesh or a saved scene, at the surface point above X Y."""
     import numpy as np
 
+    from biggrasp.labelling import grasp_at as checked_grasp_at
+    from biggrasp.labelling import make_contact_model
     from biggrasp.plugin_manager import load_registry
     from biggrasp.render.camera import overhead_camera
     from biggrasp.render.raycast import MeshBank
@@ -235,8 +253,9 @@ def grasp(
         if not np.linalg.norm(axis) > 1e-9 or axis[2] <= 0:
             raise ConfigError(f"--approach {' '.join(str(v) for v in approach)}: the axis must point up (AZ > 0), away from the table")
         axis = axis / np.linalg.norm(axis)
+    check_output_file(record, "--record")
     registry = load_registry()
-    definition, spec = _gripper_spec(registry, gripper, sets, step_mm)
+    definition, spec = _gripper_spec(registry, gripper, sets)
     if mesh is not None:
         from biggrasp.scene.single import single_object_scene
 
@@ -246,12 +265,12 @@ def grasp(
     half = sc.table_size_m / 2.0
     if abs(at[0]) > half or abs(at[1]) > half:
         raise ConfigError(f"--at {at[0]} {at[1]}: the grasp point is off the {sc.table_size_m} m table (|x|, |y| <= {half})")
-    model = definition.contact_model(spec, device)
-    if not hasattr(model, "grasp_at"):
-        raise ConfigError(f"gripper {gripper!r} does not evaluate single grasps")
+    check_device(device)
+    model = make_contact_model(definition, spec, device)
     view = render_view(sc.geometry(MeshBank(device)), overhead_camera(sc.document.camera_config(), sc.table_size_m))
-    result = {"gripper": gripper, "at_m": list(at), **model.grasp_at(view, sc, at, axis), "spec": spec.model_dump(mode="json")}
-    if result.get("target", 1) < 1:
+    results = checked_grasp_at(definition, model, view, sc, np.asarray(at, dtype=np.float64), axis)
+    result = {"gripper": gripper, "at_m": list(at), **single_grasp_row(registry, definition, results, view, sc), "spec": spec.model_dump(mode="json")}
+    if result["target"] < 1:
         result["note"] = "no object under the grasp point: it is on the " + ("table" if result["target"] == 0 else "outside the scene")
     if record is not None:
         from biggrasp.record import Recorder
@@ -270,18 +289,21 @@ def grasp(
 def label(
     scene_path: Annotated[Path, typer.Argument(help="scene document (.json)")],
     out_path: Annotated[Path, typer.Option("--out", help="label maps to write (.npz)")],
-    gripper: GripperOpt = "chameleon_dhef",
-    png: Annotated[Optional[Path], typer.Option("--png", help="picture of depth, Q, S and D")] = None,
+    gripper: GripperOpt,
+    png: Annotated[Optional[Path], typer.Option("--png", help="picture of the depth and the maps the gripper draws")] = None,
     sets: SetOpt = None,
-    size_px: Annotated[Optional[int], typer.Option("--size", help="image side in pixels (default: 240 per 0.35 m of table)", min=16, max=4096)] = None,
-    approach: Annotated[Optional[str], typer.Option("--approach", help="how grasps are posed, for grippers with an 'approach' spec field: 'normal' (along the smoothed surface normal, the default) or 'vertical' (top-down, as in the BIG-Net paper)")] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="print label statistics (per object: sealed and holding shares, best F_z against m g) as JSON")] = False,
+    metric: MetricOpt = None,
+    size_px: Annotated[Optional[int], typer.Option("--size", help="image side in pixels (default: the camera the scene was made with)", min=16, max=4096)] = None,
+    approach: Annotated[Optional[str], typer.Option("--approach", help="how grasps are posed, for grippers with an 'approach' spec field (--set approach=...): e.g. 'normal' (along the smoothed surface normal) or 'vertical' (top-down)")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="print label statistics (per object: engaged, sealed and holding shares, best holding force against m g) as JSON")] = False,
     device: Annotated[str, typer.Option(help="Warp device: cpu or cuda")] = "cpu",
     record: RecordOpt = None,
 ) -> None:
     """Label every foreground pixel of a scene's view with a gripper's contact model."""
     import numpy as np
 
+    from biggrasp.label_stats import holds_image, object_label_stats, summarize
+    from biggrasp.labelling import label_view, make_contact_model
     from biggrasp.pictures import save_labels_png
     from biggrasp.plugin_manager import load_registry
     from biggrasp.record import Recorder
@@ -292,6 +314,10 @@ def label(
     from biggrasp.scene.document import SceneDocument
     from biggrasp.scene.scene import resolve_scene
 
+    check_output_file(out_path, "--out")
+    check_output_file(png, "--png")
+    record = check_output_file(record or out_path.with_suffix(".mcap"), "--record")
+    check_device(device)
     document = SceneDocument.load(scene_path)
     registry = load_registry()
     extra = list(sets or [])
@@ -300,16 +326,18 @@ def label(
             raise ConfigError(f"gripper {gripper!r} has no approach rule to choose (--approach)")
         extra.append(f"approach={approach}")
     definition, spec = _gripper_spec(registry, gripper, extra)
+    chosen = registry.metric_for(gripper, metric) if metric is not None else None
     camera = document.camera_config()  # the image size (and focal length) the scene was made with
     if size_px is not None:
         camera = camera.with_updates(width_px=size_px, height_px=size_px)
-    record = record or out_path.with_suffix(".mcap")
-    config = {"gripper": gripper, "spec": spec.model_dump(mode="json"), "scene": str(scene_path), "camera": camera.model_dump(mode="json"), "device": device}
+    config = {"gripper": gripper, "spec": spec.model_dump(mode="json"), "scene": str(scene_path), "camera": camera.model_dump(mode="json"),
+              "metric": metric or definition.default_metric, "device": device}
     with Recorder(record, command="label", config=config, seed=document.seed, argv=sys.argv) as rec:
         sc = resolve_scene(document, registry)
+        model = make_contact_model(definition, spec, device)
         view = render_view(sc.geometry(MeshBank(device)), overhead_camera(camera, sc.table_size_m))
         t0 = time.perf_counter()
-        labels = definition.contact_model(spec, device).label(view, sc)
+        labels = label_view(definition, model, view, sc, chosen)
         elapsed = time.perf_counter() - t0
         out_path.parent.mkdir(parents=True, exist_ok=True)
         np.savez_compressed(out_path, mask=labels.mask, depth=view.depth, **labels.maps)
@@ -317,20 +345,17 @@ def label(
         log_scene(rec, sc, time_ns=now)
         log_view(rec, view, time_ns=now)
         log_labels(rec, gripper, labels, time_ns=now)
-        rec.log_event("labelled", gripper=gripper, grasps=int(labels.mask.sum()), seconds=elapsed)
-        stats = None
-        if {"force_z", "holds", "quality"} <= set(labels.maps):
-            from biggrasp.label_stats import object_label_stats, summarize
-
-            rows = object_label_stats(labels.maps, labels.mask, view.object_ids, {o.id: o.mass_kg for o in document.objects})
-            stats = {"summary": summarize(rows), "objects": rows}
-            rec.log_json("/labels/stats", {"gripper": gripper, **stats}, time_ns=now, schema_name="biggrasp.LabelStats")
+        rec.log_event("labelled", gripper=gripper, metric=labels.metric, grasps=int(labels.mask.sum()), seconds=elapsed)
+        rows = object_label_stats(labels, view.object_ids, {o.id: o.mass_kg for o in document.objects}, holds_image(labels, view, sc))
+        stats = {"summary": summarize(rows), "objects": rows}
+        rec.log_json("/labels/stats", {"gripper": gripper, **stats}, time_ns=now, schema_name="biggrasp.LabelStats")
         if png is not None:
-            save_labels_png(view, labels, png, title=f"{gripper}: {scene_path.name}")
+            save_labels_png(view, labels, png, title=f"{gripper}: {scene_path.name} (quality: {labels.metric})")
     if as_json:
-        print(json.dumps({"labels": str(out_path), "grasps": int(labels.mask.sum()), "seconds": elapsed, "gripper": gripper, "stats": stats}))
+        print(json.dumps({"labels": str(out_path), "grasps": int(labels.mask.sum()), "seconds": elapsed, "gripper": gripper, "metric": labels.metric, "stats": stats}))
         return
-    out.print(f"{out_path}: {int(labels.mask.sum())} grasps labelled by {gripper} in {elapsed:.2f} s; record {record}" + (f"; picture {png}" if png else ""))
+    out.print(f"{out_path}: {int(labels.mask.sum())} grasps labelled by {gripper} in {elapsed:.2f} s (quality: {labels.metric}); record {record}"
+              + (f"; picture {png}" if png else ""))
 
 
 @app.command()
@@ -348,6 +373,7 @@ def demo(
     """The main job on the embedded default: stacked scenes from the built-in objects, rendered, labelled and recorded."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from biggrasp.labelling import GripperError, label_view, make_contact_model
     from biggrasp.pictures import save_grid_png, save_labels_png, save_view_png
     from biggrasp.pipeline import ScenePipeline
     from biggrasp.plugin_manager import load_registry
@@ -361,11 +387,15 @@ def demo(
     cfg = _pipeline_config(scenario, objects, config, device, settle)
     registry = load_registry()
     names = names if names is not None else list(registry.grippers)
-    models, specs = {}, {}
+    models, specs, failed = {}, {}, {}
     for name in names:
         definition = registry.gripper(name)
         specs[name] = definition.spec_model()
-        models[name] = definition.contact_model(specs[name], device)
+        try:
+            models[name] = make_contact_model(definition, specs[name], device)
+        except GripperError as error:  # a broken gripper plugin does not take down the others
+            failed[name] = str(error)
+            err.print(f"warning: {error}; going on without it", highlight=False, soft_wrap=True)
     out_dir.mkdir(parents=True, exist_ok=True)
     record = out_dir / "demo.mcap"
     views, titles, summary = [], [], []
@@ -389,9 +419,16 @@ def demo(
                 log_scene(rec, sc, time_ns=stamp)
                 log_view(rec, view, time_ns=stamp, noisy_depth=noisy)
                 label_s = {}
-                for gname, gmodel in models.items():
+                for gname, gmodel in list(models.items()):
                     t3 = time.perf_counter()
-                    labels = gmodel.label(view, sc)
+                    try:
+                        labels = label_view(registry.gripper(gname), gmodel, view, sc)
+                    except GripperError as error:
+                        failed[gname] = f"{name}: {error}"
+                        del models[gname]
+                        rec.log_event("gripper failed", gripper=gname, scene=name, error=str(error))
+                        err.print(f"warning: {name}: {error}; going on without it", highlight=False, soft_wrap=True)
+                        continue
                     label_s[gname] = time.perf_counter() - t3
                     log_labels(rec, gname, labels, time_ns=stamp)
                     save_labels_png(view, labels, out_dir / f"{name}_{gname}.png", title=f"{name}: {gname}")
@@ -417,15 +454,18 @@ def demo(
     from rich.table import Table
 
     table = Table(title=f"demo: {scenes} scenes -> {out_dir}")
-    for col in ("scene", "objects", "layers", "object px", "scene s", "render ms", *(f"{g} s" for g in models)):
+    labelled = [g for g in names if any(g in r["label_s"] for r in summary)]
+    for col in ("scene", "objects", "layers", "object px", "scene s", "render ms", *(f"{g} s" for g in labelled)):
         table.add_column(col, justify="right")
     for r in summary:
         table.add_row(
             r["scene"], str(r["objects"]), str(r["layers"]), str(r["foreground_px"]), f"{r['scene_s']:.2f}", f"{1000 * r['render_s']:.1f}",
-            *(f"{r['label_s'][g]:.2f}" for g in models),
+            *(f"{r['label_s'][g]:.2f}" if g in r["label_s"] else "failed" for g in labelled),
         )
     out.print(table)
     out.print(f"record {record}; pictures {out_dir}/scene_*.png (views), {out_dir}/scene_*_<gripper>.png (labels), {out_dir}/overview.png")
+    if failed:
+        raise GripperError(f"{len(failed)} gripper(s) failed, the others finished: " + "; ".join(failed.values()))
 
 
 def _register_subcommands() -> None:

@@ -6,7 +6,6 @@ inside the functions that use it, so ``import biggrasp.data`` stays light.
 """
 
 from biggrasp.data.layout import (
-    FLOAT16_BOUNDS,
     FORMAT_VERSION,
     DatasetLayout,
     GripperEntry,
@@ -19,7 +18,6 @@ from biggrasp.data.manifest import finished_shards, missing_shards
 from biggrasp.data.stores import DatasetReader, SceneRecord, bytes_on_disk, create_dataset, read_scene, verify, write_shard
 
 __all__ = [
-    "FLOAT16_BOUNDS",
     "FORMAT_VERSION",
     "DatasetLayout",
     "DatasetReader",

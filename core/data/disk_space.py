@@ -73,7 +73,7 @@ def check_free_space(directory: str | Path, layout: DatasetLayout, scenes: int, 
         per = needed / max(scenes, 1)
         raise DatasetError(
             f"{directory}: {scenes} scenes need about {_size(needed)} ({per / 1e3:.0f} KB per scene, estimated from "
-            f"{REFERENCE_BYTES_PER_SCENE / 1e3:.0f} KB per 240 x 240 chameleon-labelled scene), but only {_size(free)} are free there; "
+            f"{REFERENCE_BYTES_PER_SCENE / 1e3:.0f} KB per labelled 240 x 240 scene of the reference measurement), but only {_size(free)} are free there; "
             "free some space or ask for fewer scenes"
         )
     return needed

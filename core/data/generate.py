@@ -30,11 +30,8 @@ from biggrasp.data.lock import DatasetLock
 from biggrasp.data.manifest import missing_parts, missing_shards
 from biggrasp.data.stores import append_grippers, create_dataset, write_labels, write_shard
 from biggrasp.errors import DatasetError
+from biggrasp.labelling import label_view, make_contact_model
 from biggrasp.limits import RAY_TIMEOUT_S
-
-# The sample scene that chooses the storage of each label map: the dataset's first seed with at most this
-# many objects, so planning costs well under a second. Three objects give every map varied values.
-SAMPLE_MAX_OBJECTS = 3
 
 RAY_MISSING = "--ray-address needs the 'cluster' extra: pip install biggrasp[cluster]"
 
@@ -84,8 +81,10 @@ def plan_dataset(
     check_disk : refuse (DatasetError) when the estimated size of what is still to write exceeds the free
         space (`biggrasp.data.disk_space`).
 
-    The storage of each gripper's maps is chosen from its labels of one small sample scene (seed
-    `base_seed`, at most `SAMPLE_MAX_OBJECTS` objects), so the same arguments always give the same layout.
+    The storage of each gripper's maps is what its `MapSpec`s declare for its spec (`gripper_entry`), and
+    the image size is the pipeline's camera, so planning makes no scene and the same arguments always give
+    the same layout. The scene pipeline and every gripper's contact model are built once, so a bad object
+    set or a broken gripper plugin is reported before anything is written.
     Raises DatasetError when `out_dir` holds a dataset of another layout, naming the differing fields.
     """
     with writer_lock(out_dir, lock, "biggrasp plan_dataset"):
@@ -113,20 +112,13 @@ def _plan(out_dir, *, num_scenes, grippers, pipeline, base_seed, scenes_per_shar
     for name in grippers:
         definition = registry.gripper(name)
         specs[name] = definition.spec_model.parse(dict(overrides.get(name, {})))
-    clutter = pipeline.clutter.model_dump(mode="json")
-    clutter["max_objects"] = min(clutter["max_objects"], SAMPLE_MAX_OBJECTS)
-    clutter["min_objects"] = min(clutter["min_objects"], clutter["max_objects"])
-    sampler = ScenePipeline(PipelineConfig.parse({**pipeline.model_dump(mode="json"), "clutter": clutter}), registry)
-    scene = sampler.scene(base_seed)
-    view = sampler.render(scene)
+    ScenePipeline(PipelineConfig.parse(pipeline.model_dump(mode="json")), registry)  # the object set and generator build
     entries = {}
     for name, spec in specs.items():
         definition = registry.gripper(name)
-        labels = definition.contact_model(spec, pipeline.device).label(view, scene)
-        if definition.dataset_maps is not None:
-            labels = labels.select(definition.dataset_maps)
-        entries[name] = gripper_entry(registry, name, spec, labels)
-    height, width = view.depth.shape
+        make_contact_model(definition, spec, pipeline.device)
+        entries[name] = gripper_entry(registry, name, spec)
+    height, width = pipeline.camera.height_px, pipeline.camera.width_px
     existing = read_layout(out_dir) if (Path(out_dir) / LAYOUT_FILE).exists() else None
     layout = DatasetLayout(
         height=height,
@@ -182,9 +174,11 @@ class ShardGenerator:
         config = PipelineConfig.parse(self.layout.pipeline)
         self.pipeline = ScenePipeline(config, self.registry)
         self.models = {}
+        self.definitions = {}
         for name, entry in self.layout.grippers.items():
             definition = self.registry.gripper(name)
-            self.models[name] = definition.contact_model(definition.spec_model.parse(entry.spec), config.device)
+            self.definitions[name] = definition
+            self.models[name] = make_contact_model(definition, definition.spec_model.parse(entry.spec), config.device)
         self._stored = None  # a DatasetReader, opened for the first shard that adds labels to stored scenes
         self.setup_s: float | None = time.perf_counter() - t0  # reported with the first shard only
 
@@ -223,7 +217,7 @@ class ShardGenerator:
             labels = {}
             for name in labelled:
                 t2 = time.perf_counter()
-                labels[name] = self.models[name].label(view, scene).select(self.layout.grippers[name].maps)
+                labels[name] = label_view(self.definitions[name], self.models[name], view, scene).select(self.layout.grippers[name].maps)
                 label_s[name] += time.perf_counter() - t2
                 grasps[name] += int(labels[name].mask.sum())
             rows.append((seed, scene.document, view, labels))

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import numpy as np
 from pydantic import Field, ValidationError, model_validator
 
 from biggrasp.config import Config, format_validation_error
@@ -22,6 +22,7 @@ from biggrasp.contact import LabelMaps
 from biggrasp.errors import DatasetError
 from biggrasp.files import read_text
 from biggrasp.limits import MAX_SCENES, MAX_SCENES_PER_SHARD
+from biggrasp.maps import MapSpec
 from biggrasp.seeds import MAX_SEED
 
 FORMAT_VERSION = "biggrasp.dataset/1"
@@ -30,20 +31,7 @@ SCENES_STORE = "scenes.zarr"
 LABELS_DIR = "labels"
 MANIFEST_DIR = "manifest"
 
-# Largest |stored - true| allowed for a float16 map, by unit. Float16 rounds to a relative error of at most
-# 2**-11 (4.9e-4), so each bound holds for the magnitudes given here; `write_shard` checks every value
-# against its map's bound and refuses the shard otherwise (no silent loss).
-FLOAT16_BOUNDS = {
-    "1": 1e-3,  # dimensionless in [-1, 1] (quality, direction components): actual <= 4.9e-4
-    "m": 5e-5,  # metres, exact to < 5e-5 m for |x| < 0.125 m (pad steps are <= 0.03 m): actual <= 3.1e-5
-    "N": 5e-2,  # newtons, for |F| < 128 N (chameleon forces < 40 N): actual <= 3.1e-2 N
-}
-
-# The magnitudes each bound holds for: a map whose sample exceeds its unit's range is stored as float32
-# (world coordinates in metres, say, are not pad steps).
-FLOAT16_RANGES = {"1": 1.0, "m": 0.125, "N": 128.0}
-
-MapDtype = Literal["float16", "float32", "uint8", "bool"]
+MapDtype = Literal["float16", "float32", "uint8", "bool", "int32"]
 
 
 class MapSchema(Config):
@@ -148,49 +136,33 @@ def layout_fingerprints(layout: DatasetLayout, grippers: list[str] | None = None
     return out
 
 
-def map_schemas(sample: LabelMaps, dtypes: dict[str, MapDtype] | None = None) -> dict[str, MapSchema]:
-    """The default storage of a gripper's maps, from one labelled view with some foreground.
+def map_schemas(specs: Mapping[str, MapSpec]) -> dict[str, MapSchema]:
+    """The storage of declared maps: each `MapSpec`'s on-disk dtype, unit, channels and precision."""
+    return {
+        name: MapSchema(dtype=spec.storage, unit=spec.unit, leading=list(spec.leading), max_abs_error=spec.precision)
+        for name, spec in specs.items()
+    }
 
-    Rules: a bool map stays bool; a float map of unit ``"1"`` whose sample values are all 0 or 1 becomes
-    uint8 (exact; `write_shard` refuses any later value that is not 0 or 1); other float maps whose unit has a
-    bound in `FLOAT16_BOUNDS` and whose sample stays within that unit's `FLOAT16_RANGES` become float16 with
-    that bound; anything else is float32 (exact for float32 input). `dtypes` overrides the dtype of named maps.
+
+def gripper_entry(registry, name: str, spec: Config, maps: LabelMaps | Sequence[str] | None = None) -> GripperEntry:
+    """A `GripperEntry` for gripper `name` of `registry`: spec, providing plugin and version, map storage.
+
+    The storage of every map comes from the gripper's declared `MapSpec`s for `spec`, never from values.
+    `maps` chooses which maps are stored: None the gripper's ``dataset_maps`` (every declared map when it
+    has none), or the names given (a `LabelMaps` gives the names of its maps).
     """
-    if not sample.mask.any():
-        raise DatasetError("map_schemas needs a sample view with foreground pixels; this one has none")
-    dtypes = dict(dtypes or {})
-    unknown = set(dtypes) - set(sample.maps)
-    if unknown:
-        raise DatasetError(f"dtype overrides for maps the gripper does not produce: {', '.join(sorted(unknown))}")
-    schemas = {}
-    for name, array in sample.maps.items():
-        unit = sample.units.get(name, "1")
-        array = np.asarray(array)
-        if name in dtypes:
-            dtype = dtypes[name]
-        elif array.dtype == bool:
-            dtype = "bool"
-        elif unit == "1" and np.isin(array, (0.0, 1.0)).all():
-            dtype = "uint8"
-        elif unit in FLOAT16_BOUNDS and np.abs(array).max(initial=0.0) <= FLOAT16_RANGES[unit]:
-            dtype = "float16"
-        else:
-            dtype = "float32"
-        bound = FLOAT16_BOUNDS.get(unit) if dtype == "float16" else 0.0
-        if bound is None:
-            raise DatasetError(f"map {name!r}: no float16 error bound is defined for unit {unit!r}; store it as float32")
-        schemas[name] = MapSchema(dtype=dtype, unit=unit, leading=list(array.shape[:-2]), max_abs_error=bound)
-    return schemas
-
-
-def gripper_entry(registry, name: str, spec: Config, sample: LabelMaps, dtypes: dict[str, MapDtype] | None = None) -> GripperEntry:
-    """A `GripperEntry` for gripper `name` of `registry`: spec, providing plugin and version, map storage."""
-    registry.gripper(name)
-    providers = [p for p in registry.plugins if name in p.provides.get("grippers", ())]
-    if len(providers) != 1:
-        raise DatasetError(f"gripper {name!r}: expected one plugin that provides it, found {len(providers)}")
-    plugin = providers[0]
-    return GripperEntry(spec=spec.model_dump(mode="json"), plugin=plugin.name, plugin_version=plugin.version, maps=map_schemas(sample, dtypes))
+    definition = registry.gripper(name)
+    declared = definition.maps(spec)
+    if maps is None:
+        chosen = definition.stored_maps(spec)
+    else:
+        names = list(maps.maps) if isinstance(maps, LabelMaps) else list(maps)
+        unknown = [m for m in names if m not in declared]
+        if unknown:
+            raise DatasetError(f"gripper {name!r} declares no map {', '.join(map(repr, unknown))}; it declares {', '.join(declared)}")
+        chosen = {m: declared[m] for m in names}
+    plugin = registry.provider(name)
+    return GripperEntry(spec=spec.model_dump(mode="json"), plugin=plugin.name, plugin_version=plugin.version, maps=map_schemas(chosen))
 
 
 def read_layout(directory: str | Path) -> DatasetLayout:

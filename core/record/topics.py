@@ -64,15 +64,28 @@ def label_topic(gripper: str, name: str) -> str:
     return f"/labels/{gripper}/{name}"
 
 
+def label_topics(name: str, array, spec=None) -> list[str]:
+    """The topic name of each channel of map `name`: the name itself for an (H, W) map, else ``<name>_<channel>``
+    with the channel names its `MapSpec` declares (0..C-1 without one)."""
+    import numpy as np
+
+    shape = np.shape(array)
+    if len(shape) == 2:
+        return [name]
+    channels = int(np.prod(shape[:-2]))
+    labels = spec.channel_labels() if spec is not None and spec.channels == channels else tuple(str(k) for k in range(channels))
+    return [f"{name}_{label}" for label in labels]
+
+
 def log_labels(recorder: Recorder, gripper: str, labels, *, time_ns: int) -> None:
-    """Each (H, W) label map as a 32FC1 image, (3, H, W) maps as 32FC1 per channel, and the mask."""
+    """The label mask, and every channel of every map as a 32FC1 image (``/labels/<gripper>/<map>`` for an
+    (H, W) map, ``/labels/<gripper>/<map>_<channel>`` per channel of a (C, H, W) one, `label_topics`)."""
     import numpy as np
 
     recorder.log_mask(label_topic(gripper, "mask"), labels.mask, frame_id=CAMERA_FRAME, time_ns=time_ns)
     for name, array in labels.maps.items():
         array = np.asarray(array, dtype=np.float32)
-        if array.ndim == 2:
-            recorder.log_depth(label_topic(gripper, name), array, frame_id=CAMERA_FRAME, time_ns=time_ns)
-        else:
-            for axis, channel in zip("xyz", array):
-                recorder.log_depth(label_topic(gripper, f"{name}_{axis}"), np.ascontiguousarray(channel), frame_id=CAMERA_FRAME, time_ns=time_ns)
+        h, w = array.shape[-2:]
+        channels = array.reshape(-1, h, w)
+        for topic, channel in zip(label_topics(name, array, labels.specs.get(name)), channels):
+            recorder.log_depth(label_topic(gripper, topic), np.ascontiguousarray(channel), frame_id=CAMERA_FRAME, time_ns=time_ns)

@@ -7,10 +7,12 @@ import math
 import numpy as np
 
 from biggrasp.contact import LabelMaps
+from biggrasp.grasps import GraspPoses, GraspResults
+from biggrasp.labelling import label_image
 from biggrasp.plugins.chameleon_dhef.kernel import evaluate_grasps
 from biggrasp.plugins.chameleon_dhef.result import GraspForces
 from biggrasp.plugins.chameleon_dhef.spec import ChameleonSpec
-from biggrasp.quality import holds, mass_centre_weights, target_weights_n
+from biggrasp.quality import QualityContext, grasp_holds, mass_centre_weight_at, target_weights_n
 from biggrasp.render.heightfield import HeightField, render_heightfield
 from biggrasp.render.raycast import MeshBank, SceneGeometry
 from biggrasp.render.smoothing import approach_axes, smoothed_normals
@@ -35,6 +37,22 @@ LABEL_UNITS = {
     "approach": "1",
 }
 
+# GraspResults.extras: the kernel's outputs per grasp, and their units.
+EXTRA_UNITS = {
+    "force_vac_n": "N",
+    "force_wrap_n": "N",
+    "force_infl_n": "N",
+    "force_z_n": "N",
+    "quality": "1",
+    "direction": "1",
+    "step_m": "m",
+    "sealed": "1",
+    "contact_area_m2": "m2",
+    "grasp_point_m": "m",
+    "reached": "1",
+    "lift_m": "m",
+}
+
 VERTICAL = np.array([0.0, 0.0, 1.0], dtype=np.float32)
 
 
@@ -48,6 +66,34 @@ def scene_heightfield(geometry: SceneGeometry, table_size_m: float, spec: Chamel
     """The height field over the table plus a pad radius of margin, at the spec's cell size, walls located."""
     half = table_size_m / 2.0 + spec.bottom_radius_m + 2.0 * spec.heightfield_cell_m
     return render_heightfield(geometry, (-half, -half), (half, half), spec.heightfield_cell_m)
+
+
+def grasp_results(forces: GraspForces, poses: GraspPoses, spec: ChameleonSpec) -> GraspResults:
+    """The kernel's forces as the contract's `GraspResults`: F_z is the holding force (no wrench limits);
+    the mechanism engages where the pad touches an object."""
+    return GraspResults(
+        poses=poses,
+        target=forces.target,
+        contact=(forces.target >= 1) & (forces.contact_area_m2 > 0),
+        force_n=forces.force_z_n,
+        max_force_n=spec.max_force_n,
+        safety=spec.safety,
+        extras={
+            "force_vac_n": forces.force_vac_n,
+            "force_wrap_n": forces.force_wrap_n,
+            "force_infl_n": forces.force_infl_n,
+            "force_z_n": forces.force_z_n,
+            "quality": forces.quality,
+            "direction": forces.direction,
+            "step_m": forces.step_m,
+            "sealed": forces.sealed,
+            "contact_area_m2": forces.contact_area_m2,
+            "grasp_point_m": forces.grasp_point,
+            "reached": forces.reached,
+            "lift_m": forces.lift_m,
+        },
+        extra_units=EXTRA_UNITS,
+    )
 
 
 class ChameleonContactModel:
@@ -71,63 +117,55 @@ class ChameleonContactModel:
         sums = smoothed_normals(view, points, objects, self.spec.approach_radius_m, self.device)
         return approach_axes(sums, self.spec.max_tilt_rad)
 
-    def evaluate(self, scene, points: np.ndarray, approach: np.ndarray, field: HeightField | None = None) -> GraspForces:
-        """Grasps at world poses on `scene` (points (G, 3) metres, unit approach axes (G, 3) with a_z > 0)."""
+    def forces(self, scene, points: np.ndarray, approach: np.ndarray, field: HeightField | None = None) -> GraspForces:
+        """The kernel's forces of grasps at world points (G, 3) metres along unit approach axes (G, 3), a_z > 0,
+        on the scene's height field (built when not given)."""
         if field is None:
             field = scene_heightfield(scene.geometry(self.bank), scene.table_size_m, self.spec)
         return evaluate_grasps(field, points, approach, self.spec, self.device)
 
+    def evaluate(self, scene, poses: GraspPoses) -> GraspResults:
+        """Grasps at world poses on `scene`: the pad at each position along each approach axis (the pad is
+        axisymmetric, so the frame's x axis plays no part)."""
+        return grasp_results(self.forces(scene, poses.position, poses.approach), poses, self.spec)
+
     def label(self, view: RenderedView, scene) -> LabelMaps:
         mask = view.mask
-        h, w = mask.shape
         points = view.points_world()[mask]
         axes = self.approach(view, points, view.object_ids[mask])
-        forces = self.evaluate(scene, points, axes)
-
-        def image(values: np.ndarray, dtype=np.float32) -> np.ndarray:
-            out = np.zeros((h, w), dtype=dtype)
-            out[mask] = values
-            return out
-
-        def image3(values: np.ndarray) -> np.ndarray:
-            out = np.zeros((3, h, w), dtype=np.float32)
-            out[:, mask] = values.T
-            return out
-
-        targets = image(forces.target, np.int32)
-        centres = {oid: view.camera.project(np.asarray(com)[None])[0] for oid, com in scene.centres_of_mass().items()}
-        weight = target_weights_n(targets, {o.id: o.mass_kg for o in scene.document.objects})
-        weight[~mask] = 0.0
-        quality_basic = image(forces.quality)
-        quality = (quality_basic * mass_centre_weights(targets, view.object_ids, centres)).astype(np.float32)
-        force_z = image(forces.force_z_n)
-        lifts = holds(force_z, weight, self.spec.safety) & mask
+        poses = GraspPoses.from_approach(points, axes)
+        forces = self.forces(scene, poses.position, poses.approach)
+        results = grasp_results(forces, poses, self.spec)
+        context = QualityContext.for_labels(view, scene, mask)
+        # eq. (20), the default metric ("mass_centre"): eq. (17) from the kernel times the mass-centre factor
+        quality = (forces.quality * mass_centre_weight_at(context.uv, forces.target, context.object_ids, context.centres_px)).astype(np.float32)
+        lifts = grasp_holds(results, context)
+        weight = target_weights_n(forces.target, context.masses_kg)
         maps = {
-            "direction": image3(forces.direction),
-            "quality": quality,
-            "quality_basic": quality_basic,
-            "quality_lift": np.where(lifts, quality, np.float32(0)).astype(np.float32),
-            "step": image(forces.step_m),
-            "force_z": force_z,
-            "force_vac": image(forces.force_vac_n),
-            "force_wrap": image(forces.force_wrap_n),
-            "force_infl": image(forces.force_infl_n),
-            "sealed": image(forces.sealed.astype(np.float32)),
-            "holds": lifts.astype(np.float32),
-            "weight": weight,
-            "target": targets,
-            "reached": image(forces.reached.astype(np.float32)),
-            "grasp_point": image3(forces.grasp_point),
-            "approach": image3(forces.approach),
+            "direction": label_image(forces.direction, mask),
+            "quality": label_image(quality, mask),
+            "quality_basic": label_image(forces.quality, mask),
+            "quality_lift": label_image(np.where(lifts, quality, np.float32(0)), mask),
+            "step": label_image(forces.step_m, mask),
+            "force_z": label_image(forces.force_z_n, mask),
+            "force_vac": label_image(forces.force_vac_n, mask),
+            "force_wrap": label_image(forces.force_wrap_n, mask),
+            "force_infl": label_image(forces.force_infl_n, mask),
+            "sealed": label_image(forces.sealed.astype(np.float32), mask),
+            "holds": label_image(lifts.astype(np.float32), mask),
+            "weight": label_image(weight, mask),
+            "target": label_image(forces.target, mask, np.int32),
+            "reached": label_image(forces.reached.astype(np.float32), mask),
+            "grasp_point": label_image(forces.grasp_point, mask),
+            "approach": label_image(forces.approach, mask),
         }
-        return LabelMaps(mask=mask, maps=maps, units=LABEL_UNITS)
+        return LabelMaps(mask=mask, maps=maps, units=LABEL_UNITS, results=results, metric="mass_centre")
 
-    def grasp_at(self, view: RenderedView, scene, xy: np.ndarray, approach: np.ndarray | None = None) -> dict:
+    def grasp_at(self, view: RenderedView, scene, xy: np.ndarray, approach: np.ndarray | None = None) -> GraspResults:
         """One grasp at the surface point above world (x, y), on a height field local to the pad.
 
-        The approach is `approach` (3,) if given, else the spec's rule at that point. Returns the
-        `GraspForces` row plus ``quality_mass_centre`` (eq. 20 at the grasp point's image position),
-        ``weight_n`` (m g of the target), ``holds`` and ``pixel``.
+        The approach is `approach` (3,) if given, else the spec's rule at that point (vertical over the
+        table or nothing).
         """
         xy = np.asarray(xy, dtype=np.float64).reshape(2)
         margin = field_margin_m(self.spec)
@@ -141,24 +179,5 @@ class ChameleonContactModel:
             axis = VERTICAL[None]
         else:
             axis = self.approach(view, point[None], owner[:1])
-        forces = evaluate_grasps(field, point[None], axis, self.spec, self.device)
-        row = forces.row(0)
-        target = int(forces.target[0])
-        uv = view.camera.project(forces.grasp_point[:1].astype(np.float64))[0]
-        u, v = np.rint(uv).astype(int)
-        weight = 0.0
-        if target >= 1 and np.any(view.object_ids == target):
-            # Eq. (20) at the grasp point's exact image position rather than its pixel's centre.
-            c = view.camera.project(np.asarray(scene.centres_of_mass()[target])[None])[0]
-            pv, pu = np.nonzero(view.object_ids == target)
-            far = np.hypot(pu - c[0], pv - c[1]).max()
-            weight = 1.0 if far < 1e-9 else float(max(0.0, 1.0 - np.hypot(*(uv - c)) / far))
-        masses = {o.id: o.mass_kg for o in scene.document.objects}
-        weight_n = float(target_weights_n(np.array([target]), masses)[0])
-        row.update(
-            quality_mass_centre=row["quality"] * weight,
-            weight_n=weight_n,
-            holds=bool(holds(np.float32(row["force_z_n"]), np.float32(weight_n), self.spec.safety)),
-            pixel=[int(u), int(v)],
-        )
-        return row
+        poses = GraspPoses.from_approach(point[None], axis)
+        return grasp_results(evaluate_grasps(field, poses.position, poses.approach, self.spec, self.device), poses, self.spec)

@@ -1,0 +1,20 @@
+"""The chameleon's network head on the shared BIG-Net backbone (paper §IV-B, the authors' layout)."""
+
+from __future__ import annotations
+
+from biggrasp.heads import GraspDecoding, HeadBranch, HeadOutput, NetworkHeadSpec
+from biggrasp.plugins.chameleon_dhef.spec import ChameleonSpec
+
+
+def chameleon_head(spec: ChameleonSpec) -> NetworkHeadSpec:
+    """Three branches, as in the paper: Q (sigmoid), D (unit vectors, residual blocks with CBAM attention) and
+    S (a sigmoid scaled to the deepest step, metres); masked MSE with weight 1 each (eqs. 21-24). Grasps are
+    the peaks of the smoothed Q, approached along D (eq. 2)."""
+    return NetworkHeadSpec(
+        branches=[
+            HeadBranch(name="quality", outputs=[HeadOutput(map="quality", channels=1, activation="sigmoid")]),
+            HeadBranch(name="direction", attention=True, outputs=[HeadOutput(map="direction", channels=3, activation="l2_normalize")]),
+            HeadBranch(name="step", outputs=[HeadOutput(map="step", channels=1, activation="sigmoid", scale=spec.max_depth_m)]),
+        ],
+        decoding=GraspDecoding(quality_map="quality", approach="map", approach_map="direction"),
+    )

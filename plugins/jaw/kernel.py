@@ -1,0 +1,296 @@
+"""The parallel jaw's grasps as one Warp kernel (docs/grippers/jaw.md); `reference.py` is its NumPy twin.
+
+One thread evaluates one grasp pose (a pixel's point, an approach axis and a yaw). Heights are taken along
+the approach axis in the grasp frame (x the closing axis, y across the fingers): the open fingers' footprints
+fix how deep the fingertips go, the region between them must stay below the palm, each finger then closes
+on `width_samples` lines across its width until the surface rises above its tip, and the two contacts must
+be antipodal within the friction cone. The same source runs on ``cpu`` and ``cuda``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from biggrasp.grasps import frame_arrays
+from biggrasp.plugins.jaw.rules import FINGERS_BLOCKED, NO_CONTACT, NO_TARGET, NOT_ANTIPODAL, NOT_FOUND_M, OTHER_OBJECT, PALM, STEEP, width_offsets
+from biggrasp.plugins.jaw.spec import JawSpec
+from biggrasp.render.heightfield import FieldArrays, HeightField
+from biggrasp.render.lines import line_surface
+
+wp.set_module_options({"fuse_fp": False, "enable_backward": False})
+
+_NO_TARGET = wp.constant(NO_TARGET)
+_BLOCKED = wp.constant(FINGERS_BLOCKED)
+_PALM = wp.constant(PALM)
+_NO_CONTACT = wp.constant(NO_CONTACT)
+_OTHER = wp.constant(OTHER_OBJECT)
+_NOT_ANTIPODAL = wp.constant(NOT_ANTIPODAL)
+_NOT_FOUND = wp.constant(NOT_FOUND_M)
+_STEEP = wp.constant(STEEP)
+
+
+@dataclass(frozen=True)
+class JawGrasps:
+    """What the kernel finds for G grasp poses.
+
+    Attributes
+    ----------
+    target : (G,) int32, the owner at the grasp point: k >= 1 object k, 0 table, -1 nothing.
+    failure : (G,) int32, bits of `rules` saying why the grasp fails (0 for an antipodal grasp).
+    width_m : (G,) float32, distance between the two contacts along the closing axis (0 without both).
+    depth_m : (G,) float32, how far below the grasp point the fingertips go, along the approach.
+    centre : (G, 3) float32, world point midway between the contacts at the fingertips' level (the grasp
+        point where there are no two contacts).
+    antipodal : (G,) float32, the smaller cosine between the line joining the contacts and a contact normal
+        (1 for contacts facing each other; antipodal where >= 1 / sqrt(1 + μ²)).
+    """
+
+    target: np.ndarray
+    failure: np.ndarray
+    width_m: np.ndarray
+    depth_m: np.ndarray
+    centre: np.ndarray
+    antipodal: np.ndarray
+
+    @property
+    def graspable(self) -> np.ndarray:
+        return self.failure == 0
+
+
+@wp.struct
+class _Jaw:
+    half_open: float
+    finger_depth: float
+    grasp_depth: float
+    min_depth: float
+    clearance: float
+    close_step: float
+    close_steps: int
+    close_bisections: int
+    slope_rise: float
+    cos_limit: float
+    dt: float
+    steps: int
+    bisections: int
+
+
+@wp.func
+def _height(f: FieldArrays, jaw: _Jaw, o: wp.vec3, x: wp.vec3, y: wp.vec3, a: wp.vec3, u: float, w: float):
+    """Height along a above the grasp plane of the surface at (u, w) of the grasp frame, and its owner."""
+    q = o + u * x + w * y
+    t, own, found = line_surface(f, q, a, jaw.dt, jaw.steps, jaw.steps, jaw.bisections)
+    if found == 0:
+        return _NOT_FOUND, -1
+    return t, own
+
+
+@wp.func
+def _close(f: FieldArrays, jaw: _Jaw, o: wp.vec3, x: wp.vec3, y: wp.vec3, a: wp.vec3, sigma: float, w: float, level: float):
+    """A finger on side sigma closing on the line at w with its tip at `level`: (distance of the contact from
+    the centre, its owner, 1) or (0, -1, 0) when it reaches the centre untouched."""
+    prev = jaw.half_open
+    for k in range(1, jaw.close_steps + 1):
+        u = wp.max(jaw.half_open - float(k) * jaw.close_step, 0.0)
+        h, own = _height(f, jaw, o, x, y, a, sigma * u, w)
+        if h > level:
+            blocked = u
+            clear = prev
+            owner = own
+            for _b in range(jaw.close_bisections):
+                mid = (blocked + clear) * 0.5
+                hm, om = _height(f, jaw, o, x, y, a, sigma * mid, w)
+                if hm > level:
+                    blocked = mid
+                    owner = om
+                else:
+                    clear = mid
+            return (blocked + clear) * 0.5, owner, 1
+        prev = u
+    return 0.0, -1, 0
+
+
+@wp.kernel
+def _jaw_kernel(
+    f: FieldArrays,
+    jaw: _Jaw,
+    points: wp.array(dtype=wp.vec3),
+    xs: wp.array(dtype=wp.vec3),
+    ys: wp.array(dtype=wp.vec3),
+    approach: wp.array(dtype=wp.vec3),
+    width_w: wp.array(dtype=float),
+    foot_u: wp.array(dtype=float),
+    palm_u: wp.array(dtype=float),
+    out_target: wp.array(dtype=wp.int32),
+    out_failure: wp.array(dtype=wp.int32),
+    out_width: wp.array(dtype=float),
+    out_depth: wp.array(dtype=float),
+    out_centre: wp.array(dtype=wp.vec3),
+    out_antipodal: wp.array(dtype=float),
+):
+    g = wp.tid()
+    a = approach[g]
+    x = xs[g]
+    y = ys[g]
+    t0, o0, found0 = line_surface(f, points[g], a, jaw.dt, jaw.steps, jaw.steps, jaw.bisections)
+    o = points[g] + t0 * a
+    target = o0
+    if found0 == 0:
+        target = -1
+    failure = int(0)
+    if target < 1:
+        failure = failure | _NO_TARGET
+    nw = width_w.shape[0]
+    # The open fingers' footprints fix the fingertips' level.
+    under = float(_NOT_FOUND)
+    for side in range(2):
+        sigma = 1.0 - 2.0 * float(side)
+        for s in range(foot_u.shape[0]):
+            for j in range(nw):
+                h, own = _height(f, jaw, o, x, y, a, sigma * foot_u[s], width_w[j])
+                under = wp.max(under, h)
+    tip = wp.max(-jaw.grasp_depth, under + jaw.clearance)
+    if tip > -jaw.min_depth:
+        failure = failure | _BLOCKED
+    width = float(0.0)
+    antipodal = float(0.0)
+    centre = o
+    if failure == 0:
+        top = tip + jaw.finger_depth
+        for k in range(palm_u.shape[0]):
+            for j in range(nw):
+                h, own = _height(f, jaw, o, x, y, a, palm_u[k], width_w[j])
+                if h > top:
+                    failure = failure | _PALM
+        u_plus = float(0.0)
+        u_minus = float(0.0)
+        w_plus = float(0.0)
+        w_minus = float(0.0)
+        r_plus = float(0.0)
+        r_minus = float(0.0)
+        both = int(1)
+        for side in range(2):
+            sigma = 1.0 - 2.0 * float(side)
+            best = float(-1.0)
+            jb = int(-1)
+            ob = int(-1)
+            for j in range(nw):
+                uc, oc, hit = _close(f, jaw, o, x, y, a, sigma, width_w[j], tip)
+                if hit == 1 and uc > best:
+                    best = uc
+                    jb = j
+                    ob = oc
+            ratio = float(_STEEP)
+            wb = float(0.0)
+            if jb < 0:
+                failure = failure | _NO_CONTACT
+                both = 0
+            else:
+                wb = width_w[jb]
+                if ob != target:
+                    failure = failure | _OTHER
+                u2, o2, hit2 = _close(f, jaw, o, x, y, a, sigma, wb, tip + jaw.slope_rise)
+                if hit2 == 1:
+                    ratio = wp.max((best - u2) / jaw.slope_rise, 0.0)
+            if side == 0:
+                u_plus = best
+                w_plus = wb
+                r_plus = ratio
+            else:
+                u_minus = best
+                w_minus = wb
+                r_minus = ratio
+        if both == 1:
+            du = u_plus + u_minus
+            dw = w_plus - w_minus
+            dist = wp.sqrt(du * du + dw * dw)
+            if dist > 0.0:
+                c_plus = du / (dist * wp.sqrt(1.0 + r_plus * r_plus))
+                c_minus = du / (dist * wp.sqrt(1.0 + r_minus * r_minus))
+                antipodal = wp.min(c_plus, c_minus)
+            if antipodal < jaw.cos_limit:
+                failure = failure | _NOT_ANTIPODAL
+            width = du
+            centre = o + ((u_plus - u_minus) * 0.5) * x + ((w_plus + w_minus) * 0.5) * y + tip * a
+    out_target[g] = target
+    out_failure[g] = failure
+    out_width[g] = width
+    out_depth[g] = -tip
+    out_centre[g] = centre
+    out_antipodal[g] = antipodal
+
+
+def jaw_struct(spec: JawSpec) -> _Jaw:
+    jaw = _Jaw()
+    jaw.half_open = float(np.float32(0.5 * spec.max_opening_m))
+    jaw.finger_depth = spec.finger_depth_m
+    jaw.grasp_depth = spec.grasp_depth_m
+    jaw.min_depth = spec.min_depth_m
+    jaw.clearance = spec.clearance_m
+    jaw.close_step = spec.close_step_m
+    jaw.close_steps = spec.close_steps
+    jaw.close_bisections = spec.close_bisections
+    jaw.slope_rise = spec.slope_rise_m
+    jaw.cos_limit = float(np.float32(1.0 / np.sqrt(1.0 + spec.friction**2)))
+    jaw.dt = spec.line_step_m
+    jaw.steps = spec.line_steps
+    jaw.bisections = spec.line_bisections
+    return jaw
+
+
+def sample_tables(spec: JawSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The grasp-frame offsets both implementations sample, float32: across the finger width (J,), across the
+    open fingers' thickness from the centre (S,), and along the closing axis between the fingers (P,)."""
+    half, t = np.float32(0.5 * spec.max_opening_m), np.float32(spec.finger_thickness_m)
+    s = np.arange(spec.footprint_samples, dtype=np.float32) / np.float32(spec.footprint_samples - 1)
+    k = np.arange(spec.palm_samples, dtype=np.float32) / np.float32(spec.palm_samples - 1)
+    return width_offsets(spec), (half + t * s).astype(np.float32), (-half + np.float32(2.0) * half * k).astype(np.float32)
+
+
+def evaluate_jaws(heightfield: HeightField, points: np.ndarray, rotation: np.ndarray, spec: JawSpec, device: str = "cpu") -> JawGrasps:
+    """Evaluate jaw grasps at world poses over a height field.
+
+    Parameters
+    ----------
+    heightfield : the scene's top surface, owners and walls (`biggrasp.render.render_heightfield`).
+    points : (G, 3) world grasp points, metres.
+    rotation : (G, 3, 3) grasp frames: columns the closing axis x, y, and the unit approach axis a (a_z > 0;
+        the gripper moves along -a).
+    spec : gripper and model parameters.
+    device : Warp device, ``"cpu"`` or ``"cuda[:N]"``.
+    """
+    points, xs, ys, a = frame_arrays(points, rotation)
+    wp.init()
+    n = len(points)
+    outs = {k: wp.zeros(n, dtype=wp.int32, device=device) for k in ("target", "failure")}
+    floats = {k: wp.zeros(n, dtype=float, device=device) for k in ("width", "depth", "antipodal")}
+    centre = wp.zeros(n, dtype=wp.vec3, device=device)
+    if n:
+        width_w, foot_u, palm_u = sample_tables(spec)
+        wp.launch(
+            _jaw_kernel,
+            dim=n,
+            inputs=[
+                heightfield.kernel_arrays(device),
+                jaw_struct(spec),
+                wp.array(points, dtype=wp.vec3, device=device),
+                wp.array(xs, dtype=wp.vec3, device=device),
+                wp.array(ys, dtype=wp.vec3, device=device),
+                wp.array(a, dtype=wp.vec3, device=device),
+                wp.array(width_w, dtype=float, device=device),
+                wp.array(foot_u, dtype=float, device=device),
+                wp.array(palm_u, dtype=float, device=device),
+            ],
+            outputs=[outs["target"], outs["failure"], floats["width"], floats["depth"], centre, floats["antipodal"]],
+            device=device,
+        )
+    return JawGrasps(
+        target=outs["target"].numpy(),
+        failure=outs["failure"].numpy(),
+        width_m=floats["width"].numpy(),
+        depth_m=floats["depth"].numpy(),
+        centre=centre.numpy(),
+        antipodal=floats["antipodal"].numpy(),
+    )

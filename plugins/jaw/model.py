@@ -1,0 +1,161 @@
+"""The parallel jaw as biggrasp sees it: per pixel the best of its yaw angles, or any grasp poses."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from biggrasp.contact import LabelMaps
+from biggrasp.grasps import GraspPoses, GraspResults, WrenchLimits
+from biggrasp.labelling import label_image
+from biggrasp.plugins.jaw.kernel import JawGrasps, evaluate_jaws
+from biggrasp.plugins.jaw.rules import yaw_angles
+from biggrasp.plugins.jaw.spec import JawSpec
+from biggrasp.quality import QualityContext, grasp_holds, wrench_resistance
+from biggrasp.render.heightfield import HeightField, render_heightfield
+from biggrasp.render.raycast import MeshBank
+from biggrasp.render.smoothing import approach_axes, smoothed_normals
+from biggrasp.render.view import RenderedView
+from biggrasp.wrench import friction_polygon
+
+VERTICAL = np.array([0.0, 0.0, 1.0], dtype=np.float32)
+EXTRA_UNITS = {"graspable": "1", "failure": "1", "width_m": "m", "depth_m": "m", "centre_m": "m", "antipodal": "1", "yaw_rad": "rad"}
+
+
+def jaw_wrench_rows(spec: JawSpec) -> tuple[np.ndarray, np.ndarray]:
+    """The linear constraints (A (20, 6), limit (20,)) on the wrench u = (f, τ_x / r_t, 2 τ_y / w, 2 τ_z / w) the
+    fingers apply to the object, in the grasp frame (x the closing axis) about the contacts' midpoint.
+
+    Each finger presses with N_1 = F - f_x / 2 (the +x finger) and N_2 = F + f_x / 2, both >= 0, and holds a
+    friction force t_i in its contact plane with |t_i| <= μ N_i; with f_t = t_1 + t_2 and the couple
+    d = t_1 - t_2 = (2 τ_z / w, -2 τ_y / w) that gives |f_t + d| + μ f_x <= 2 μ F and |f_t - d| - μ f_x <= 2 μ F,
+    each disc the octagon inscribed in it; torsion about the closing axis |τ_x| <= 2 μ r_t F (soft pads).
+    """
+    mu, force = spec.friction, spec.grip_force_n
+    normals, c8 = friction_polygon(8)
+    rows, limits = [], []
+    for c, s in normals:  # the +x finger's friction
+        rows.append([c8 * mu, c, s, 0.0, -s, c])
+        limits.append(2.0 * c8 * mu * force)
+    for c, s in normals:  # the -x finger's friction
+        rows.append([-c8 * mu, c, s, 0.0, s, -c])
+        limits.append(2.0 * c8 * mu * force)
+    rows += [[1.0, 0.0, 0.0, 0.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0]]  # both fingers keep pressing
+    limits += [2.0 * force, 2.0 * force]
+    rows += [[0.0, 0.0, 0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, -1.0, 0.0, 0.0]]  # torsion, scaled by 1 / r_t
+    limits += [2.0 * mu * force, 2.0 * mu * force]
+    return np.asarray(rows), np.asarray(limits)
+
+
+def jaw_results(grasps: JawGrasps, poses: GraspPoses, spec: JawSpec) -> GraspResults:
+    """The kernel's grasps as `GraspResults`: 2 μ F along the approach where the grasp is antipodal, the
+    fingers' wrench polytope about the contacts' midpoint."""
+    A, limit = jaw_wrench_rows(spec)
+    graspable = grasps.graspable
+    half_width = np.maximum(grasps.width_m.astype(np.float64), 1e-4) / 2.0  # torque lever of the contacts; floored for no contact
+    scale = np.ones((len(poses), 6))
+    scale[:, 3] = 1.0 / max(spec.torsion_radius_m, 1e-6)
+    scale[:, 4] = 1.0 / half_width
+    scale[:, 5] = 1.0 / half_width
+    force = np.where(graspable, np.float32(spec.pull_force_n), np.float32(0.0)).astype(np.float32)
+    x = poses.closing_axis
+    yaw = np.arctan2(x[:, 1], x[:, 0])
+    return GraspResults(
+        poses=poses,
+        target=grasps.target,
+        contact=graspable & (grasps.target >= 1),
+        force_n=force,
+        max_force_n=spec.pull_force_n,
+        safety=spec.safety,
+        wrench=WrenchLimits(A=A, limit=limit, scale=scale, origin=grasps.centre.astype(np.float64), frame=poses.rotation),
+        extras={"graspable": graspable, "failure": grasps.failure, "width_m": grasps.width_m, "depth_m": grasps.depth_m,
+                "centre_m": grasps.centre, "antipodal": grasps.antipodal, "yaw_rad": yaw},
+        extra_units=EXTRA_UNITS,
+    )
+
+
+def scene_heightfield(scene, spec: JawSpec, bank: MeshBank) -> HeightField:
+    half = scene.table_size_m / 2.0 + spec.field_margin_m
+    return render_heightfield(scene.geometry(bank), (-half, -half), (half, half), spec.heightfield_cell_m)
+
+
+def best_angles(quality: np.ndarray, angles: int) -> np.ndarray:
+    """(P,) index of each pixel's best yaw from qualities (P * angles,) in pixel-major order (ties: the first)."""
+    return np.argmax(quality.reshape(-1, angles), axis=1)
+
+
+class JawContactModel:
+    """Labels every foreground pixel with the jaw's best grasp over its yaw angles: Q, cos 2φ, sin 2φ, width.
+
+    Parameters
+    ----------
+    spec : gripper and model parameters.
+    device : Warp device for the height field and the grasp kernel.
+    """
+
+    def __init__(self, spec: JawSpec, device: str = "cpu") -> None:
+        self.spec = spec
+        self.device = device
+        self.bank = MeshBank(device)
+
+    def approach(self, view: RenderedView, points: np.ndarray, objects: np.ndarray) -> np.ndarray:
+        if self.spec.approach == "vertical":
+            return np.tile(VERTICAL, (len(points), 1))
+        sums = smoothed_normals(view, points, objects, self.spec.approach_radius_m, self.device)
+        return approach_axes(sums, self.spec.max_tilt_rad)
+
+    def poses(self, points: np.ndarray, axes: np.ndarray) -> GraspPoses:
+        """Every yaw of every point: (P * angles) poses, pixel-major."""
+        k = self.spec.angles
+        return GraspPoses.from_approach(np.repeat(points, k, axis=0), np.repeat(axes, k, axis=0), np.tile(yaw_angles(k), len(points)))
+
+    def evaluate(self, scene, poses: GraspPoses, field: HeightField | None = None) -> GraspResults:
+        """Jaw grasps at world poses on `scene`; each pose's frame x axis is its closing axis."""
+        if field is None:
+            field = scene_heightfield(scene, self.spec, self.bank)
+        return jaw_results(evaluate_jaws(field, poses.position, poses.rotation, self.spec, self.device), poses, self.spec)
+
+    def _best(self, scene, view: RenderedView, points: np.ndarray, axes: np.ndarray, uv: np.ndarray, field=None):
+        """Each point's best yaw by the default metric: (its results, its quality)."""
+        every = self.evaluate(scene, self.poses(points, axes), field)
+        context = QualityContext.of(view, scene, np.repeat(uv, self.spec.angles, axis=0))
+        quality = wrench_resistance(every, context)
+        best = np.arange(len(points)) * self.spec.angles + best_angles(quality, self.spec.angles)
+        return every.take(best), quality[best]
+
+    def label(self, view: RenderedView, scene) -> LabelMaps:
+        mask = view.mask
+        points = view.points_world()[mask]
+        axes = self.approach(view, points, view.object_ids[mask])
+        context = QualityContext.for_labels(view, scene, mask)
+        results, quality = self._best(scene, view, points, axes, context.uv)
+        held = grasp_holds(results, context)
+        phi = results.extras["yaw_rad"]
+        width = np.where(results.extras["graspable"], results.extras["width_m"], np.float32(0.0)).astype(np.float32)
+        maps = {
+            "quality": label_image(quality, mask),
+            "cos2phi": label_image(np.cos(2.0 * phi).astype(np.float32), mask),
+            "sin2phi": label_image(np.sin(2.0 * phi).astype(np.float32), mask),
+            "width": label_image(width, mask),
+            "graspable": label_image(results.contact.astype(np.float32), mask),
+            "holds": label_image(held.astype(np.float32), mask),
+            "grasp_failure": label_image(results.extras["failure"], mask, np.int32),
+            "target": label_image(results.target, mask, np.int32),
+        }
+        return LabelMaps(mask=mask, maps=maps, results=results, metric="wrench_resistance")
+
+    def grasp_at(self, view: RenderedView, scene, xy: np.ndarray, approach: np.ndarray | None = None) -> GraspResults:
+        """The best yaw at the surface point above world (x, y), on a height field local to the gripper."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(2)
+        margin = self.spec.field_margin_m
+        field = render_heightfield(scene.geometry(self.bank), xy - margin, xy + margin, self.spec.heightfield_cell_m)
+        z, owner = field.sample(xy[None])
+        point = np.array([[xy[0], xy[1], float(z[0])]])
+        if approach is not None:
+            axis = (np.asarray(approach, dtype=np.float64) / np.linalg.norm(approach)).astype(np.float32)[None]
+        elif int(owner[0]) < 1:
+            axis = VERTICAL[None]
+        else:
+            axis = self.approach(view, point, owner[:1])
+        uv = view.camera.project(point)
+        results, _ = self._best(scene, view, point, axis, uv, field)
+        return results
