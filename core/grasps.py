@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -127,7 +126,7 @@ class WrenchLimits:
     Attributes
     ----------
     A : (K, 6) float64, one row per linear constraint.
-    limit : (K,) float64, the right-hand sides.
+    limit : (K,) float64, the right-hand sides, or (G, K) where they differ per grasp.
     scale : (G, 6) float64, per-grasp factors applied to u first (e.g. 1 / lever arm for torques).
     origin : (G, 3) float64, world point the torques are taken about, metres.
     frame : (G, 3, 3) float64, the grasp frame (columns x, y, z in world).
@@ -144,8 +143,8 @@ class WrenchLimits:
         limit = np.asarray(self.limit, dtype=np.float64)
         g = len(np.asarray(self.origin))
         scale = np.broadcast_to(np.asarray(self.scale, dtype=np.float64), (g, 6))
-        if A.ndim != 2 or A.shape[1] != 6 or limit.shape != (A.shape[0],):
-            raise ValueError(f"A must be (K, 6) and limit (K,), got {A.shape} and {limit.shape}")
+        if A.ndim != 2 or A.shape[1] != 6 or limit.shape not in ((A.shape[0],), (g, A.shape[0])):
+            raise ValueError(f"A must be (K, 6) and limit (K,) or (G, K), got {A.shape} and {limit.shape}")
         origin = np.asarray(self.origin, dtype=np.float64)
         frame = np.asarray(self.frame, dtype=np.float64)
         if origin.shape != (g, 3) or frame.shape != (g, 3, 3):
@@ -159,7 +158,12 @@ class WrenchLimits:
         object.__setattr__(self, "frame", frame)
 
     def take(self, index: np.ndarray) -> "WrenchLimits":
-        return WrenchLimits(self.A, self.limit, self.scale[index], self.origin[index], self.frame[index])
+        limit = self.limit if self.limit.ndim == 1 else self.limit[index]
+        return WrenchLimits(self.A, limit, self.scale[index], self.origin[index], self.frame[index])
+
+    def limits_of(self, start: int, stop: int) -> np.ndarray:
+        """(stop - start, K) right-hand sides of grasps start..stop-1."""
+        return np.broadcast_to(self.limit, (len(self.origin), len(self.A)))[start:stop]
 
 
 @dataclass(frozen=True)
@@ -204,8 +208,8 @@ class GraspResults:
                 raise ValueError(f"extra {name!r} must have G = {g} rows, got shape {np.asarray(array).shape}")
         if not (np.isfinite(self.max_force_n) and self.max_force_n > 0):
             raise ValueError(f"max_force_n must be finite and > 0, got {self.max_force_n}")
-        object.__setattr__(self, "extras", MappingProxyType(dict(self.extras)))
-        object.__setattr__(self, "extra_units", MappingProxyType(dict(self.extra_units)))
+        object.__setattr__(self, "extras", dict(self.extras))  # copies (plain dicts, so results pickle to worker processes)
+        object.__setattr__(self, "extra_units", dict(self.extra_units))
 
     def __len__(self) -> int:
         return len(self.poses)

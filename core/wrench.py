@@ -102,16 +102,15 @@ def wrench_margins(limits: WrenchLimits, loads: np.ndarray) -> np.ndarray:
     if loads.ndim != 3 or loads.shape[0] != g or loads.shape[2] != 6:
         raise ValueError(f"loads must be ({g}, D, 6), got {loads.shape}")
     out = np.empty(g)
-    if np.any(limits.limit < 0):
-        out[:] = 0.0
-        return out
     for start in range(0, g, _CHUNK):
         stop = min(g, start + _CHUNK)
         u = loads[start:stop] * limits.scale[start:stop, None, :]
         den = u @ limits.A.T  # (B, D, K)
+        limit = limits.limits_of(start, stop)[:, None, :]
         with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.where(den > 1e-12, limits.limit[None, None, :] / den, np.inf)
-        out[start:stop] = np.minimum(ratio.min(axis=(1, 2)), MAX_MARGIN)
+            ratio = np.where(den > 1e-12, limit / den, np.inf)
+        margin = np.minimum(ratio.min(axis=(1, 2)), MAX_MARGIN)
+        out[start:stop] = np.where((limit < 0).any(axis=(1, 2)), 0.0, margin)
     return out
 
 

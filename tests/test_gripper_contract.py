@@ -3,10 +3,14 @@
 Labels have the declared shapes, dtypes and bounds; ``quality`` is the gripper's default metric of its results;
 evaluating the labels' own poses reproduces their results exactly; the labels survive a dataset store within
 each map's declared precision; records and pictures are made from the declarations alone; the head's grasp
-decoding picks ranked grasps inside the mask.
+decoding picks ranked grasps inside the mask. The grippers are every installed one plus the outside example
+of ``examples/plugins/gecko_pad`` (registered as an embedded plugin, as if installed).
 """
 
 from __future__ import annotations
+
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,10 +18,21 @@ import warp as wp
 
 from biggrasp.plugin_manager import load_registry
 
-GRIPPERS = sorted(load_registry().grippers)
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "plugins" / "gecko_pad"
+sys.path.insert(0, str(EXAMPLE))
+import biggrasp_gecko_pad.plugin as gecko_plugin  # noqa: E402
+
+REGISTRY = load_registry(extra_plugins=[("gecko_pad", gecko_plugin)])
+GRIPPERS = sorted(REGISTRY.grippers)
 wp.init()
 DEVICES = ["cpu"] + (["cuda"] if wp.is_cuda_available() else [])
 SIZE_PX = 120  # half the paper's image over the same table: every gripper labels it in seconds
+
+
+@pytest.fixture(scope="module")
+def registry():
+    """The installed grippers and the example one (this module's own, overriding the session's)."""
+    return REGISTRY
 
 
 @pytest.fixture(scope="module")

@@ -469,11 +469,13 @@ def demo(
 
 
 def _register_subcommands() -> None:
+    from biggrasp.cli.compare import compare
     from biggrasp.cli.dataset import dataset_app
     from biggrasp.cli.generate import generate
     from biggrasp.cli.objects import objects_app
 
     app.command()(generate)
+    app.command()(compare)
     app.add_typer(dataset_app, name="dataset")
     app.add_typer(objects_app, name="objects")
 

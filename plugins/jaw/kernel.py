@@ -16,7 +16,7 @@ import warp as wp
 
 from biggrasp.grasps import frame_arrays
 from biggrasp.plugins.jaw.rules import FINGERS_BLOCKED, NO_CONTACT, NO_TARGET, NOT_ANTIPODAL, NOT_FOUND_M, OTHER_OBJECT, PALM, STEEP, width_offsets
-from biggrasp.plugins.jaw.spec import JawSpec
+from biggrasp.plugins.jaw.spec import MAX_WIDTH_SAMPLES, JawSpec
 from biggrasp.render.heightfield import FieldArrays, HeightField
 from biggrasp.render.lines import line_surface
 
@@ -30,6 +30,7 @@ _OTHER = wp.constant(OTHER_OBJECT)
 _NOT_ANTIPODAL = wp.constant(NOT_ANTIPODAL)
 _NOT_FOUND = wp.constant(NOT_FOUND_M)
 _STEEP = wp.constant(STEEP)
+_lines = wp.types.vector(length=MAX_WIDTH_SAMPLES, dtype=wp.float32)
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,8 @@ class JawGrasps:
     depth_m : (G,) float32, how far below the grasp point the fingertips go, along the approach.
     centre : (G, 3) float32, world point midway between the contacts at the fingertips' level (the grasp
         point where there are no two contacts).
+    offset_m : (G,) float32, how far the +x finger's contact lies from the -x finger's across the fingers
+        (along the frame's y axis; 0 for contacts facing each other, or without both).
     antipodal : (G,) float32, the smaller cosine between the line joining the contacts and a contact normal
         (1 for contacts facing each other; antipodal where >= 1 / sqrt(1 + μ²)).
     """
@@ -54,6 +57,7 @@ class JawGrasps:
     depth_m: np.ndarray
     centre: np.ndarray
     antipodal: np.ndarray
+    offset_m: np.ndarray
 
     @property
     def graspable(self) -> np.ndarray:
@@ -71,6 +75,7 @@ class _Jaw:
     close_steps: int
     close_bisections: int
     slope_rise: float
+    contact_tol: float
     cos_limit: float
     dt: float
     steps: int
@@ -129,6 +134,7 @@ def _jaw_kernel(
     out_depth: wp.array(dtype=float),
     out_centre: wp.array(dtype=wp.vec3),
     out_antipodal: wp.array(dtype=float),
+    out_offset: wp.array(dtype=float),
 ):
     g = wp.tid()
     a = approach[g]
@@ -156,6 +162,7 @@ def _jaw_kernel(
         failure = failure | _BLOCKED
     width = float(0.0)
     antipodal = float(0.0)
+    offset = float(0.0)
     centre = o
     if failure == 0:
         top = tip + jaw.finger_depth
@@ -176,8 +183,12 @@ def _jaw_kernel(
             best = float(-1.0)
             jb = int(-1)
             ob = int(-1)
+            reach = _lines()
             for j in range(nw):
                 uc, oc, hit = _close(f, jaw, o, x, y, a, sigma, width_w[j], tip)
+                reach[j] = -1.0
+                if hit == 1:
+                    reach[j] = uc
                 if hit == 1 and uc > best:
                     best = uc
                     jb = j
@@ -188,10 +199,17 @@ def _jaw_kernel(
                 failure = failure | _NO_CONTACT
                 both = 0
             else:
-                wb = width_w[jb]
+                # across the finger, the contact is the middle of the lines that touch within the contact's resolution
+                total = float(0.0)
+                count = float(0.0)
+                for j in range(nw):
+                    if reach[j] >= best - jaw.contact_tol:
+                        total = total + width_w[j]
+                        count = count + 1.0
+                wb = total / count
                 if ob != target:
                     failure = failure | _OTHER
-                u2, o2, hit2 = _close(f, jaw, o, x, y, a, sigma, wb, tip + jaw.slope_rise)
+                u2, o2, hit2 = _close(f, jaw, o, x, y, a, sigma, width_w[jb], tip + jaw.slope_rise)
                 if hit2 == 1:
                     ratio = wp.max((best - u2) / jaw.slope_rise, 0.0)
             if side == 0:
@@ -213,6 +231,7 @@ def _jaw_kernel(
             if antipodal < jaw.cos_limit:
                 failure = failure | _NOT_ANTIPODAL
             width = du
+            offset = dw
             centre = o + ((u_plus - u_minus) * 0.5) * x + ((w_plus + w_minus) * 0.5) * y + tip * a
     out_target[g] = target
     out_failure[g] = failure
@@ -220,6 +239,7 @@ def _jaw_kernel(
     out_depth[g] = -tip
     out_centre[g] = centre
     out_antipodal[g] = antipodal
+    out_offset[g] = offset
 
 
 def jaw_struct(spec: JawSpec) -> _Jaw:
@@ -233,6 +253,7 @@ def jaw_struct(spec: JawSpec) -> _Jaw:
     jaw.close_steps = spec.close_steps
     jaw.close_bisections = spec.close_bisections
     jaw.slope_rise = spec.slope_rise_m
+    jaw.contact_tol = float(np.float32(spec.contact_tolerance_m))
     jaw.cos_limit = float(np.float32(1.0 / np.sqrt(1.0 + spec.friction**2)))
     jaw.dt = spec.line_step_m
     jaw.steps = spec.line_steps
@@ -265,7 +286,7 @@ def evaluate_jaws(heightfield: HeightField, points: np.ndarray, rotation: np.nda
     wp.init()
     n = len(points)
     outs = {k: wp.zeros(n, dtype=wp.int32, device=device) for k in ("target", "failure")}
-    floats = {k: wp.zeros(n, dtype=float, device=device) for k in ("width", "depth", "antipodal")}
+    floats = {k: wp.zeros(n, dtype=float, device=device) for k in ("width", "depth", "antipodal", "offset")}
     centre = wp.zeros(n, dtype=wp.vec3, device=device)
     if n:
         width_w, foot_u, palm_u = sample_tables(spec)
@@ -283,7 +304,7 @@ def evaluate_jaws(heightfield: HeightField, points: np.ndarray, rotation: np.nda
                 wp.array(foot_u, dtype=float, device=device),
                 wp.array(palm_u, dtype=float, device=device),
             ],
-            outputs=[outs["target"], outs["failure"], floats["width"], floats["depth"], centre, floats["antipodal"]],
+            outputs=[outs["target"], outs["failure"], floats["width"], floats["depth"], centre, floats["antipodal"], floats["offset"]],
             device=device,
         )
     return JawGrasps(
@@ -293,4 +314,5 @@ def evaluate_jaws(heightfield: HeightField, points: np.ndarray, rotation: np.nda
         depth_m=floats["depth"].numpy(),
         centre=centre.numpy(),
         antipodal=floats["antipodal"].numpy(),
+        offset_m=floats["offset"].numpy(),
     )

@@ -18,7 +18,7 @@ from biggrasp.render.view import RenderedView
 from biggrasp.wrench import friction_polygon
 
 VERTICAL = np.array([0.0, 0.0, 1.0], dtype=np.float32)
-EXTRA_UNITS = {"graspable": "1", "failure": "1", "width_m": "m", "depth_m": "m", "centre_m": "m", "antipodal": "1", "yaw_rad": "rad"}
+EXTRA_UNITS = {"graspable": "1", "failure": "1", "width_m": "m", "depth_m": "m", "centre_m": "m", "antipodal": "1", "offset_m": "m", "yaw_rad": "rad"}
 
 
 def jaw_wrench_rows(spec: JawSpec) -> tuple[np.ndarray, np.ndarray]:
@@ -29,6 +29,8 @@ def jaw_wrench_rows(spec: JawSpec) -> tuple[np.ndarray, np.ndarray]:
     friction force t_i in its contact plane with |t_i| <= μ N_i; with f_t = t_1 + t_2 and the couple
     d = t_1 - t_2 = (2 τ_z / w, -2 τ_y / w) that gives |f_t + d| + μ f_x <= 2 μ F and |f_t - d| - μ f_x <= 2 μ F,
     each disc the octagon inscribed in it; torsion about the closing axis |τ_x| <= 2 μ r_t F (soft pads).
+    Rows 0-7 hold the +x finger's friction (facet k's y component c_k), rows 8-15 the -x finger's (`squeeze_offsets`
+    shifts their limits for contacts that do not face each other).
     """
     mu, force = spec.friction, spec.grip_force_n
     normals, c8 = friction_polygon(8)
@@ -44,6 +46,19 @@ def jaw_wrench_rows(spec: JawSpec) -> tuple[np.ndarray, np.ndarray]:
     rows += [[0.0, 0.0, 0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, -1.0, 0.0, 0.0]]  # torsion, scaled by 1 / r_t
     limits += [2.0 * mu * force, 2.0 * mu * force]
     return np.asarray(rows), np.asarray(limits)
+
+
+def squeeze_offsets(spec: JawSpec, width_m: np.ndarray, offset_m: np.ndarray) -> np.ndarray:
+    """Per-grasp limits (G, 20) for contacts `offset_m` apart across the fingers: the squeeze then turns the
+    object about the approach axis with F · offset, which the fingers' friction must cancel: d_y = 2 τ_z / w -
+    2 F offset / w, so row k of the +x finger gains c_k · 2 F offset / w and the -x finger's row k loses it."""
+    A, limit = jaw_wrench_rows(spec)
+    shift = 2.0 * spec.grip_force_n * np.asarray(offset_m, dtype=np.float64) / np.maximum(np.asarray(width_m, dtype=np.float64), 1e-4)
+    c = A[:8, 1]  # the facets' y components
+    out = np.tile(limit, (len(shift), 1))
+    out[:, :8] += shift[:, None] * c[None, :]
+    out[:, 8:16] -= shift[:, None] * c[None, :]
+    return out
 
 
 def jaw_results(grasps: JawGrasps, poses: GraspPoses, spec: JawSpec) -> GraspResults:
@@ -66,9 +81,10 @@ def jaw_results(grasps: JawGrasps, poses: GraspPoses, spec: JawSpec) -> GraspRes
         force_n=force,
         max_force_n=spec.pull_force_n,
         safety=spec.safety,
-        wrench=WrenchLimits(A=A, limit=limit, scale=scale, origin=grasps.centre.astype(np.float64), frame=poses.rotation),
+        wrench=WrenchLimits(A=A, limit=squeeze_offsets(spec, grasps.width_m, grasps.offset_m), scale=scale,
+                            origin=grasps.centre.astype(np.float64), frame=poses.rotation),
         extras={"graspable": graspable, "failure": grasps.failure, "width_m": grasps.width_m, "depth_m": grasps.depth_m,
-                "centre_m": grasps.centre, "antipodal": grasps.antipodal, "yaw_rad": yaw},
+                "centre_m": grasps.centre, "antipodal": grasps.antipodal, "offset_m": grasps.offset_m, "yaw_rad": yaw},
         extra_units=EXTRA_UNITS,
     )
 

@@ -88,6 +88,7 @@ def evaluate_jaws_reference(heightfield: HeightField, points: np.ndarray, rotati
     failure |= np.where(tip > -_F32(spec.min_depth_m), FINGERS_BLOCKED, 0).astype(np.int32)
     width = np.zeros(g, _F32)
     antipodal = np.zeros(g, _F32)
+    offset = np.zeros(g, _F32)
     centre = o.copy()
     lanes = np.nonzero(failure == 0)[0]
     if len(lanes):
@@ -104,8 +105,10 @@ def evaluate_jaws_reference(heightfield: HeightField, points: np.ndarray, rotati
             best = np.full(m, _F32(-1.0), _F32)
             jb = np.full(m, -1, np.int64)
             ob = np.full(m, -1, np.int32)
+            reach = np.full((len(width_w), m), _F32(-1.0), _F32)
             for j, w in enumerate(width_w):
                 uc, oc, hit = _close(fr, spec, lanes, sigma, np.full(m, w, _F32), tip[lanes])
+                reach[j] = np.where(hit, uc, _F32(-1.0))
                 better = hit & (uc > best)
                 best = np.where(better, uc, best)
                 jb = np.where(better, j, jb)
@@ -113,13 +116,21 @@ def evaluate_jaws_reference(heightfield: HeightField, points: np.ndarray, rotati
             none = jb < 0
             fail |= np.where(none, NO_CONTACT, 0).astype(np.int32)
             both &= ~none
-            wb = np.where(none, _F32(0.0), width_w[np.maximum(jb, 0)]).astype(_F32)
+            near = reach >= (best - _F32(spec.contact_tolerance_m))[None, :]
+            total = np.zeros(m, _F32)
+            count = np.zeros(m, _F32)
+            for j, w in enumerate(width_w):
+                total = np.where(near[j], (total + w).astype(_F32), total)
+                count = np.where(near[j], (count + _F32(1.0)).astype(_F32), count)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                wb = np.where(none, _F32(0.0), total / count).astype(_F32)
+            w_first = width_w[np.maximum(jb, 0)].astype(_F32)
             fail |= np.where(~none & (ob != target[lanes]), OTHER_OBJECT, 0).astype(np.int32)
             ratio = np.full(m, _F32(STEEP), _F32)
             some = np.nonzero(~none)[0]
             if len(some):
                 level = (tip[lanes][some] + _F32(spec.slope_rise_m)).astype(_F32)
-                u2, _, hit2 = _close(fr, spec, lanes[some], sigma, wb[some], level)
+                u2, _, hit2 = _close(fr, spec, lanes[some], sigma, w_first[some], level)
                 r = np.maximum((best[some] - u2) / _F32(spec.slope_rise_m), _F32(0.0)).astype(_F32)
                 ratio[some] = np.where(hit2, r, ratio[some])
             found[side] = (best, wb, ratio)
@@ -137,6 +148,7 @@ def evaluate_jaws_reference(heightfield: HeightField, points: np.ndarray, rotati
         mid = (ol + ((u_plus - u_minus) * _F32(0.5))[:, None] * xl + ((w_plus + w_minus) * _F32(0.5))[:, None] * yl + tip[lanes][:, None] * al).astype(_F32)
         centre[lanes] = np.where(both[:, None], mid, ol)
         width[lanes] = np.where(both, du, _F32(0.0))
+        offset[lanes] = np.where(both, dw, _F32(0.0))
         antipodal[lanes] = anti
         failure[lanes] = fail
-    return JawGrasps(target=target, failure=failure, width_m=width, depth_m=(-tip).astype(_F32), centre=centre, antipodal=antipodal)
+    return JawGrasps(target=target, failure=failure, width_m=width, depth_m=(-tip).astype(_F32), centre=centre, antipodal=antipodal, offset_m=offset)

@@ -57,6 +57,11 @@ class JawSpec(Config):
         return self
 
     @property
+    def contact_tolerance_m(self) -> float:
+        """Contacts on lines within this of the outermost one touch too: the contact's resolution, step / 2^bisections."""
+        return self.close_step_m / 2.0**self.close_bisections
+
+    @property
     def close_steps(self) -> int:
         """Steps of a closing finger from the open position to the centre: ceil(W / 2 / step)."""
         return int(math.ceil(self.max_opening_m / 2.0 / self.close_step_m - 1e-9))
