@@ -28,10 +28,10 @@ MAX_CHANNELS = 64
 
 
 def float16_error(magnitude: float) -> float:
-    """Largest |float16(x) - x| for |x| <= `magnitude` (half a float16 step at the top of the range).
+    """A bound on |float16(x) - x| for |x| <= `magnitude`: half a float16 step at the magnitude.
 
     Values in [2^k, 2^(k+1)) are 2^(k-10) apart in float16, so rounding changes them by at most 2^(k-11);
-    below 2^-14 (subnormals) steps are 2^-24 apart.
+    below 2^-14 (subnormals) steps are 2^-24 apart. At a power of two the bound is twice the true worst.
     """
     if magnitude <= 2.0**-14:
         return 2.0**-25

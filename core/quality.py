@@ -161,9 +161,13 @@ def grasp_holds(results: GraspResults, context: QualityContext) -> np.ndarray:
     weight = target_weights_n(results.target, context.masses_kg)
     if results.wrench is None:
         return holds(results.force_n, weight, results.safety)
-    gravity = load_wrenches(results.wrench.origin, results.wrench.frame, results.target, context.masses_kg, context.centres_m)
-    margin = wrench_margins(results.wrench, gravity)
-    return (weight > 0) & results.contact & (margin >= results.safety)
+    out = np.zeros(len(results), dtype=bool)
+    engaged = np.nonzero((weight > 0) & results.contact)[0]  # margins only where the mechanism engages on an object
+    if len(engaged):
+        limits = results.wrench.take(engaged)
+        gravity = load_wrenches(limits.origin, limits.frame, results.target[engaged], context.masses_kg, context.centres_m)
+        out[engaged] = wrench_margins(limits, gravity) >= results.safety
+    return out
 
 
 # ---------------------------------------------------------------------------------------------- metrics
@@ -207,11 +211,15 @@ def wrench_resistance(results: GraspResults, context: QualityContext, disturbanc
     the mechanism engages on an object, else 0: (G,) float32 in [0, 1)."""
     if results.wrench is None:
         raise ValueError("wrench_resistance needs grasp results with wrench limits")
-    loads = load_wrenches(results.wrench.origin, results.wrench.frame, results.target, context.masses_kg, context.centres_m,
-                          disturbances or DisturbanceConfig())
-    margin = wrench_margins(results.wrench, loads)
     weight = target_weights_n(results.target, context.masses_kg)
-    with np.errstate(divide="ignore"):
-        quality = np.where(margin > 0, 1.0 - 1.0 / np.maximum(margin, 1e-300), 0.0)
-    engaged = results.contact & (weight > 0)
-    return np.where(engaged, np.clip(quality, 0.0, 1.0), 0.0).astype(np.float32)
+    out = np.zeros(len(results), dtype=np.float32)
+    engaged = np.nonzero(results.contact & (weight > 0))[0]  # 0 elsewhere: margins only where the mechanism engages
+    if len(engaged):
+        limits = results.wrench.take(engaged)
+        loads = load_wrenches(limits.origin, limits.frame, results.target[engaged], context.masses_kg, context.centres_m,
+                              disturbances or DisturbanceConfig())
+        margin = wrench_margins(limits, loads)
+        with np.errstate(divide="ignore"):
+            quality = np.where(margin > 0, 1.0 - 1.0 / np.maximum(margin, 1e-300), 0.0)
+        out[engaged] = np.clip(quality, 0.0, 1.0)
+    return out
