@@ -187,3 +187,40 @@ def test_head_problems_name_outputs_and_decoding_maps_that_do_not_fit():
     assert "decoding.width_map 'width' is not a declared map" in problems
     with pytest.raises(ValidationError, match="approach 'map' needs approach_map"):
         GraspDecoding(approach="map")
+
+
+# ---------------------------------------------------------------------------------------------- any number of channels
+
+
+def test_an_eighteen_channel_map_is_recorded_and_drawn_channel_by_channel(tmp_path):
+    """A map of 18 channels (one per yaw, say) gives 18 record topics and 18 picture panels; a gripper with no
+    map but quality draws just that."""
+    from biggrasp.contact import LabelMaps
+    from biggrasp.pictures import label_panels, save_labels_png
+    from biggrasp.record import Recorder, RunRecord
+    from biggrasp.record.reader import image_to_array
+    from biggrasp.record.topics import log_labels
+    from biggrasp.render.camera import CameraConfig, overhead_camera
+    from biggrasp.render.view import RenderedView
+
+    mask = np.zeros((24, 32), bool)
+    mask[4:20, 6:26] = True
+    per_yaw = np.where(mask[None], np.linspace(0.0, 1.0, 18, dtype=np.float32)[:, None, None], np.float32(0.0))
+    specs = {"quality": MapSpec(name="quality", unit="1", bounds=(0.0, 1.0), precision=1e-3),
+             "per_yaw": MapSpec(name="per_yaw", channels=18, unit="1", bounds=(0.0, 1.0), precision=1e-3, draw="channels")}
+    labels = LabelMaps(mask=mask, maps={"quality": per_yaw.max(axis=0), "per_yaw": per_yaw}, specs=specs)
+    assert all(check_map(specs[n], labels.maps[n], mask) is None for n in specs)
+    with Recorder(tmp_path / "r.mcap", command="test", config={}, seed=0, argv=[]) as rec:
+        log_labels(rec, "g", labels, time_ns=1)
+    record = RunRecord(tmp_path / "r.mcap")
+    topics = {t.topic for t in record.topics()}
+    assert {f"/labels/g/per_yaw_{k}" for k in range(18)} <= topics and len([t for t in topics if "per_yaw" in t]) == 18
+    np.testing.assert_array_equal(image_to_array(next(record.messages(["/labels/g/per_yaw_17"])).data), per_yaw[17])
+    assert len(label_panels(labels)) == 19
+    camera = overhead_camera(CameraConfig(width_px=32, height_px=24, focal_px=70.0), 0.35)
+    view = RenderedView(depth=np.where(mask, 0.7, 0.76).astype(np.float32), mask=mask, object_ids=mask.astype(np.int32),
+                        normals=np.zeros((24, 32, 3), np.float32), camera=camera)
+    assert save_labels_png(view, labels, tmp_path / "all.png").stat().st_size > 10_000
+    only_quality = labels.select(["quality"])
+    assert [title for title, _, _ in label_panels(only_quality)] == ["quality"]
+    assert save_labels_png(view, only_quality, tmp_path / "q.png").is_file()

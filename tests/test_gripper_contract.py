@@ -19,10 +19,12 @@ import warp as wp
 from biggrasp.plugin_manager import load_registry
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "plugins" / "gecko_pad"
-sys.path.insert(0, str(EXAMPLE))
-import biggrasp_gecko_pad.plugin as gecko_plugin  # noqa: E402
+REGISTRY = load_registry()
+if "gecko_pad" not in REGISTRY.grippers:  # not pip-installed here: register the example as an embedded plugin
+    sys.path.insert(0, str(EXAMPLE))
+    import biggrasp_gecko_pad.plugin as gecko_plugin  # noqa: E402
 
-REGISTRY = load_registry(extra_plugins=[("gecko_pad", gecko_plugin)])
+    REGISTRY = load_registry(extra_plugins=[("gecko_pad", gecko_plugin)])
 GRIPPERS = sorted(REGISTRY.grippers)
 wp.init()
 DEVICES = ["cpu"] + (["cuda"] if wp.is_cuda_available() else [])

@@ -34,13 +34,14 @@ def faulty_site(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def faulty_registry():
-    sys.path.insert(0, str(HERE / "plugin_dist_faulty"))
-    try:
-        import biggrasp_faulty.plugin as module
+    """The installed plugins plus the faulty grippers, their module loaded from its file (a folder on sys.path
+    could expose build metadata that registers them a second time)."""
+    import importlib.util
 
-        return load_registry(extra_plugins=[("faulty", module)])
-    finally:
-        sys.path.remove(str(HERE / "plugin_dist_faulty"))
+    spec = importlib.util.spec_from_file_location("biggrasp_faulty_embedded", HERE / "plugin_dist_faulty" / "biggrasp_faulty" / "plugin.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return load_registry(extra_plugins=[("faulty_embedded", module)])
 
 
 @pytest.fixture(scope="module")

@@ -7,12 +7,13 @@ from pathlib import Path
 import numpy as np
 
 from biggrasp.errors import ConfigError
+from biggrasp.render.camera import CameraConfig
 from biggrasp.scene.scene import Scene
 
 GENERATOR_NAME = "single"
 
 
-def single_object_scene(mesh: str | Path, scale: float = 1.0, table_size_m: float = 0.35) -> Scene:
+def single_object_scene(mesh: str | Path, scale: float = 1.0, table_size_m: float = 0.35, camera: CameraConfig | None = None) -> Scene:
     """The mesh file as it lies in its file, lowest point on the table (z = 0), centred at the origin in x, y.
 
     Parameters
@@ -20,6 +21,7 @@ def single_object_scene(mesh: str | Path, scale: float = 1.0, table_size_m: floa
     mesh : an OBJ/STL/PLY file in metres (checked by `biggrasp.objects.load_mesh`).
     scale : uniform scale factor.
     table_size_m : side of the square table.
+    camera : the camera the scene document records (default: `CameraConfig`'s defaults, the paper's 240 px).
     """
     from biggrasp.objects.mesh_io import file_sha256
     from biggrasp.objects.model import ObjectSource
@@ -52,5 +54,6 @@ def single_object_scene(mesh: str | Path, scale: float = 1.0, table_size_m: floa
         object_set=config.model_dump(mode="json"),
         generator_config={},
         objects=[placed],
+        camera=camera if camera is not None else CameraConfig(),
     )
     return Scene(document=document, models=(model,))
