@@ -10,7 +10,7 @@ the smoothed surface normal, the jaw straight down at each of its 18 yaws, so it
     so the rate is per core;
   - the NumPy reference on a random subset of the same poses;
   - with --device cuda, the kernel on the GPU for the scene's poses and for a batch of 1 M poses drawn from
-    them (timings include the copies of poses and results).
+    them (timings include the copies of the height field, the poses and the results).
 Prints grasps/s and the kernel/reference ratio side by side, and each gripper's total over the scenes.
 Targets (not asserted): suction >= 50 k grasps/s and jaw >= 20 k pixel-angles/s per core; >= 10 M/s on one H100.
 """

@@ -79,7 +79,7 @@ def test_a_pad_half_over_a_box_edge_touches_with_half_its_face():
 
 def blocks(text: str) -> list[tuple[str, str, str]]:
     """(language, file name or '', body) of every fenced block of the page."""
-    found = re.findall(r"^```(\w+)([^\n]*)\n(.*?)^```", text, flags=re.M | re.S)
+    found = re.findall(r"^```(\w*)([^\n]*)\n(.*?)^```", text, flags=re.M | re.S)
     out = []
     for lang, info, body in found:
         name = re.search(r"file=(\S+)", info)
@@ -88,7 +88,10 @@ def blocks(text: str) -> list[tuple[str, str, str]]:
 
 
 def test_the_pages_files_are_the_example_plugin():
-    files = [(name, body) for lang, name, body in blocks(DOC.read_text()) if name]
+    every = blocks(DOC.read_text())
+    assert len(every) == DOC.read_text().count("\n```") // 2 + (DOC.read_text().startswith("```"))
+    assert all(name or lang in ("bash", "python") for lang, name, _ in every), "every block is a file, a command or a snippet the test runs"
+    files = [(name, body) for lang, name, body in every if name]
     shipped = sorted(str(p.relative_to(EXAMPLE)) for p in [*EXAMPLE.glob("*.toml"), *EXAMPLE.glob("biggrasp_gecko_pad/*.py")])
     assert sorted(name for name, _ in files) == shipped
     for name, body in files:
