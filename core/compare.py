@@ -40,9 +40,10 @@ class GripperComparison:
     metric : the quality metric every gripper is ranked by (None: each gripper's own ``quality``).
     """
 
-    def __init__(self, grippers: Sequence[str], metric: str | None = None) -> None:
+    def __init__(self, grippers: Sequence[str], metric: str | None = None, wrench: Mapping[str, bool] | None = None) -> None:
         self.grippers = list(grippers)
         self.metric = metric
+        self.wrench = dict(wrench or {})  # gripper -> whether its holds come from a wrench margin (else force alone)
         self.tallies = {g: _Tally() for g in self.grippers}
         self.objects: list[dict[str, Any]] = []  # one row per (scene, visible object)
         self.failed: dict[str, str] = {}
@@ -114,6 +115,7 @@ class GripperComparison:
             "grippers": active,
             "failed": dict(self.failed),
             "metric": self.metric,
+            "holds_by": {g: "wrench margin" if self.wrench.get(g) else "holding force" for g in active},
             "histogram_range": [0.0, 1.0],
             "per_gripper": per_gripper,
             "objects": self.objects,
@@ -148,8 +150,11 @@ def write_markdown(report: Mapping[str, Any], path, pictures: Sequence[str], his
         lines.append(f"| {g} | {s['scenes']} | {s['object_pixels']} | {_fmt(s['holding_share'], True)} | {s['objects_held']} of {s['objects']} "
                      f"({_fmt(s['objects_held_share'], True)}) | {_fmt(s['mean_quality'])} | {_fmt(s['mean_ranked_quality'])} | "
                      f"{_fmt(s['mean_best_ranked_quality'])} | {s['label_seconds']:.1f} |")
+    by_force = [g for g in grippers if report["holds_by"].get(g) == "holding force"]
     lines += ["", "Rows are in ranking order: the mean, over every visible object, of the best ranked quality any of its pixels has.",
-              "A pixel holds when its grasp resists the gripper's safety factor times its load (`biggrasp.quality.grasp_holds`)."]
+              "A pixel holds when its grasp resists the gripper's safety factor times its load (`biggrasp.quality.grasp_holds`): the",
+              "weight and its torque about the grasp for grippers that report wrench limits, the weight along the approach alone for"
+              + (f" {', '.join(by_force)} (holding force only)." if by_force else " the others (none here).")]
     lines += ["", "## Objects only one gripper holds", ""]
     for g in grippers:
         items = report["held_by_one_gripper_only"].get(g, [])

@@ -30,6 +30,7 @@ def compared(tmp_path_factory):
 def test_compare_reports_every_gripper_on_the_same_objects(compared):
     out, report, stdout = compared
     assert report["grippers"] == list(GRIPPERS) and report["failed"] == {} and report["metric"] == "lift"
+    assert report["holds_by"] == {"chameleon_dhef": "holding force", "suction": "wrench margin", "jaw": "wrench margin"}
     seeds = {r["seed"] for r in report["objects"]}
     assert seeds == {5, 6}
     for row in report["objects"]:

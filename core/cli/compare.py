@@ -61,7 +61,7 @@ def compare(
     definitions = {name: registry.gripper(name) for name in names}
     ranked_by = {name: registry.metric_for(name, metric) if metric is not None else None for name in names}  # refused before any work
     pipeline = ScenePipeline(cfg, registry)  # a bad object set is refused before anything is written
-    comparison = GripperComparison(names, metric)
+    comparison = GripperComparison(names, metric, {name: d.reports_wrench for name, d in definitions.items()})
     models = {}
     for name, definition in definitions.items():
         try:
