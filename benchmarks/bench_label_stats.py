@@ -25,7 +25,7 @@ def main() -> None:
     parser.add_argument("--approach", choices=("normal", "vertical", "both"), default="both")
     args = parser.parse_args()
 
-    from biggrasp.label_stats import object_label_stats, summarize
+    from biggrasp.label_stats import stored_label_stats, summarize
     from biggrasp.pipeline import PipelineConfig, ScenePipeline, objects_config
     from biggrasp.plugin_manager import load_registry
     from biggrasp.plugins.chameleon_dhef.model import ChameleonContactModel
@@ -44,7 +44,7 @@ def main() -> None:
         rows, near, total, t0 = [], 0, 0, time.perf_counter()
         for scene, view in scenes:
             labels = model.label(view, scene)
-            rows += object_label_stats(labels.maps, labels.mask, view.object_ids, {o.id: o.mass_kg for o in scene.document.objects})
+            rows += stored_label_stats(labels.maps, labels.mask, view.object_ids, {o.id: o.mass_kg for o in scene.document.objects})
             offset = np.linalg.norm(labels.maps["grasp_point"][:, labels.mask].T - view.points_world()[labels.mask], axis=1)
             near, total = near + int((offset <= 5e-4).sum()), total + len(offset)
         summary = summarize(rows)

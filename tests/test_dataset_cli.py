@@ -37,12 +37,12 @@ def test_info_counts_scenes_and_grasps_and_draws_samples(dataset, tmp_path):
     assert info["bytes"]["scenes.zarr"] > 0 and info["bytes_per_scene"]["labels/chameleon_dhef.zarr"] > 0
     assert (tmp_path / "grid.png").stat().st_size > 5_000
     # lift statistics from the stored holds / force_z / quality maps, against the labels the fixture made
-    from biggrasp.label_stats import object_label_stats, summarize
+    from biggrasp.label_stats import stored_label_stats, summarize
 
     rows = []
     for _, document, view, labels in scenes:
         lab = labels["chameleon_dhef"]
-        rows += object_label_stats(lab.maps, lab.mask, view.object_ids, {o.id: o.mass_kg for o in document.objects})
+        rows += stored_label_stats(lab.maps, lab.mask, view.object_ids, {o.id: o.mass_kg for o in document.objects})
     expected = summarize(rows)
     lift = info["grippers"]["chameleon_dhef"]["lift"]
     assert lift["objects"] == expected["objects"] and lift["object_pixels"] == expected["object_pixels"] == grasps

@@ -50,6 +50,8 @@ def info(
             sealed = f"sealed {100 * lift['sealed_share']:.1f} %, " if lift["sealed_share"] is not None else ""
             out.print(f"    lift over {lift['scenes']} scenes: of {lift['object_pixels']:,} object pixels {sealed}holding {100 * lift['holding_share']:.1f} %; "
                       f"the best-quality pixel holds on {100 * lift['best_quality_holds_share']:.1f} % of {lift['objects']} objects")
+        for map_name, share in g["shares"].items():
+            out.print(f"    {map_name:14s} share of labelled pixels that are 1: " + ("-" if share is None else f"{share:.4f}"))
     for store, size in summary["bytes"].items():
         per = summary["bytes_per_scene"][store]
         out.print(f"  {store:28s} {size / 1e6:10.2f} MB" + (f"  ({per / 1e3:.1f} KB per scene)" if per else ""))

@@ -165,7 +165,7 @@ class ChameleonExecutor:
         if approach[2] <= 0.0:
             return Grip(0, -1, 0.0, 0.0, "no seal", {"note": "the tool points upwards"})
         scene = world.scene()
-        forces = self.model.evaluate(scene, tcp[:3, 3][None].astype(np.float32), approach[None].astype(np.float32))
+        forces = self.model.forces(scene, tcp[:3, 3][None].astype(np.float32), approach[None].astype(np.float32))
         row = forces.row(0)
         target = int(forces.target[0])
         force = float(forces.force_z_n[0])
