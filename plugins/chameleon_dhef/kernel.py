@@ -3,7 +3,9 @@
 One thread evaluates one grasp pose: it follows the surface under each of the N rays in the pad's
 frame, walks the pad's vertex chain along it, joins neighbouring chains into contact triangles on the
 fly and sums the force terms. Only three chains (the first, the previous and the current ray) are kept,
-in registers. A first pass assumes the face reaches the grasp point; when the first touch shows a rise
+in three slots of a scratch array per thread that are written in place and swapped by index: chains as
+Warp vectors were copied whole at every element write and every return (255 registers and 7.9 KB of
+local memory per CUDA thread). A first pass assumes the face reaches the grasp point; when the first touch shows a rise
 of more than δ_c under the head, a second pass walks the chains again from the raised face.
 The same source runs on ``cpu`` and ``cuda``; `reference.py` is the NumPy version the tests compare with.
 """
@@ -36,7 +38,8 @@ from biggrasp.render.heightfield import FieldArrays, HeightField, sample_field, 
 # Nothing here is differentiated, so no adjoint code is generated (it halved the compile time).
 wp.set_module_options({"fuse_fp": False, "enable_backward": False})
 
-_chain = wp.types.vector(length=MAX_VERTICES_PER_RAY, dtype=wp.float32)
+_CHAIN_SLOTS = 3  # the first ray's chain, the previous ray's, the current ray's
+_R, _Z = 0, 1  # chains[slot, _R or _Z, vertex, thread]: radii and heights of a chain, relative to the face centre
 _NONE = wp.constant(MAX_VERTICES_PER_RAY)  # no vertex of the chain touches the surface
 _TOL = wp.constant(ROOT_TOL_M)
 _NEWTON_MIN = wp.constant(NEWTON_MIN_SLOPE)
@@ -214,15 +217,29 @@ def _head_scan(f: FieldArrays, pad: _Pad, o: wp.vec3, u: wp.vec3, centre_owner: 
 
 
 @wp.func
-def _walk_ray(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3, centre_owner: int, lift: float, target: int, reached: int):
-    """The pad's vertex chain on one ray, the face `lift` above O: radii and heights relative to the face
-    centre, vertex count, index of the first vertex on the surface (contact is monotone along a chain),
-    the end vertex's arc length; and from the samples under the head (taken on past the chain's end):
-    the highest one (height above O, owner; 0 and the centre's owner if none is higher) and whether the
-    face touches the centre's owner within δ_c of O out to the seal lip."""
-    rs = _chain()
-    zs = _chain()
-    n = int(1)  # vertex 0 is the face centre (r = 0, z = 0)
+def _walk_ray(
+    f: FieldArrays,
+    pad: _Pad,
+    o: wp.vec3,
+    a: wp.vec3,
+    u: wp.vec3,
+    centre_owner: int,
+    lift: float,
+    target: int,
+    reached: int,
+    chains: wp.array4d(dtype=wp.float32),
+    slot: int,
+    th: int,
+):
+    """The pad's vertex chain on one ray, the face `lift` above O, written to `chains[slot, _R/_Z, :, th]`
+    (radii and heights relative to the face centre); returns the vertex count, the index of the first
+    vertex on the surface (contact is monotone along a chain), the end vertex's arc length; and from the
+    samples under the head (taken on past the chain's end): the highest one (height above O, owner; 0 and
+    the centre's owner if none is higher) and whether the face touches the centre's owner within δ_c of O
+    out to the seal lip."""
+    chains[slot, _R, 0, th] = 0.0  # vertex 0 is the face centre (r = 0, z = 0)
+    chains[slot, _Z, 0, th] = 0.0
+    n = int(1)
     first_contact = _NONE
     if reached == 1:
         first_contact = 0
@@ -315,8 +332,8 @@ def _walk_ray(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3, cen
             # Vertices every d_step of arc inside the walked part (rule 7); one within 1e-9 m of the end merges into it.
             while next_arc < arc + reach - 1.0e-9 and n < MAX_VERTICES_PER_RAY - 1:
                 uu = (next_arc - arc) / seg
-                rs[n] = r0 + uu * dr
-                zs[n] = z0 + uu * dz
+                chains[slot, _R, n, th] = r0 + uu * dr
+                chains[slot, _Z, n, th] = z0 + uu * dz
                 if contact == 1 and first_contact == _NONE:
                     first_contact = n
                 n += 1
@@ -326,8 +343,8 @@ def _walk_ray(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3, cen
                 end_z = z0 + t * dz
                 end_arc = arc + t * seg
                 if end_r * end_r + end_z * end_z > 1.0e-18:
-                    rs[n] = end_r
-                    zs[n] = end_z
+                    chains[slot, _R, n, th] = end_r
+                    chains[slot, _Z, n, th] = end_z
                     if contact == 1 and first_contact == _NONE:
                         first_contact = n
                     n += 1
@@ -339,12 +356,14 @@ def _walk_ray(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3, cen
             r0 = r1
             z0 = z_1
             touched0 = touched
-    return rs, zs, n, first_contact, end_arc, head_max, head_owner, lip_ok
+    return n, first_contact, end_arc, head_max, head_owner, lip_ok
 
 
 @wp.func
-def _point(r: float, z: float, c: float, s: float) -> wp.vec3:
-    return wp.vec3(r * c, r * s, z)
+def _vertex(chains: wp.array4d(dtype=wp.float32), slot: int, k: int, th: int, c: float, s: float) -> wp.vec3:
+    """Vertex k of the chain in `slot`, in the pad frame of its ray (direction cos c, sin s)."""
+    r = chains[slot, _R, k, th]
+    return wp.vec3(r * c, r * s, chains[slot, _Z, k, th])
 
 
 @wp.func
@@ -401,30 +420,30 @@ def _arc_of(k: int, n: int, end_arc: float, d_step: float) -> float:
 def _join(
     acc: _Sums,
     pad: _Pad,
-    ra: _chain,
-    za: _chain,
+    chains: wp.array4d(dtype=wp.float32),
+    th: int,
+    slot_a: int,
     na: int,
     fa: int,
     ea: float,
     ca: float,
     sa: float,
-    rb: _chain,
-    zb: _chain,
+    slot_b: int,
     nb: int,
     fb: int,
     eb: float,
     cb: float,
     sb: float,
 ) -> _Sums:
-    """Add the triangles between two neighbouring chains (radii, heights, count, first contact, end arc,
+    """Add the triangles between two neighbouring chains (scratch slot, count, first contact, end arc,
     ray direction), in the reference's order. A triangle counts when its three vertices touch."""
     m = wp.min(na, nb)
     lim = pad.cap_limit
     for k in range(m - 1):
-        a0 = _point(ra[k], za[k], ca, sa)
-        a1 = _point(ra[k + 1], za[k + 1], ca, sa)
-        b0 = _point(rb[k], zb[k], cb, sb)
-        b1 = _point(rb[k + 1], zb[k + 1], cb, sb)
+        a0 = _vertex(chains, slot_a, k, th, ca, sa)
+        a1 = _vertex(chains, slot_a, k + 1, th, ca, sa)
+        b0 = _vertex(chains, slot_b, k, th, cb, sb)
+        b1 = _vertex(chains, slot_b, k + 1, th, cb, sb)
         contact1 = int(k >= fa and k + 1 >= fb)
         contact2 = int(k >= fa and k >= fb)
         arc_a0 = _arc_of(k, na, ea, pad.d_step)
@@ -437,48 +456,60 @@ def _join(
         acc = _add(acc, _triangle(a0, b1, b0), contact2, head2)
     if na > nb:
         kb = nb - 1
-        bl = _point(rb[kb], zb[kb], cb, sb)
+        bl = _vertex(chains, slot_b, kb, th, cb, sb)
         arc_bl = _arc_of(kb, nb, eb, pad.d_step)
         for k in range(nb - 1, na - 1):
             contact = int(k >= fa and kb >= fb)
             head = int(_arc_of(k, na, ea, pad.d_step) <= lim and _arc_of(k + 1, na, ea, pad.d_step) <= lim and arc_bl <= lim)
-            acc = _add(acc, _triangle(_point(ra[k], za[k], ca, sa), _point(ra[k + 1], za[k + 1], ca, sa), bl), contact, head)
+            acc = _add(acc, _triangle(_vertex(chains, slot_a, k, th, ca, sa), _vertex(chains, slot_a, k + 1, th, ca, sa), bl), contact, head)
     if nb > na:
         ka = na - 1
-        al = _point(ra[ka], za[ka], ca, sa)
+        al = _vertex(chains, slot_a, ka, th, ca, sa)
         arc_al = _arc_of(ka, na, ea, pad.d_step)
         for k in range(na - 1, nb - 1):
             contact = int(ka >= fa and k >= fb)
             head = int(arc_al <= lim and _arc_of(k + 1, nb, eb, pad.d_step) <= lim and _arc_of(k, nb, eb, pad.d_step) <= lim)
-            acc = _add(acc, _triangle(al, _point(rb[k + 1], zb[k + 1], cb, sb), _point(rb[k], zb[k], cb, sb)), contact, head)
+            acc = _add(acc, _triangle(al, _vertex(chains, slot_b, k + 1, th, cb, sb), _vertex(chains, slot_b, k, th, cb, sb)), contact, head)
     return acc
 
 
 @wp.func
-def _lowest(zs: _chain, n: int, first_contact: int) -> float:
+def _lowest(chains: wp.array4d(dtype=wp.float32), slot: int, th: int, n: int, first_contact: int) -> float:
     """Lowest z of the chain's contact vertices (0 if none)."""
     m = float(0.0)
     for k in range(n):
         if k >= first_contact:
-            m = wp.min(m, zs[k])
+            m = wp.min(m, chains[slot, _Z, k, th])
     return m
 
 
 @wp.func
 def _grasp_pass(
-    f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, x: wp.vec3, y: wp.vec3, dirs: wp.array(dtype=wp.vec2), centre_owner: int, lift: float, target: int, reached: int
+    f: FieldArrays,
+    pad: _Pad,
+    o: wp.vec3,
+    a: wp.vec3,
+    x: wp.vec3,
+    y: wp.vec3,
+    dirs: wp.array(dtype=wp.vec2),
+    centre_owner: int,
+    lift: float,
+    target: int,
+    reached: int,
+    chains: wp.array4d(dtype=wp.float32),
+    th: int,
 ):
     """Every ray's chain and the triangles between them, for one face level and target: the force sums,
-    the lowest contact vertex, and the first touch and seal lip over all rays (see `_walk_ray`)."""
+    the lowest contact vertex, and the first touch and seal lip over all rays (see `_walk_ray`). The first
+    ray's chain stays in slot 0; the previous and the current ray's take turns in slots 1 and 2."""
     acc = _zero_sums()
     low = float(0.0)
     rays = dirs.shape[0]
     c0 = dirs[0][0]
     s0 = dirs[0][1]
-    r_first, z_first, n_first, f_first, e_first, head_max, head_owner, lip_ok = _walk_ray(f, pad, o, a, c0 * x + s0 * y, centre_owner, lift, target, reached)
-    low = wp.min(low, _lowest(z_first, n_first, f_first))
-    r_prev = r_first
-    z_prev = z_first
+    n_first, f_first, e_first, head_max, head_owner, lip_ok = _walk_ray(f, pad, o, a, c0 * x + s0 * y, centre_owner, lift, target, reached, chains, 0, th)
+    low = wp.min(low, _lowest(chains, 0, th, n_first, f_first))
+    prev = int(0)
     n_prev = n_first
     f_prev = f_first
     e_prev = e_first
@@ -487,23 +518,23 @@ def _grasp_pass(
     for j in range(1, rays):
         c = dirs[j][0]
         s = dirs[j][1]
-        r_cur, z_cur, n_cur, f_cur, e_cur, hm, ho, lip = _walk_ray(f, pad, o, a, c * x + s * y, centre_owner, lift, target, reached)
-        low = wp.min(low, _lowest(z_cur, n_cur, f_cur))
+        cur = 1 + j % 2
+        n_cur, f_cur, e_cur, hm, ho, lip = _walk_ray(f, pad, o, a, c * x + s * y, centre_owner, lift, target, reached, chains, cur, th)
+        low = wp.min(low, _lowest(chains, cur, th, n_cur, f_cur))
         if hm > head_max:
             head_max = hm
             head_owner = ho
         lip_ok = lip_ok * lip
         if target >= 1:
-            acc = _join(acc, pad, r_prev, z_prev, n_prev, f_prev, e_prev, c_prev, s_prev, r_cur, z_cur, n_cur, f_cur, e_cur, c, s)
-        r_prev = r_cur
-        z_prev = z_cur
+            acc = _join(acc, pad, chains, th, prev, n_prev, f_prev, e_prev, c_prev, s_prev, cur, n_cur, f_cur, e_cur, c, s)
+        prev = cur
         n_prev = n_cur
         f_prev = f_cur
         e_prev = e_cur
         c_prev = c
         s_prev = s
     if target >= 1:
-        acc = _join(acc, pad, r_prev, z_prev, n_prev, f_prev, e_prev, c_prev, s_prev, r_first, z_first, n_first, f_first, e_first, c0, s0)
+        acc = _join(acc, pad, chains, th, prev, n_prev, f_prev, e_prev, c_prev, s_prev, 0, n_first, f_first, e_first, c0, s0)
     return acc, low, head_max, head_owner, lip_ok
 
 
@@ -545,76 +576,80 @@ def _grasp_kernel(
     out_point: wp.array(dtype=wp.vec3),
     out_reached: wp.array(dtype=wp.int32),
     out_lift: wp.array(dtype=float),
+    chains: wp.array4d(dtype=wp.float32),
 ):
-    g = wp.tid()
-    a = approach[g]
-    x = _frame_x(a)
-    y = wp.vec3(a[1] * x[2] - a[2] * x[1], a[2] * x[0] - a[0] * x[2], a[0] * x[1] - a[1] * x[0])
-    t0, centre_owner = _surface(f, points[g], a, 0.0, pad.r_step)
-    o = points[g] + t0 * a
-    if a[0] == 0.0 and a[1] == 0.0:
-        # Vertical: the first touch costs a look-up per sample under the head, so find it first and walk
-        # the chains once, from the right face level.
-        head_max = float(0.0)
-        head_owner = centre_owner
-        lip_ok = int(1)
-        for j in range(dirs.shape[0]):
-            hm, ho, lip = _head_scan(f, pad, o, dirs[j][0] * x + dirs[j][1] * y, centre_owner)
-            if hm > head_max:
-                head_max = hm
-                head_owner = ho
-            lip_ok = lip_ok * lip
-        reached = int(head_max <= pad.conform)
-        lift = float(0.0)
-        target = centre_owner
-        if reached == 0:
-            lift = head_max
-            target = head_owner
-        acc, low, hm2, ho2, lip2 = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, lift, target, reached)
-    else:
-        # Pass 1: the face at O, the target the owner there; it also finds the first touch, the highest
-        # sample under the head, and the face reaches O if that is within δ_c of it.
-        acc, low, head_max, head_owner, lip_ok = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, 0.0, centre_owner, 1)
-        reached = int(head_max <= pad.conform)
-        lift = float(0.0)
-        target = centre_owner
-        if reached == 0:
-            # Pass 2: the face rests on the first touch; its owner is the target.
-            lift = head_max
-            target = head_owner
-            acc, low, hm, ho, lip = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, lift, target, 0)
-    sealed = int(0)
-    if airtight == 1 and target >= 1 and reached == 1 and lip_ok == 1:
-        sealed = 1
-    vac = float(0.0)
-    if sealed == 1:
-        vac = p_air * float(acc.an[2])
-    wrap = mu * p_in * float(acc.wrap)
-    infl = -p_in * float(acc.infl)
-    fz = vac + wrap + infl
-    out_vac[g] = vac
-    out_wrap[g] = wrap
-    out_infl[g] = infl
-    out_fz[g] = fz
-    out_q[g] = wp.exp(-(1.0 - fz / max_force))
-    d = acc.an[0] * wp.vec3d(wp.float64(x[0]), wp.float64(x[1]), wp.float64(x[2]))
-    d = d + acc.an[1] * wp.vec3d(wp.float64(y[0]), wp.float64(y[1]), wp.float64(y[2]))
-    d = d + acc.an[2] * wp.vec3d(wp.float64(a[0]), wp.float64(a[1]), wp.float64(a[2]))
-    norm = wp.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-    if norm > wp.float64(1.0e-12):
-        out_dir[g] = wp.vec3(float(d[0] / norm), float(d[1] / norm), float(d[2] / norm))
-    else:
-        out_dir[g] = a
-    step = float(0.0)
-    if target >= 1:
-        step = wp.max(0.0, -low)
-    out_step[g] = step
-    out_sealed[g] = sealed
-    out_area[g] = float(acc.area)
-    out_target[g] = target
-    out_point[g] = o
-    out_reached[g] = reached
-    out_lift[g] = lift
+    # Fewer threads than grasps on big batches: each thread's chains live in `chains[..., th]`, so the
+    # scratch array stays a fixed size; thread th takes grasps th, th + T, th + 2T, ...
+    th = wp.tid()
+    for g in range(th, points.shape[0], chains.shape[3]):
+        a = approach[g]
+        x = _frame_x(a)
+        y = wp.vec3(a[1] * x[2] - a[2] * x[1], a[2] * x[0] - a[0] * x[2], a[0] * x[1] - a[1] * x[0])
+        t0, centre_owner = _surface(f, points[g], a, 0.0, pad.r_step)
+        o = points[g] + t0 * a
+        if a[0] == 0.0 and a[1] == 0.0:
+            # Vertical: the first touch costs a look-up per sample under the head, so find it first and walk
+            # the chains once, from the right face level.
+            head_max = float(0.0)
+            head_owner = centre_owner
+            lip_ok = int(1)
+            for j in range(dirs.shape[0]):
+                hm, ho, lip = _head_scan(f, pad, o, dirs[j][0] * x + dirs[j][1] * y, centre_owner)
+                if hm > head_max:
+                    head_max = hm
+                    head_owner = ho
+                lip_ok = lip_ok * lip
+            reached = int(head_max <= pad.conform)
+            lift = float(0.0)
+            target = centre_owner
+            if reached == 0:
+                lift = head_max
+                target = head_owner
+            acc, low, hm2, ho2, lip2 = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, lift, target, reached, chains, th)
+        else:
+            # Pass 1: the face at O, the target the owner there; it also finds the first touch, the highest
+            # sample under the head, and the face reaches O if that is within δ_c of it.
+            acc, low, head_max, head_owner, lip_ok = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, 0.0, centre_owner, 1, chains, th)
+            reached = int(head_max <= pad.conform)
+            lift = float(0.0)
+            target = centre_owner
+            if reached == 0:
+                # Pass 2: the face rests on the first touch; its owner is the target.
+                lift = head_max
+                target = head_owner
+                acc, low, hm, ho, lip = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, lift, target, 0, chains, th)
+        sealed = int(0)
+        if airtight == 1 and target >= 1 and reached == 1 and lip_ok == 1:
+            sealed = 1
+        vac = float(0.0)
+        if sealed == 1:
+            vac = p_air * float(acc.an[2])
+        wrap = mu * p_in * float(acc.wrap)
+        infl = -p_in * float(acc.infl)
+        fz = vac + wrap + infl
+        out_vac[g] = vac
+        out_wrap[g] = wrap
+        out_infl[g] = infl
+        out_fz[g] = fz
+        out_q[g] = wp.exp(-(1.0 - fz / max_force))
+        d = acc.an[0] * wp.vec3d(wp.float64(x[0]), wp.float64(x[1]), wp.float64(x[2]))
+        d = d + acc.an[1] * wp.vec3d(wp.float64(y[0]), wp.float64(y[1]), wp.float64(y[2]))
+        d = d + acc.an[2] * wp.vec3d(wp.float64(a[0]), wp.float64(a[1]), wp.float64(a[2]))
+        norm = wp.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        if norm > wp.float64(1.0e-12):
+            out_dir[g] = wp.vec3(float(d[0] / norm), float(d[1] / norm), float(d[2] / norm))
+        else:
+            out_dir[g] = a
+        step = float(0.0)
+        if target >= 1:
+            step = wp.max(0.0, -low)
+        out_step[g] = step
+        out_sealed[g] = sealed
+        out_area[g] = float(acc.area)
+        out_target[g] = target
+        out_point[g] = o
+        out_reached[g] = reached
+        out_lift[g] = lift
 
 
 def _check_poses(points: np.ndarray, approach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -648,6 +683,13 @@ def _pad_struct(spec: ChameleonSpec) -> _Pad:
     return pad
 
 
+# Threads per launch. The CPU runs a launch's threads one after another, so one thread whose 1.1 KB of
+# chains stays in cache is best there; on CUDA enough threads to fill the GPU (H100: 132 SMs x 2048),
+# 1 M 467 k along the normal), each with its chains in the scratch array (1.1 KB a thread, 302 MB).
+CPU_THREADS = 1
+CUDA_THREADS = 262_144
+
+
 def evaluate_grasps(heightfield: HeightField, points: np.ndarray, approach: np.ndarray, spec: ChameleonSpec, device: str = "cpu") -> GraspForces:
     """Evaluate chameleon grasps at world poses over a height field.
 
@@ -666,9 +708,11 @@ def evaluate_grasps(heightfield: HeightField, points: np.ndarray, approach: np.n
     vec_outs = {name: wp.zeros(n, dtype=wp.vec3, device=device) for name in ("dir", "point")}
     int_outs = {name: wp.zeros(n, dtype=wp.int32, device=device) for name in ("sealed", "target", "reached")}
     if n:
+        threads = min(n, CPU_THREADS if wp.get_device(device).is_cpu else CUDA_THREADS)
+        chains = wp.empty((_CHAIN_SLOTS, 2, MAX_VERTICES_PER_RAY, threads), dtype=wp.float32, device=device)
         wp.launch(
             _grasp_kernel,
-            dim=n,
+            dim=threads,
             inputs=[
                 heightfield.kernel_arrays(device),
                 _pad_struct(spec),
@@ -683,7 +727,7 @@ def evaluate_grasps(heightfield: HeightField, points: np.ndarray, approach: np.n
             ],
             outputs=[
                 outs["vac"], outs["wrap"], outs["infl"], outs["fz"], outs["q"], vec_outs["dir"], outs["step"], int_outs["sealed"],
-                outs["area"], int_outs["target"], vec_outs["point"], int_outs["reached"], outs["lift"],
+                outs["area"], int_outs["target"], vec_outs["point"], int_outs["reached"], outs["lift"], chains,
             ],
             device=device,
         )
