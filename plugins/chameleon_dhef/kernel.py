@@ -684,8 +684,8 @@ def _pad_struct(spec: ChameleonSpec) -> _Pad:
 
 
 # Threads per launch. The CPU runs a launch's threads one after another, so one thread whose 1.1 KB of
-# chains stays in cache is best there; on CUDA enough threads to fill the GPU (H100: 132 SMs x 2048),
-# 1 M 467 k along the normal), each with its chains in the scratch array (1.1 KB a thread, 302 MB).
+# chains stays in cache is best there. On CUDA more threads hide more latency (H100, 1 M grasps along the
+# normal: 16 k threads 286 k grasps/s, 262 k 436 k/s, 1 M 467 k/s); 262 k threads' chains take 302 MB.
 CPU_THREADS = 1
 CUDA_THREADS = 262_144
 
