@@ -193,6 +193,55 @@ def _profile_step(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3,
     return count, rs, zs, os
 
 
+# samples[ray, i, field, thread]: sample i of a ray as `_profile_step` returned it, kept from pass 1 for
+# pass 2 (the samples along a ray do not depend on the face level, only the chain built from them does).
+_S_COUNT, _S_RA, _S_ZA, _S_OA, _S_RB, _S_ZB, _S_OB, _S_Z, _S_O, _S_BISECT = 0, 1, 2, 3, 4, 5, 6, 7, 8, 9
+_SAMPLE_FIELDS = 10
+_NO_CACHE, _WRITE, _READ = 0, 1, 2
+
+
+@wp.func
+def _cached_step(
+    f: FieldArrays,
+    pad: _Pad,
+    o: wp.vec3,
+    a: wp.vec3,
+    u: wp.vec3,
+    i: int,
+    z1: float,
+    z2: float,
+    o1: int,
+    bisect: int,
+    samples: wp.array4d(dtype=wp.float32),
+    sampled: wp.array2d(dtype=wp.int32),
+    ray: int,
+    th: int,
+    mode: int,
+):
+    """`_profile_step`, kept in `samples` (mode _WRITE) or read back from it (mode _READ) where pass 1 took
+    that sample with at least the bisection asked for now; `sampled[ray, th]` is the last sample pass 1 took."""
+    if mode == _READ:
+        if i <= sampled[ray, th] and samples[ray, i, _S_BISECT, th] >= float(bisect):
+            prs = wp.vec3(samples[ray, i, _S_RA, th], samples[ray, i, _S_RB, th], float(i) * pad.r_step)
+            pzs = wp.vec3(samples[ray, i, _S_ZA, th], samples[ray, i, _S_ZB, th], samples[ray, i, _S_Z, th])
+            pos = wp.vec3i(int(samples[ray, i, _S_OA, th]), int(samples[ray, i, _S_OB, th]), int(samples[ray, i, _S_O, th]))
+            return int(samples[ray, i, _S_COUNT, th]), prs, pzs, pos
+    count, prs, pzs, pos = _profile_step(f, pad, o, a, u, i, z1, z2, o1, bisect)
+    if mode == _WRITE:
+        samples[ray, i, _S_COUNT, th] = float(count)
+        samples[ray, i, _S_RA, th] = prs[0]
+        samples[ray, i, _S_RB, th] = prs[1]
+        samples[ray, i, _S_ZA, th] = pzs[0]
+        samples[ray, i, _S_ZB, th] = pzs[1]
+        samples[ray, i, _S_Z, th] = pzs[2]
+        samples[ray, i, _S_OA, th] = float(pos[0])
+        samples[ray, i, _S_OB, th] = float(pos[1])
+        samples[ray, i, _S_O, th] = float(pos[2])
+        samples[ray, i, _S_BISECT, th] = float(bisect)
+        sampled[ray, th] = i
+    return count, prs, pzs, pos
+
+
 @wp.func
 def _head_scan(f: FieldArrays, pad: _Pad, o: wp.vec3, u: wp.vec3, centre_owner: int):
     """For a vertical approach: the samples of one ray under the head, read straight off the height field
@@ -230,13 +279,19 @@ def _walk_ray(
     chains: wp.array4d(dtype=wp.float32),
     slot: int,
     th: int,
+    samples: wp.array4d(dtype=wp.float32),
+    sampled: wp.array2d(dtype=wp.int32),
+    ray: int,
+    mode: int,
 ):
     """The pad's vertex chain on one ray, the face `lift` above O, written to `chains[slot, _R/_Z, :, th]`
     (radii and heights relative to the face centre); returns the vertex count, the index of the first
     vertex on the surface (contact is monotone along a chain), the end vertex's arc length; and from the
     samples under the head (taken on past the chain's end): the highest one (height above O, owner; 0 and
     the centre's owner if none is higher) and whether the face touches the centre's owner within δ_c of O
-    out to the seal lip."""
+    out to the seal lip. `samples`, `sampled`, `mode`: see `_cached_step`."""
+    if mode == _WRITE:
+        sampled[ray, th] = 0
     chains[slot, _R, 0, th] = 0.0  # vertex 0 is the face centre (r = 0, z = 0)
     chains[slot, _Z, 0, th] = 0.0
     n = int(1)
@@ -260,7 +315,7 @@ def _walk_ray(
     for i in range(1, pad.samples + 1):
         if ended == 1 and float(i) * pad.r_step > pad.head_limit:
             break
-        count, prs, pzs, pos = _profile_step(f, pad, o, a, u, i, z1, z2, o1, 1 - ended)
+        count, prs, pzs, pos = _cached_step(f, pad, o, a, u, i, z1, z2, o1, 1 - ended, samples, sampled, ray, th, mode)
         zi = pzs[2]
         oi = pos[2]
         if prs[2] <= pad.head_limit and zi > head_max:
@@ -498,16 +553,20 @@ def _grasp_pass(
     reached: int,
     chains: wp.array4d(dtype=wp.float32),
     th: int,
+    samples: wp.array4d(dtype=wp.float32),
+    sampled: wp.array2d(dtype=wp.int32),
+    mode: int,
 ):
     """Every ray's chain and the triangles between them, for one face level and target: the force sums,
     the lowest contact vertex, and the first touch and seal lip over all rays (see `_walk_ray`). The first
-    ray's chain stays in slot 0; the previous and the current ray's take turns in slots 1 and 2."""
+    ray's chain stays in slot 0; the previous and the current ray's take turns in slots 1 and 2. `samples`,
+    `sampled`, `mode`: see `_cached_step`."""
     acc = _zero_sums()
     low = float(0.0)
     rays = dirs.shape[0]
     c0 = dirs[0][0]
     s0 = dirs[0][1]
-    n_first, f_first, e_first, head_max, head_owner, lip_ok = _walk_ray(f, pad, o, a, c0 * x + s0 * y, centre_owner, lift, target, reached, chains, 0, th)
+    n_first, f_first, e_first, head_max, head_owner, lip_ok = _walk_ray(f, pad, o, a, c0 * x + s0 * y, centre_owner, lift, target, reached, chains, 0, th, samples, sampled, 0, mode)
     low = wp.min(low, _lowest(chains, 0, th, n_first, f_first))
     prev = int(0)
     n_prev = n_first
@@ -519,7 +578,7 @@ def _grasp_pass(
         c = dirs[j][0]
         s = dirs[j][1]
         cur = 1 + j % 2
-        n_cur, f_cur, e_cur, hm, ho, lip = _walk_ray(f, pad, o, a, c * x + s * y, centre_owner, lift, target, reached, chains, cur, th)
+        n_cur, f_cur, e_cur, hm, ho, lip = _walk_ray(f, pad, o, a, c * x + s * y, centre_owner, lift, target, reached, chains, cur, th, samples, sampled, j, mode)
         low = wp.min(low, _lowest(chains, cur, th, n_cur, f_cur))
         if hm > head_max:
             head_max = hm
@@ -577,6 +636,9 @@ def _grasp_kernel(
     out_reached: wp.array(dtype=wp.int32),
     out_lift: wp.array(dtype=float),
     chains: wp.array4d(dtype=wp.float32),
+    samples: wp.array4d(dtype=wp.float32),
+    sampled: wp.array2d(dtype=wp.int32),
+    keep: int,
 ):
     # Fewer threads than grasps on big batches: each thread's chains live in `chains[..., th]`, so the
     # scratch array stays a fixed size; thread th takes grasps th, th + T, th + 2T, ...
@@ -605,11 +667,11 @@ def _grasp_kernel(
             if reached == 0:
                 lift = head_max
                 target = head_owner
-            acc, low, hm2, ho2, lip2 = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, lift, target, reached, chains, th)
+            acc, low, hm2, ho2, lip2 = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, lift, target, reached, chains, th, samples, sampled, _NO_CACHE)
         else:
             # Pass 1: the face at O, the target the owner there; it also finds the first touch, the highest
             # sample under the head, and the face reaches O if that is within δ_c of it.
-            acc, low, head_max, head_owner, lip_ok = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, 0.0, centre_owner, 1, chains, th)
+            acc, low, head_max, head_owner, lip_ok = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, 0.0, centre_owner, 1, chains, th, samples, sampled, _WRITE * keep)
             reached = int(head_max <= pad.conform)
             lift = float(0.0)
             target = centre_owner
@@ -617,7 +679,7 @@ def _grasp_kernel(
                 # Pass 2: the face rests on the first touch; its owner is the target.
                 lift = head_max
                 target = head_owner
-                acc, low, hm, ho, lip = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, lift, target, 0, chains, th)
+                acc, low, hm, ho, lip = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, lift, target, 0, chains, th, samples, sampled, _READ * keep)
         sealed = int(0)
         if airtight == 1 and target >= 1 and reached == 1 and lip_ok == 1:
             sealed = 1
@@ -710,6 +772,10 @@ def evaluate_grasps(heightfield: HeightField, points: np.ndarray, approach: np.n
     if n:
         threads = min(n, CPU_THREADS if wp.get_device(device).is_cpu else CUDA_THREADS)
         chains = wp.empty((_CHAIN_SLOTS, 2, MAX_VERTICES_PER_RAY, threads), dtype=wp.float32, device=device)
+        keep = int(wp.get_device(device).is_cpu)
+        shape = (spec.rays, spec.profile_samples + 1, _SAMPLE_FIELDS, threads) if keep else (1, 1, 1, 1)
+        samples = wp.empty(shape, dtype=wp.float32, device=device)
+        sampled = wp.empty(shape[:1] + shape[3:], dtype=wp.int32, device=device)
         wp.launch(
             _grasp_kernel,
             dim=threads,
@@ -727,7 +793,7 @@ def evaluate_grasps(heightfield: HeightField, points: np.ndarray, approach: np.n
             ],
             outputs=[
                 outs["vac"], outs["wrap"], outs["infl"], outs["fz"], outs["q"], vec_outs["dir"], outs["step"], int_outs["sealed"],
-                outs["area"], int_outs["target"], vec_outs["point"], int_outs["reached"], outs["lift"], chains,
+                outs["area"], int_outs["target"], vec_outs["point"], int_outs["reached"], outs["lift"], chains, samples, sampled, keep,
             ],
             device=device,
         )
