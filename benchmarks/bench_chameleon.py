@@ -49,7 +49,7 @@ def main() -> None:
     pipeline = ScenePipeline(config, load_registry())
     rng = np.random.default_rng(0)
     print(f"{'seed':>4} {'objects':>7} {'grasps':>7} {'field ms':>8} {'axes ms':>7} {'mode':>8} {'warp cpu grasps/s':>17} {'numpy grasps/s':>14} {'warp/numpy':>10}"
-          + (f" {'cuda scene/s':>13} {'cuda 1M/s':>13}" if "cuda" in devices else ""))
+          + (f" {'cuda scene/s':>13} {'cuda 1M/s':>13} {'kernel 1M/s':>13}" if "cuda" in devices else ""))
     totals = {"normal": [0, 0.0], "vertical": [0, 0.0]}
     for seed in range(args.scenes):
         scene = pipeline.scene(seed)
@@ -76,13 +76,14 @@ def main() -> None:
                 batch = rng.integers(len(points), size=1_000_000)
                 scene_s = statistics.median(_time(lambda: evaluate_grasps(field, points, axes, spec, "cuda")) for _ in range(args.repeats))
                 batch_s = statistics.median(_time(lambda: evaluate_grasps(field, points[batch], axes[batch], spec, "cuda")) for _ in range(args.repeats))
-                line += f" {len(points) / scene_s:13,.0f} {1_000_000 / batch_s:13,.0f}"
+                launch_s = statistics.median(_kernel_s(lambda: evaluate_grasps(field, points[batch], axes[batch], spec, "cuda")) for _ in range(args.repeats))
+                line += f" {len(points) / scene_s:13,.0f} {1_000_000 / batch_s:13,.0f} {1_000_000 / launch_s:13,.0f}"
             print(line)
     for mode, (n, s) in totals.items():
         print(f"all scenes, {mode}: {n:,} grasps in {s:.3f} s on one CPU core: {n / s:,.0f} grasps/s")
     print("field ms: the height field with its walls, ray-cast on the CPU once per scene; axes ms: the smoothed normals of the view;")
     print("grasps/s: evaluate_grasps on the scene's foreground pixels (Warp: all, median of repeats; NumPy: a random subset of the same).")
-    print("cuda timings include the copies of points, axes and results.")
+    print("cuda scene/s and 1M/s include the copies of points, axes and results; kernel 1M/s times the kernel alone (CUDA events).")
     if "cuda" in devices:
         from biggrasp.plugins.chameleon_dhef import kernel as chameleon_kernel
 
@@ -90,6 +91,15 @@ def main() -> None:
         block, _grid = wp.get_suggested_block_size(chameleon_kernel._grasp_kernel, "cuda")
         print(f"cuda kernel: {props['register_count']} registers and {props['local_memory_size']} B local memory per thread; "
               f"at most {65536 // max(props['register_count'], 1)} threads per SM by registers; suggested block size {block}")
+
+
+def _kernel_s(fn) -> float:
+    """Seconds the CUDA kernels launched by `fn` ran (CUDA events; no host work, copies or allocations)."""
+    import warp as wp
+
+    wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
+    fn()
+    return sum(r.elapsed for r in wp.timing_end()) / 1000.0
 
 
 def _time(fn) -> float:

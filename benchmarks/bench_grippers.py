@@ -25,6 +25,15 @@ import time
 import numpy as np
 
 
+def _kernel_s(fn) -> float:
+    """Seconds the CUDA kernels launched by `fn` ran (CUDA events; no host work, copies or allocations)."""
+    import warp as wp
+
+    wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
+    fn()
+    return sum(r.elapsed for r in wp.timing_end()) / 1000.0
+
+
 def _time(fn) -> float:
     t0 = time.perf_counter()
     fn()
@@ -89,8 +98,8 @@ def main() -> None:
     pipeline = ScenePipeline(config, registry)
     rng = np.random.default_rng(0)
     header = f"{'seed':>4} {'gripper':>14} {'pixels':>7} {'grasps':>8} {'field ms':>8} {'poses ms':>8} {'warp cpu grasps/s':>17} {'numpy grasps/s':>14} {'warp/numpy':>10}"
-    print(header + (f" {'cuda scene/s':>13} {'cuda 1M/s':>13}" if gpu else ""))
-    totals = {n: [0, 0.0, 0, 0.0] for n in names}
+    print(header + (f" {'cuda scene/s':>13} {'cuda 1M/s':>13} {'kernel 1M/s':>13}" if gpu else ""))
+    totals = {n: [0, 0.0, 0, 0.0, 0.0] for n in names}
     for seed in range(args.scenes):
         scene = pipeline.scene(seed)
         view = pipeline.render(scene)
@@ -118,17 +127,20 @@ def main() -> None:
                 batch = poses.take(rng.integers(len(poses), size=1_000_000))
                 scene_s = statistics.median(_time(lambda: kernel(name, field, poses, args.device)) for _ in range(args.repeats))
                 batch_s = statistics.median(_time(lambda: kernel(name, field, batch, args.device)) for _ in range(args.repeats))
+                launch_s = statistics.median(_kernel_s(lambda: kernel(name, field, batch, args.device)) for _ in range(args.repeats))
                 totals[name][2] += 1_000_000
                 totals[name][3] += batch_s
-                line += f" {len(poses) / scene_s:13,.0f} {1_000_000 / batch_s:13,.0f}"
+                totals[name][4] += launch_s
+                line += f" {len(poses) / scene_s:13,.0f} {1_000_000 / batch_s:13,.0f} {1_000_000 / launch_s:13,.0f}"
             print(line, flush=True)
-    for name, (n, s, nb, sb) in totals.items():
+    for name, (n, s, nb, sb, kb) in totals.items():
         unit = "pixel-angles" if name == "jaw" else "grasps"
         print(f"all scenes, {name}: {n:,} {unit} in {s:.3f} s on one CPU core: {n / s:,.0f} {unit}/s"
-              + (f"; {args.device}: {nb / sb:,.0f} {unit}/s in batches of 1 M" if gpu else ""))
+              + (f"; {args.device}: {nb / sb:,.0f} {unit}/s in batches of 1 M, the kernel alone {nb / kb:,.0f} {unit}/s" if gpu else ""))
     print("field ms: the gripper's height field with its walls (CPU ray casting, once per scene and gripper); poses ms: approach axes")
     print("(smoothed normals) and frames of every pose; grasps/s: the kernel on every pose (Warp, median of repeats) and the NumPy")
-    print("reference on a random subset of the same poses.")
+    print("reference on a random subset of the same poses. cuda: scene/s and 1M/s time the whole call (checks of the poses, copies")
+    print("to and from the GPU, launch); kernel 1M/s times the kernel's launches alone with CUDA events.")
 
 
 if __name__ == "__main__":
