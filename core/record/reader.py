@@ -31,7 +31,7 @@ from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 
 from biggrasp.errors import RecordError
 
-__all__ = ["RunRecord", "TopicInfo", "RecordMessage", "image_to_array"]
+__all__ = ["DamagedRecordError", "RunRecord", "TopicInfo", "RecordMessage", "image_to_array"]
 
 MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_SIZE = 1 + 8 + 8 + 8 + 4  # opcode, record length, summary start, summary offset start, summary crc
@@ -41,6 +41,11 @@ _FOOTER = struct.Struct("<BQQQI")
 # What a damaged tail can throw while being parsed: short reads (EndOfFile is an McapError), bad CRCs
 # (ValueError), half-written fields (struct.error) and cut zstd frames.
 _TAIL_ERRORS = (McapError, ValueError, struct.error, zstandard.ZstdError, UnicodeDecodeError)
+
+
+class DamagedRecordError(RecordError):
+    """A complete record (valid footer) whose chunk, index or message cannot be read: the file was damaged
+    after it was written. The messages before the damage were returned."""
 
 
 @dataclass(frozen=True)
@@ -226,7 +231,13 @@ class RunRecord:
         self, file: IO[bytes], topics: list[str] | None
     ) -> Iterator[tuple[Schema | None, Channel, Message]]:
         if self._summary is not None:
-            yield from make_reader(file).iter_messages(topics=topics, log_time_order=True)
+            count = 0
+            try:
+                for item in make_reader(file).iter_messages(topics=topics, log_time_order=True):
+                    yield item
+                    count += 1
+            except _TAIL_ERRORS as err:
+                raise DamagedRecordError(f"{self._path}: damaged after {count} messages ({type(err).__name__}: {err})") from None
             return
         for schema, channel, message in self._stream(file):
             if topics is None or channel.topic in topics:

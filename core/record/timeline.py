@@ -1,0 +1,209 @@
+"""The timeline of a run record: one row per step, in words, for ``biggrasp replay``.
+
+JSON topics are described by the renderer `EVENT_TEXT` holds for their topic; a topic without one (any new
+JSON topic) is shown by name with its top-level fields, so new topics appear without code changes. A command
+that adds a topic whose fields read badly that way adds one line to `EVENT_TEXT`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from biggrasp.record.replay import EventStep, ImageStep, LabelStep, MessageStep, Replay, SceneStep, Step
+
+__all__ = ["EVENT_TEXT", "TimelineRow", "describe", "fields_text", "timeline"]
+
+MAX_FIELDS = 8
+"""Fields shown per row for a topic without a renderer."""
+
+
+@dataclass(frozen=True)
+class TimelineRow:
+    """One row of the timeline.
+
+    Attributes
+    ----------
+    t_s : float or None
+        Seconds since the run started (the ``/run/info`` log time); None when the record has no run info.
+    topic : str
+        The step's topic (``/camera`` for a scene step, ``/labels/<gripper>`` for a label step).
+    kind : str
+        ``scene``, ``labels``, ``event``, ``image`` or ``message``.
+    text : str
+        What happened, in words.
+    data : dict
+        JSON-ready detail: an event's payload; image shapes, dtypes and value ranges of scene and label steps.
+    """
+
+    t_s: float | None
+    topic: str
+    kind: str
+    text: str
+    data: dict[str, Any]
+
+    def as_json(self) -> dict[str, Any]:
+        return {"t_s": self.t_s, "topic": self.topic, "kind": self.kind, "text": self.text, "data": self.data}
+
+
+def _number(value: Any) -> str:
+    if isinstance(value, bool) or not isinstance(value, float):
+        return str(value)
+    if not math.isfinite(value):
+        return str(value)
+    if value != 0 and (abs(value) >= 1e5 or abs(value) < 1e-3):
+        return f"{value:.3g}"
+    return f"{value:.3f}".rstrip("0").rstrip(".") if abs(value) < 100 else f"{value:.1f}"
+
+
+def _short(value: Any) -> str:
+    if isinstance(value, dict):
+        inner = [f"{k}={_short(v)}" for k, v in value.items() if not isinstance(v, (dict, list))]
+        return "{" + ", ".join(inner[:4]) + (", ..." if len(inner) > 4 or len(inner) < len(value) else "") + "}"
+    if isinstance(value, list):
+        if len(value) <= 4 and all(not isinstance(v, (dict, list)) for v in value):
+            return "[" + ", ".join(_number(v) for v in value) + "]"
+        return f"[{len(value)} items]"
+    if isinstance(value, str) and len(value) > 60:
+        return value[:57] + "..."
+    return _number(value)
+
+
+def fields_text(data: Mapping[str, Any], skip: tuple[str, ...] = ()) -> str:
+    """``key=value`` of the first `MAX_FIELDS` fields (nested values shortened), for any JSON payload."""
+    items = [(k, v) for k, v in data.items() if k not in skip]
+    text = " ".join(f"{k}={_short(v)}" for k, v in items[:MAX_FIELDS])
+    return text + (f" (+{len(items) - MAX_FIELDS} fields)" if len(items) > MAX_FIELDS else "")
+
+
+def _run_info(d: Mapping[str, Any]) -> str:
+    versions = d.get("versions") or {}
+    return (f"started: {d.get('command')} (seed {d.get('seed')}), biggrasp {versions.get('biggrasp')} on "
+            f"{d.get('hostname')}, record format {d.get('format_version')}")
+
+
+def _run_end(d: Mapping[str, Any]) -> str:
+    took = f" after {_number(d.get('duration_s'))} s" if d.get("duration_s") is not None else ""
+    return f"{d.get('status')}{took}" + (f": {d.get('error')}" if d.get("error") else "")
+
+
+def _event(d: Mapping[str, Any]) -> str:
+    return f"{d.get('message', '?')}" + (f": {fields_text(d, ('message',))}" if len(d) > 1 else "")
+
+
+def _shard(d: Mapping[str, Any]) -> str:
+    lo, hi = (d.get("scenes") or [None, None])[:2]
+    stages = ", ".join(f"{k[:-2]} {_number(v)}" for k, v in d.items() if k.endswith("_s") and isinstance(v, (int, float)))
+    labels = d.get("label_s") or {}
+    label = ", ".join(f"{g} {_number(v)}" for g, v in labels.items()) if isinstance(labels, dict) else ""
+    grasps = ", ".join(f"{g} {n}" for g, n in (d.get("grasps") or {}).items())
+    return (f"shard {d.get('shard')}: scenes {lo}..{hi - 1 if isinstance(hi, int) else hi} in {_number(d.get('seconds'))} s "
+            f"({stages}{'; label ' + label if label else ''}); grasps {grasps}")
+
+
+def _generate_summary(d: Mapping[str, Any]) -> str:
+    grasps = ", ".join(f"{g} {n}" for g, n in (d.get("grasps") or {}).items())
+    return (f"{d.get('scenes')} scenes in {_number(d.get('seconds'))} s ({_number(d.get('scenes_per_s'))} scenes/s), "
+            f"{_number((d.get('bytes_per_scene') or 0) / 1e3)} KB per scene; grasps {grasps}")
+
+
+def _label_stats(d: Mapping[str, Any]) -> str:
+    s = d.get("summary") or {}
+    share = s.get("holding_share")
+    held = f", {100 * share:.1f} % of object pixels hold" if isinstance(share, (int, float)) else ""
+    return f"{d.get('gripper')}: {s.get('objects')} objects{held}, {s.get('objects_held')} objects held by some pixel"
+
+
+def _scene_summary(d: Mapping[str, Any]) -> str:
+    labels = ", ".join(f"{g} {_number(v)} s" for g, v in (d.get("label_s") or {}).items())
+    return (f"{d.get('scene')}: {d.get('objects')} objects in {d.get('layers')} layers, {d.get('foreground_px')} object px; "
+            f"scene {_number(d.get('scene_s'))} s, render {_number(1000 * (d.get('render_s') or 0))} ms, labels {labels}")
+
+
+EVENT_TEXT: Mapping[str, Callable[[Mapping[str, Any]], str]] = MappingProxyType(
+    {
+        "/run/info": _run_info,
+        "/run/end": _run_end,
+        "/events": _event,
+        "/generate/shard": _shard,
+        "/generate/summary": _generate_summary,
+        "/labels/stats": _label_stats,
+        "/demo/scene_summary": _scene_summary,
+    }
+)
+"""Topic -> the words of one of its JSON messages. Topics not named here are shown by `fields_text`."""
+
+
+def _image_info(array: np.ndarray) -> dict[str, Any]:
+    info: dict[str, Any] = {"shape": list(array.shape), "dtype": str(array.dtype)}
+    values = array[np.isfinite(array)] if array.dtype.kind == "f" else array
+    if values.size:
+        info["min"], info["max"] = float(values.min()), float(values.max())
+    return info
+
+
+def _scene_row(step: SceneStep) -> tuple[str, str, dict[str, Any]]:
+    parts = []
+    if step.document is not None:
+        parts.append(f"scene: {len(step.document.get('objects') or [])} objects (seed {step.document.get('seed')})")
+    elif step.objects:
+        parts.append(f"scene: {len(step.objects)} object meshes")
+    mask = step.images.get("mask")
+    if step.width is not None:
+        view = f"view {step.width} x {step.height} px"
+        parts.append(view + (f", {int(mask.sum())} object px" if mask is not None else ""))
+    if step.images:
+        parts.append("images " + ", ".join(step.images))
+    data = {
+        "objects": len(step.document.get("objects") or []) if step.document is not None else len(step.objects),
+        "seed": step.document.get("seed") if step.document is not None else None,
+        "width": step.width,
+        "height": step.height,
+        "images": {name: _image_info(a) for name, a in step.images.items()},
+    }
+    return "/camera", "; ".join(parts) or "camera", data
+
+
+def _label_row(step: LabelStep) -> tuple[str, str, dict[str, Any]]:
+    labelled = int(step.mask.sum()) if step.mask is not None else None
+    channels = {name: _image_info(a) for name, a in step.channels.items()}
+    text = f"labels {step.gripper}: " + (f"{labelled} px labelled, " if labelled is not None else "") + f"{len(channels)} map channels"
+    quality = step.channels.get("quality")
+    if quality is not None and step.mask is not None and step.mask.any():
+        q = quality[step.mask]
+        text += f"; quality {_number(float(q.min()))}..{_number(float(q.max()))}"
+    return f"/labels/{step.gripper}", text, {"gripper": step.gripper, "labelled_px": labelled, "channels": channels}
+
+
+def describe(step: Step) -> tuple[str, str, str, dict[str, Any]]:
+    """(topic, kind, text, data) of one step."""
+    if isinstance(step, SceneStep):
+        topic, text, data = _scene_row(step)
+        return topic, "scene", text, data
+    if isinstance(step, LabelStep):
+        topic, text, data = _label_row(step)
+        return topic, "labels", text, data
+    if isinstance(step, EventStep):
+        render = EVENT_TEXT.get(step.topic)
+        text = render(step.data) if render is not None else fields_text(step.data)
+        return step.topic, "event", text, step.data
+    if isinstance(step, ImageStep):
+        info = _image_info(step.image)
+        return step.topic, "image", f"image {' x '.join(str(n) for n in step.image.shape[1::-1])} {info['dtype']}", info
+    if isinstance(step, MessageStep):
+        return step.topic, "message", step.schema_name, {"schema": step.schema_name}
+    raise TypeError(f"not a replay step: {type(step).__name__}")
+
+
+def timeline(replay: Replay) -> Iterator[TimelineRow]:
+    """The rows of every step of the record, in order (a truncated record: as far as it goes)."""
+    start = replay.summary.start_ns
+    for step in replay.steps():
+        topic, kind, text, data = describe(step)
+        t_s = (step.time_ns - start) / 1e9 if start is not None else None
+        yield TimelineRow(t_s=t_s, topic=topic, kind=kind, text=text, data=data)
