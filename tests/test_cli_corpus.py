@@ -348,6 +348,20 @@ CASES: list[Case] = [
     c("demo", "--out", "{o}/demo", "--scenario", "s9"),
     c("demo", "--out", "{o}/demo", "--config", "{d}/configs/invalid.yaml"),
     c("demo", "--out", "{o}/demo", "--config", "{d}/configs/latin1.yaml"),
+    # --- replay
+    c("replay"),
+    c("replay", "{d}/missing.mcap", contains="no such run record"),
+    c("replay", "{d}/records/empty.mcap", contains="is empty (0 bytes)"),
+    c("replay", "{d}/a_file", contains="is not an MCAP file"),
+    c("replay", "{d}/scene.json", contains="is not an MCAP file"),
+    c("replay", "{d}/a_folder", contains="is a folder"),
+    c("replay", "{d}/records/other_program.mcap", contains="not a biggrasp run record"),
+    c("replay", "{d}/records/future.mcap", contains="record format 99 is newer"),
+    c("replay", "{d}/scene.mcap", "--rows", "-1"),
+    c("replay", "{d}/scene.mcap", "--rows", "abc"),
+    c("replay", "{d}/scene.mcap", "--export", "{d}/a_file", contains="exists and is not a folder"),
+    c("replay", "{d}/scene.mcap", "--export", "/proc/biggrasp/pictures"),
+    c("replay", "{d}/scene.mcap", "--bogus"),
 ]
 CASES = [with_gripper(case) for case in CASES]
 
@@ -460,6 +474,22 @@ def make_scenes(d: Path) -> None:
         path.write_text(path.read_text().replace("1234.5678", literal))
 
 
+def make_records(d: Path) -> None:
+    """Files that `replay` must refuse: empty, an MCAP file another program wrote, a record of a newer format."""
+    from mcap.writer import Writer
+
+    _write(d / "records" / "empty.mcap", b"")
+    for name, library, info in (("other_program.mcap", "some-robot-logger 2.0", {"n": 1}),
+                                ("future.mcap", "biggrasp/99.0", {"format_version": 99, "command": "scene"})):
+        with open(d / "records" / name, "wb") as f:
+            writer = Writer(f)
+            writer.start(profile="", library=library)
+            schema = writer.register_schema(name="biggrasp.RunInfo", encoding="jsonschema", data=b'{"type": "object"}')
+            channel = writer.register_channel(topic="/run/info", message_encoding="json", schema_id=schema)
+            writer.add_message(channel, log_time=1, publish_time=1, data=json.dumps(info).encode())
+            writer.finish()
+
+
 def make_broken_datasets(d: Path) -> None:
     from biggrasp.data.manifest import entry_path
     from biggrasp.data.stores import shard_file
@@ -522,6 +552,7 @@ def corpus(tmp_path_factory, server):
                        "--config", str(d / "small.yaml")])
     assert made["code"] == 0, made["stderr"]
     make_scenes(d)
+    make_records(d)
     make_broken_datasets(d)
     shutil.copytree(d / "ds", d / "locked_ds")
     _write(d / "not_a_dataset" / "holiday.jpg", "x")

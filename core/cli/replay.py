@@ -40,7 +40,7 @@ def _warning(replay) -> str | None:
         return f"warning: {replay.damage}; replayed what came before the damage"
     if summary.truncated:
         what = f"{summary.message_count} messages" if summary.message_count else "no complete message"
-        return (f"warning: {summary.path} is cut short at byte {summary.size_bytes} (no MCAP footer: the run crashed or the copy is "
+        return (f"warning: {summary.path} is cut short at byte {summary.size_bytes} (no valid MCAP footer: the run crashed or the copy is "
                 f"partial); replayed up to its last complete chunk: {what}")
     return None
 

@@ -233,7 +233,7 @@ class RunRecord:
         if self._summary is not None:
             count = 0
             try:
-                for item in make_reader(file).iter_messages(topics=topics, log_time_order=True):
+                for item in make_reader(file, validate_crcs=True).iter_messages(topics=topics, log_time_order=True):
                     yield item
                     count += 1
             except _TAIL_ERRORS as err:

@@ -1,0 +1,283 @@
+"""biggrasp replay: the summary and timeline of real records, truncated records, bad inputs, the typed steps
+and the exported pictures."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from biggrasp.record.replay import EventStep, LabelStep, SceneStep, open_replay
+
+TINY = "clutter: {min_objects: 2, max_objects: 4}\ncamera: {width_px: 48, height_px: 48}\n"
+DEMO_GRIPPERS = "jaw,suction,chameleon_dhef"
+
+
+@pytest.fixture(scope="module")
+def server():
+    from cli_server import CliServer
+
+    s = CliServer()
+    yield s
+    s.stop()
+
+
+def ok(server, *argv) -> dict:
+    reply = server.run([str(a) for a in argv])
+    assert reply is not None and reply["code"] == 0, reply and reply["stderr"][-2000:]
+    return reply
+
+
+@pytest.fixture(scope="module")
+def records(tmp_path_factory, server) -> Path:
+    """Records of scene, render, label (jaw and chameleon) and a two-scene demo on small built-in scenes."""
+    d = tmp_path_factory.mktemp("records")
+    (d / "tiny.yaml").write_text(TINY)
+    ok(server, "scene", "--out", d / "scene.json", "--seed", "3", "--settle", "none", "--config", d / "tiny.yaml")
+    ok(server, "render", d / "scene.json", "--out", d / "view.npz")
+    ok(server, "label", d / "scene.json", "--gripper", "jaw", "--out", d / "jaw.npz")
+    ok(server, "label", d / "scene.json", "--gripper", "chameleon_dhef", "--out", d / "cham.npz")
+    ok(server, "demo", "--out", d / "demo", "--scenes", "2", "--seed", "4", "--config", d / "tiny.yaml", "--settle", "none",
+       "--grippers", DEMO_GRIPPERS)
+    return d
+
+
+def replay_json(server, path: Path, *extra: str) -> tuple[dict, dict]:
+    reply = server.run(["replay", str(path), "--json", *extra])
+    assert reply is not None
+    return reply, (json.loads(reply["stdout"]) if reply["code"] == 0 else {})
+
+
+# ---------------------------------------------------------------------------------------------- summary
+
+
+def test_summary_says_what_the_demo_was(server, records):
+    reply, doc = replay_json(server, records / "demo" / "demo.mcap")
+    s = doc["summary"]
+    assert s["command"] == "demo" and s["seed"] == 4 and s["status"] == "ok" and not s["truncated"]
+    assert s["argv"] and all(isinstance(a, str) for a in s["argv"])  # sys.argv of the process (here the test's CLI server)
+    assert set(s["config"]["grippers"]) == set(DEMO_GRIPPERS.split(","))
+    assert s["versions"]["biggrasp"] and s["versions"]["numpy"] == np.__version__
+    assert s["duration_s"] > 0 and s["writer"].startswith("biggrasp/")
+    assert doc["complete"] and doc["warning"] is None and reply["stderr"] == ""
+    kinds = [row["kind"] for row in doc["timeline"]]
+    topics = [row["topic"] for row in doc["timeline"]]
+    assert topics[0] == "/run/info" and topics[-1] == "/run/end"
+    assert kinds.count("scene") == 2 and kinds.count("labels") == 2 * 3
+    done = [row["text"] for row in doc["timeline"] if row["topic"] == "/events"]
+    assert done == ["scene done: scene=scene_00004 seed=4 objects=" + done[0].rsplit("=", 1)[1],
+                    "scene done: scene=scene_00005 seed=5 objects=" + done[1].rsplit("=", 1)[1]]
+    times = [row["t_s"] for row in doc["timeline"]]
+    assert times == sorted(times) and times[0] == 0.0
+    assert abs(times[-1] - s["duration_s"]) < 1.0
+
+
+def test_table_output_names_the_command_and_every_step(server, records):
+    reply = ok(server, "replay", records / "jaw.mcap")
+    text = reply["stdout"]
+    for words in ("command", "label", "status", "ok", "/run/info", "/camera", "labels jaw", "/labels/stats", "labelled", "/run/end"):
+        assert words in text, words
+
+
+def test_rows_limits_the_timeline_and_says_so(server, records):
+    reply = ok(server, "replay", records / "demo" / "demo.mcap", "--rows", "3")
+    assert "the first 3 of" in reply["stdout"] and "/run/end" not in reply["stdout"]
+
+
+def test_unknown_json_topics_are_shown_by_name_and_fields(tmp_path):
+    from biggrasp.record import Recorder
+    from biggrasp.record.timeline import timeline
+
+    path = tmp_path / "new.mcap"
+    with Recorder(path, command="pick", config={}, seed=1, argv=["biggrasp", "pick"]) as rec:
+        rec.log_json("/pick/outcome", {"attempt": 3, "success": False, "reason": "slipped", "force_n": 1.25})
+    rows = list(timeline(open_replay(path)))
+    assert [r.topic for r in rows] == ["/run/info", "/pick/outcome", "/run/end"]
+    assert rows[1].kind == "event" and rows[1].text == "attempt=3 success=False reason=slipped force_n=1.25"
+    assert rows[1].data == {"attempt": 3, "success": False, "reason": "slipped", "force_n": 1.25}
+
+
+# ---------------------------------------------------------------------------------------------- robustness
+
+
+def test_a_record_cut_at_any_byte_replays_its_prefix_with_one_warning(server, records, tmp_path):
+    """The demo's record cut at every 1/60 of its length and near its start: exit 0, one warning line, and a
+    timeline that is the full one's, up to a last step that may lack the images after the cut."""
+    full_path = records / "demo" / "demo.mcap"
+    data = full_path.read_bytes()
+    _, full = replay_json(server, full_path)
+    expected = [(r["topic"], r["text"]) for r in full["timeline"]]
+    offsets = sorted({1, 5, 8, 9, 30, 100, *range(200, len(data), max(1, len(data) // 60)), len(data) - 1})
+    previous = -1
+    seen_partial = 0
+    for cut in offsets:
+        path = tmp_path / f"cut_{cut}.mcap"
+        path.write_bytes(data[:cut])
+        reply, doc = replay_json(server, path)
+        assert reply["code"] == 0, f"cut at {cut}: {reply['stderr']}"
+        warnings = [line for line in reply["stderr"].splitlines() if line.startswith("warning:")]
+        assert len(warnings) == 1 and len(reply["stderr"].splitlines()) == 1, f"cut at {cut}: {reply['stderr']}"
+        assert f"cut short at byte {cut}" in warnings[0]
+        got = [(r["topic"], r["text"]) for r in doc["timeline"]]
+        assert got[:-1] == expected[: max(len(got) - 1, 0)], f"cut at {cut}"
+        if got:
+            assert got[-1][0] == expected[len(got) - 1][0]
+        ended = bool(got) and got[-1][0] == "/run/end"  # a cut in the summary section after /run/end
+        assert doc["summary"]["truncated"] and doc["summary"]["status"] == ("ok" if ended else "unfinished")
+        messages = doc["summary"]["messages"]
+        assert messages >= previous, f"cut at {cut}: {messages} messages, {previous} at the cut before"
+        previous = messages
+        seen_partial += 0 < len(got) < len(expected)
+        path.unlink()
+    assert previous >= full["summary"]["messages"] - 1  # the cut before the last byte loses only /run/end at most
+    assert seen_partial >= 20
+
+
+def test_a_record_damaged_in_the_middle_replays_up_to_the_damage(server, records, tmp_path):
+    data = bytearray((records / "demo" / "demo.mcap").read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path = tmp_path / "flipped.mcap"
+    path.write_bytes(bytes(data))
+    reply, doc = replay_json(server, path)
+    assert reply["code"] == 0 and reply["stderr"].startswith("warning:") and "damaged" in reply["stderr"]
+    assert len(reply["stderr"].splitlines()) == 1
+    assert 1 <= len(doc["timeline"]) and not doc["complete"]
+
+
+def other_program_mcap(path: Path) -> None:
+    from mcap.writer import Writer
+
+    with open(path, "wb") as f:
+        writer = Writer(f)
+        writer.start(profile="", library="some-robot-logger 2.0")
+        schema = writer.register_schema(name="Ping", encoding="jsonschema", data=b'{"type": "object"}')
+        channel = writer.register_channel(topic="/ping", message_encoding="json", schema_id=schema)
+        writer.add_message(channel, log_time=1, publish_time=1, data=b'{"n": 1}')
+        writer.finish()
+
+
+@pytest.mark.parametrize(
+    "make, text",
+    [
+        (lambda p: p.write_bytes(b""), "is empty (0 bytes)"),
+        (lambda p: p.write_text("just some notes\n"), "is not an MCAP file"),
+        (lambda p: p.mkdir(), "is a folder"),
+        (other_program_mcap, "written by 'some-robot-logger 2.0', not a biggrasp run record"),
+        (lambda p: None, "no such run record"),
+    ],
+    ids=["empty", "text", "folder", "other-program", "missing"],
+)
+def test_bad_inputs_give_one_error_line(server, tmp_path, make, text):
+    path = tmp_path / "run.mcap"
+    make(path)
+    reply = server.run(["replay", str(path)])
+    lines = reply["stderr"].splitlines()
+    assert reply["code"] == 2 and len(lines) == 1 and lines[0].startswith("error:") and text in lines[0], reply["stderr"]
+    assert "Traceback" not in reply["stdout"] + reply["stderr"]
+
+
+def test_a_record_of_a_newer_format_is_refused(tmp_path):
+    from biggrasp.errors import RecordError
+    from biggrasp.record import recorder as recorder_module
+
+    path = tmp_path / "future.mcap"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(recorder_module, "RECORD_FORMAT_VERSION", 99)
+        with recorder_module.Recorder(path, command="scene", config={}, seed=0, argv=[]):
+            pass
+    with pytest.raises(RecordError, match="record format 99 is newer than this biggrasp reads"):
+        open_replay(path)
+
+
+# ---------------------------------------------------------------------------------------------- typed steps
+
+
+def test_scene_step_holds_the_rendered_view_bit_for_bit(records):
+    from biggrasp.scene import SceneDocument
+
+    steps = [s for s in open_replay(records / "view.mcap").steps() if isinstance(s, SceneStep)]
+    assert len(steps) == 1
+    step = steps[0]
+    with np.load(records / "view.npz") as view:
+        assert np.array_equal(step.images["depth"], view["depth"], equal_nan=True)
+        assert np.array_equal(step.images["depth_noisy"], view["depth_noisy"], equal_nan=True)
+        assert step.images["mask"].dtype == bool and np.array_equal(step.images["mask"], view["mask"])
+        assert np.array_equal(step.images["object_ids"], view["object_ids"])
+        assert np.allclose(step.K, view["K"]) and np.allclose(step.T_world_camera, view["T_world_camera"], atol=1e-12)
+    document = SceneDocument.load(records / "scene.json")
+    assert step.scene_document() == document
+    assert (step.width, step.height) == (48, 48)
+    assert [o.id for o in step.objects] == [f"object_{o.id}" for o in document.objects]
+    for recorded, placed in zip(step.objects, document.objects):
+        assert np.allclose(recorded.pose, placed.T, atol=1e-12) and recorded.frame_id == "world"
+        assert recorded.faces.max() < len(recorded.vertices) and recorded.metadata["name"] == placed.name
+
+
+def test_label_step_reassembles_the_gripper_maps(records, registry):
+    steps = list(open_replay(records / "cham.mcap").steps())
+    labels = [s for s in steps if isinstance(s, LabelStep)]
+    assert len(labels) == 1 and labels[0].gripper == "chameleon_dhef"
+    definition = registry.gripper("chameleon_dhef")
+    specs = definition.maps(definition.spec_model())
+    maps = labels[0].maps(specs)
+    with np.load(records / "cham.npz") as saved:
+        assert np.array_equal(labels[0].mask, saved["mask"])
+        for name, spec in specs.items():
+            assert maps[name].shape == saved[name].shape == spec.shape(48, 48), name
+            assert np.array_equal(maps[name], saved[name].astype(np.float32)), name
+    events = [s for s in steps if isinstance(s, EventStep)]
+    assert [e.topic for e in events] == ["/run/info", "/labels/stats", "/events", "/run/end"]
+    assert events[1].data["gripper"] == "chameleon_dhef"
+
+
+def test_steps_of_a_topic_subset(records):
+    run = open_replay(records / "demo" / "demo.mcap")
+    steps = list(run.steps(["/camera/depth", "/events"]))
+    assert [type(s).__name__ for s in steps] == ["SceneStep", "EventStep", "SceneStep", "EventStep"]
+    assert all(set(s.images) == {"depth"} for s in steps if isinstance(s, SceneStep))
+
+
+# ---------------------------------------------------------------------------------------------- export
+
+
+def test_export_writes_a_picture_per_image_with_declared_colours(server, records, tmp_path, registry):
+    import matplotlib
+    from matplotlib.image import imread
+
+    out = tmp_path / "pictures"
+    reply = ok(server, "replay", records / "jaw.mcap", "--export", out)
+    assert "no pick attempts in this record" in reply["stdout"]
+    index = json.loads((out / "index.json").read_text())
+    files = {e["topic"]: e for e in index["pictures"]}
+    definition = registry.gripper("jaw")
+    specs = definition.maps(definition.spec_model())
+    drawn = {n for n, s in specs.items() if s.draw != "none"}
+    assert {t.rsplit("/", 1)[1] for t in files if t.startswith("/labels/jaw/")} == drawn | {"mask"}
+    assert {"/camera/depth", "/camera/mask", "/camera/object_ids"} <= set(files)
+    assert (out / "contact_sheet.png").stat().st_size > 5000
+    for entry in index["pictures"]:
+        assert imread(out / entry["file"]).shape[:2] == (48, 48)
+    quality = files["/labels/jaw/quality"]
+    lo, hi = specs["quality"].display_range
+    assert quality["range"] == [lo, hi] and quality["colormap"] == specs["quality"].cmap and quality["range_from"] == "declared"
+    with np.load(records / "jaw.npz") as saved:
+        values, mask = saved["quality"], saved["mask"]
+    picture = imread(out / quality["file"])[..., :3]
+    expected = matplotlib.colormaps[specs["quality"].cmap](np.clip((values - lo) / (hi - lo), 0, 1))[..., :3]
+    assert np.abs(picture[mask] - expected[mask]).max() <= 1.5 / 255
+    assert np.allclose(picture[~mask], 0.92, atol=1 / 255)
+
+
+def test_export_without_the_gripper_installed_uses_min_max(records, tmp_path):
+    from biggrasp.record.export import export_pictures
+
+    result = export_pictures(open_replay(records / "jaw.mcap"), tmp_path, specs_of=lambda gripper: None)
+    index = json.loads(result.index.read_text())
+    quality = next(e for e in index["pictures"] if e["topic"] == "/labels/jaw/quality")
+    with np.load(records / "jaw.npz") as saved:
+        q = saved["quality"][saved["mask"]]
+    assert quality["range_from"] == "min..max" and quality["range"] == [float(q.min()), float(q.max())]
+    assert any("not installed" in note for note in result.notes)
+    assert "no pick attempts in this record: no animation" in result.notes
