@@ -281,3 +281,13 @@ def test_export_without_the_gripper_installed_uses_min_max(records, tmp_path):
     assert quality["range_from"] == "min..max" and quality["range"] == [float(q.min()), float(q.max())]
     assert any("not installed" in note for note in result.notes)
     assert "no pick attempts in this record: no animation" in result.notes
+
+
+def test_table_shows_brackets_in_values_as_written(server, tmp_path):
+    from biggrasp.record import Recorder
+
+    path = tmp_path / "brackets.mcap"
+    with Recorder(path, command="compare", config={"grippers": ["jaw"]}, seed=0, argv=["biggrasp", "compare", "[x]"]) as rec:
+        rec.log_event("scene compared", grippers=["jaw"], seconds={"jaw": 0.25})
+    reply = ok(server, "replay", path)
+    assert "grippers=[jaw] seconds={jaw=0.25}" in reply["stdout"] and "biggrasp compare [x]" in reply["stdout"]

@@ -47,6 +47,7 @@ def _warning(replay) -> str | None:
 
 def _print_summary(summary, shown_rows: int, total_rows: int) -> None:
     from rich.table import Table
+    from rich.text import Text
 
     table = Table(show_header=False, box=None, title=f"run record {summary.path}", title_justify="left")
     table.add_column(style="bold")
@@ -73,7 +74,7 @@ def _print_summary(summary, shown_rows: int, total_rows: int) -> None:
     more = f" (+{len(config) - CONFIG_LINES} more: --json)" if len(config) > CONFIG_LINES else ""
     rows.append(("config", "\n".join(shown) + more if shown else "-"))
     for key, value in rows:
-        table.add_row(key, value)
+        table.add_row(key, Text(value))
     out.print(table)
     if total_rows > shown_rows:
         out.print(f"timeline: the first {shown_rows} of {total_rows} steps (--rows 0 shows all)")
@@ -118,13 +119,14 @@ def replay(
     shown = timeline_rows if rows == 0 else timeline_rows[:rows]
     _print_summary(run.summary, len(shown), len(timeline_rows))
     from rich.table import Table
+    from rich.text import Text
 
     table = Table(title="timeline", title_justify="left")
     table.add_column("t (s)", justify="right")
     table.add_column("topic")
     table.add_column("what", overflow="fold")
     for row in shown:
-        table.add_row("-" if row.t_s is None else f"{row.t_s:.3f}", row.topic, row.text)
+        table.add_row("-" if row.t_s is None else f"{row.t_s:.3f}", Text(row.topic), Text(row.text))
     out.print(table)
     if exported is not None:
         out.print(f"{len(exported.files)} pictures in {export}" + (f", contact sheet {exported.sheet}" if exported.sheet else "") + f", index {exported.index}",

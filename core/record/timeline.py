@@ -125,6 +125,21 @@ def _scene_summary(d: Mapping[str, Any]) -> str:
             f"scene {_number(d.get('scene_s'))} s, render {_number(1000 * (d.get('render_s') or 0))} ms, labels {labels}")
 
 
+def _compare_report(d: Mapping[str, Any]) -> str:
+    parts = []
+    for gripper, row in (d.get("per_gripper") or {}).items():
+        share = row.get("holding_share")
+        parts.append(f"{gripper} holds {100 * share:.1f} % of {row.get('object_pixels')} px, {row.get('objects_held')}/{row.get('objects')} objects"
+                     if isinstance(share, (int, float)) else gripper)
+    failed = d.get("failed") or {}
+    return "; ".join(parts) + (f"; ranking {' > '.join(d.get('ranking') or [])}" if d.get("ranking") else "") + (f"; failed {', '.join(failed)}" if failed else "")
+
+
+def _grasp_result(d: Mapping[str, Any]) -> str:
+    return (f"{d.get('gripper')} at {_short(d.get('at_m'))} m: target {d.get('target')}, force {_number(d.get('force_n'))} N "
+            f"against weight {_number(d.get('weight_n'))} N, quality {_number(d.get('quality'))}, holds {d.get('holds')}")
+
+
 EVENT_TEXT: Mapping[str, Callable[[Mapping[str, Any]], str]] = MappingProxyType(
     {
         "/run/info": _run_info,
@@ -134,6 +149,8 @@ EVENT_TEXT: Mapping[str, Callable[[Mapping[str, Any]], str]] = MappingProxyType(
         "/generate/summary": _generate_summary,
         "/labels/stats": _label_stats,
         "/demo/scene_summary": _scene_summary,
+        "/compare/report": _compare_report,
+        "/grasp/result": _grasp_result,
     }
 )
 """Topic -> the words of one of its JSON messages. Topics not named here are shown by `fields_text`."""
