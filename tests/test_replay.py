@@ -291,3 +291,55 @@ def test_table_shows_brackets_in_values_as_written(server, tmp_path):
         rec.log_event("scene compared", grippers=["jaw"], seconds={"jaw": 0.25})
     reply = ok(server, "replay", path)
     assert "grippers=[jaw] seconds={jaw=0.25}" in reply["stdout"] and "biggrasp compare [x]" in reply["stdout"]
+
+
+# ---------------------------------------------------------------------------------------------- resimulate
+
+
+@pytest.mark.parametrize("name, steps", [("scene.mcap", 1), ("view.mcap", 1), ("jaw.mcap", 2), ("cham.mcap", 2), ("demo/demo.mcap", 2 * 4)])
+def test_resimulate_reproduces_every_output_bit_for_bit(server, records, name, steps):
+    reply = ok(server, "replay", records / name, "--resimulate", "--json")
+    result = json.loads(reply["stdout"])["resimulate"]
+    assert result["identical"] and len(result["steps"]) == steps
+    names = {o["name"] for s in result["steps"] for o in s["outputs"]}
+    assert {"mesh vertices", "object poses"} <= names
+    if name != "scene.mcap":
+        assert {"depth", "mask", "object_ids"} <= names
+    if name in ("view.mcap", "demo/demo.mcap"):
+        assert "depth_noisy" in names
+    if name in ("jaw.mcap", "cham.mcap"):
+        assert {"quality", "holds", "label statistics"} <= names
+    if name.startswith("scene") or name.startswith("demo"):
+        assert "document from config and seed" in names
+
+
+def test_resimulate_reports_a_changed_pixel(records):
+    import dataclasses
+
+    from biggrasp.record.resimulate import resimulate
+
+    run = open_replay(records / "jaw.mcap")
+    original = run.steps
+
+    def tampered(topics=None):
+        for step in original(topics):
+            if isinstance(step, LabelStep):
+                quality = step.channels["quality"].copy()
+                quality[step.mask.nonzero()[0][0], step.mask.nonzero()[1][0]] += 0.25
+                step = dataclasses.replace(step, channels={**step.channels, "quality": quality})
+            yield step
+
+    run.steps = tampered
+    checks = resimulate(run)
+    differ = [(c.what, o.name, o.detail) for c in checks for o in c.comparisons if not o.identical]
+    assert differ == [("labels jaw (seed 3)", "quality", "1 of 2304 values differ, largest difference 0.25")]
+
+
+def test_resimulate_refuses_other_commands(server, tmp_path):
+    from biggrasp.record import Recorder
+
+    path = tmp_path / "grasp.mcap"
+    with Recorder(path, command="grasp", config={}, seed=None, argv=["biggrasp", "grasp"]):
+        pass
+    reply = server.run(["replay", str(path), "--resimulate"])
+    assert reply["code"] == 2 and "--resimulate re-runs records of scene, render, label, demo" in reply["stderr"]

@@ -151,7 +151,7 @@ def render(
             "device": device,
         }
     )
-    with Recorder(record, command="render", config={**cfg.model_dump(mode="json"), "scene": str(scene_path)}, seed=document.seed, argv=sys.argv) as rec:
+    with Recorder(record, command="render", config={**cfg.model_dump(mode="json"), "scene": str(scene_path), "noise_seed": noise_seed}, seed=document.seed, argv=sys.argv) as rec:
         registry = load_registry()
         pipeline = ScenePipeline(cfg, registry)
         sc = pipeline.resolve(document)

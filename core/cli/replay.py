@@ -85,6 +85,7 @@ def replay(
     as_json: Annotated[bool, typer.Option("--json", help="print the summary and the timeline as JSON")] = False,
     rows: Annotated[int, typer.Option("--rows", help="timeline rows to print (0: all)", min=0, max=10_000_000)] = 200,
     export: Annotated[Optional[Path], typer.Option("--export", help="folder for a PNG per recorded image and map, a contact sheet and index.json")] = None,
+    resimulate: Annotated[bool, typer.Option("--resimulate", help="re-run a scene, render, label or demo record from the record alone and report per step whether every output is identical (exit 1 when one differs)")] = False,
 ) -> None:
     """Replay a run record: what the run was (command, config, versions, seed, duration, status) and its timeline.
 
@@ -108,13 +109,24 @@ def replay(
 
         with err.status(f"exporting pictures to {export}"):
             exported = export_pictures(run, export)
+    checks = None
+    if resimulate:
+        from biggrasp.record.resimulate import resimulate as rerun
+
+        with err.status("re-running the recorded steps"):
+            checks = rerun(run)
+    differ = [c for c in checks or [] if not c.identical]
     if as_json:
         document: dict[str, Any] = {"summary": run.summary.as_json(), "complete": warning is None, "warning": warning,
                                     "timeline": [r.as_json() for r in timeline_rows]}
+        if checks is not None:
+            document["resimulate"] = {"identical": not differ, "steps": [c.as_json() for c in checks]}
         if exported is not None:
             document["export"] = {"folder": str(export), "pictures": len(exported.files),
                                   "contact_sheet": str(exported.sheet) if exported.sheet else None, "notes": exported.notes}
         print(json.dumps(document))
+        if differ:
+            raise typer.Exit(1)
         return
     shown = timeline_rows if rows == 0 else timeline_rows[:rows]
     _print_summary(run.summary, len(shown), len(timeline_rows))
@@ -133,3 +145,23 @@ def replay(
                   highlight=False, soft_wrap=True)
         for note in exported.notes:
             out.print(f"note: {note}", highlight=False, soft_wrap=True)
+    if checks is not None:
+        _print_checks(checks)
+        if differ:
+            err.print(f"{len(differ)} of {len(checks)} re-run steps differ from the record", highlight=False, soft_wrap=True)
+            raise typer.Exit(1)
+
+
+def _print_checks(checks) -> None:
+    from rich.table import Table
+    from rich.text import Text
+
+    table = Table(title="re-run from the record", title_justify="left")
+    for column in ("step", "what", "outputs", "identical", "differences"):
+        table.add_column(column)
+    for check in checks:
+        outputs = len(check.comparisons)
+        same = sum(c.identical for c in check.comparisons)
+        differences = "; ".join(f"{c.name}: {c.detail}" for c in check.comparisons if not c.identical) or "-"
+        table.add_row(str(check.step), Text(check.what), f"{same}/{outputs}", "yes" if check.identical else "NO", Text(differences))
+    out.print(table)

@@ -344,7 +344,8 @@ def _header_library(data: bytes) -> str | None:
     return library.decode("utf-8", errors="replace")
 
 
-def _objects(update: Any) -> list[RecordedObject]:
+def objects_of_update(update: Any) -> list[RecordedObject]:
+    """The objects of a decoded ``foxglove.SceneUpdate`` (one per triangle list of each entity)."""
     from biggrasp.record.foxglove import transform_to_matrix
 
     objects = []
@@ -381,7 +382,7 @@ def _scene_step(messages: list[RecordMessage]) -> SceneStep:
         if m.topic == SCENE_DOCUMENT:
             document = m.data
         elif m.topic == SCENE_MESHES:
-            objects = _objects(m.data)
+            objects = objects_of_update(m.data)
         elif m.topic == TRANSFORMS:
             for transform in m.data.transforms:
                 if transform.child_frame_id == "camera":
