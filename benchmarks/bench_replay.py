@@ -1,0 +1,248 @@
+"""Run records: how fast replay reads them, and what recording costs the commands that write them.
+
+    python benchmarks/bench_replay.py [--demo-scenes 2] [--copies 100] [--rounds 2] [--skip-overhead] [--skip-read]
+
+Read throughput. A real ``biggrasp demo`` record (240 x 240 s1 scenes on the built-in objects, every installed
+gripper, `--demo-scenes` scenes) is made first; its steps are then recorded again `--copies` times over into
+one large record (the same images, maps, meshes and JSON with shifted log times, written by `Recorder` as the
+commands write them), so the file holds real data at a realistic compression ratio. On that file it times,
+in MB of file per second of wall time:
+  - ``RunRecord.messages()``: every message read and decoded (protobuf and JSON);
+  - ``Replay.steps()``: the typed steps, images as NumPy arrays;
+  - ``timeline()``: the rows ``biggrasp replay`` prints (steps plus per-image statistics);
+  - the same record cut 1 KiB before its end (a crashed run: no footer, no index), ``RunRecord.messages()``.
+
+Recording overhead. Runs ``demo`` and ``generate`` in this process through the CLI entry point, each
+once with the real `Recorder` and once with a stand-in that accepts the same calls and writes nothing,
+alternating `--rounds` times; it prints the median wall times, the overhead ratio ``with / without - 1``, and
+the seconds spent recording in the recorded runs (inside `Recorder` calls and the `log_scene`, `log_view`,
+`log_labels` helpers that build the messages; their share of the run is the part of the overhead that does
+not depend on machine noise). ``generate`` records JSON per shard and scene 0's view, so
+its overhead is small; ``demo`` records every image and map. Nothing is asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+TIMED_METHODS = ("log_json", "log_event", "log_depth", "log_mask", "log_ids", "log_rgb", "log_camera", "log_transforms", "log_meshes",
+                 "flush", "close")
+
+
+def make_demo_record(out: Path, scenes: int) -> Path:
+    code = _quiet_run(["demo", "--out", str(out / "demo"), "--scenes", str(scenes), "--settle", "none"])
+    if code != 0:
+        raise SystemExit(f"demo failed with status {code}")
+    return out / "demo" / "demo.mcap"
+
+
+def copy_record(source: Path, target: Path, copies: int) -> Path:
+    """`source`'s steps recorded `copies` times into `target` with `Recorder`, log times shifted per copy."""
+    from biggrasp.record import MeshEntity, Recorder
+    from biggrasp.record.replay import EventStep, LabelStep, SceneStep, open_replay
+
+    run = open_replay(source)
+    steps = list(run.steps())
+    span = max(s.time_ns for s in steps) - min(s.time_ns for s in steps) + 1
+    with Recorder(target, command=run.summary.command or "demo", config=run.summary.config, seed=run.summary.seed, argv=run.summary.argv) as rec:
+        for k in range(copies):
+            shift = k * span
+            for step in steps:
+                t = step.time_ns + shift
+                if isinstance(step, SceneStep):
+                    if step.document is not None:
+                        rec.log_json("/scene/document", step.document, time_ns=t, schema_name="biggrasp.SceneDocument")
+                    rec.log_meshes("/scene/meshes", [MeshEntity(id=o.id, vertices=o.vertices, faces=o.faces, pose=o.pose, metadata=o.metadata)
+                                                     for o in step.objects], frame_id="world", time_ns=t)
+                    rec.log_transforms("/tf", [("world", "camera", step.T_world_camera)], time_ns=t)
+                    rec.log_camera("/camera/calibration", K=step.K, width=step.width, height=step.height, frame_id="camera", time_ns=t)
+                    for name, image in step.images.items():
+                        topic = f"/camera/{name}"
+                        if image.dtype == bool:
+                            rec.log_mask(topic, image, frame_id="camera", time_ns=t)
+                        elif image.dtype.kind == "u":
+                            rec.log_ids(topic, image, frame_id="camera", time_ns=t)
+                        else:
+                            rec.log_depth(topic, image, frame_id="camera", time_ns=t)
+                elif isinstance(step, LabelStep):
+                    if step.mask is not None:
+                        rec.log_mask(f"/labels/{step.gripper}/mask", step.mask, frame_id="camera", time_ns=t)
+                    for name, channel in step.channels.items():
+                        rec.log_depth(f"/labels/{step.gripper}/{name}", channel, frame_id="camera", time_ns=t)
+                elif isinstance(step, EventStep) and step.topic not in ("/run/info", "/run/end"):
+                    rec.log_json(step.topic, step.data, time_ns=t, schema_name=step.schema_name)
+            rec.flush()
+    return target
+
+
+def timed(label: str, size: int, work) -> float:
+    t0 = time.perf_counter()
+    count = work()
+    seconds = time.perf_counter() - t0
+    rate = size / 1e6 / seconds
+    print(f"  {label:44s} {seconds:7.2f} s  {rate:8.1f} MB/s  ({count} items)")
+    return rate
+
+
+def read_throughput(args, tmp: Path) -> None:
+    from biggrasp.record import RunRecord
+    from biggrasp.record.replay import open_replay
+    from biggrasp.record.timeline import timeline
+
+    t0 = time.perf_counter()
+    source = make_demo_record(tmp, args.demo_scenes)
+    print(f"demo record: {source.stat().st_size} bytes, {args.demo_scenes} scenes ({time.perf_counter() - t0:.1f} s)")
+    t0 = time.perf_counter()
+    big = copy_record(source, tmp / "big.mcap", args.copies)
+    size = big.stat().st_size
+    print(f"copied {args.copies} times: {big} {size} bytes ({size / 1e6:.1f} MB) in {time.perf_counter() - t0:.1f} s")
+    cut = tmp / "cut.mcap"
+    with open(big, "rb") as src, open(cut, "wb") as dst:
+        dst.write(src.read(size - 1024))
+    print("read throughput (MB of file per second):")
+    rates = {
+        "messages": timed("RunRecord.messages() (decode all)", size, lambda: sum(1 for _ in RunRecord(big).messages())),
+        "steps": timed("Replay.steps() (typed, arrays)", size, lambda: sum(1 for _ in open_replay(big).steps())),
+        "timeline": timed("timeline() (what 'replay' prints)", size, lambda: sum(1 for _ in timeline(open_replay(big)))),
+        "cut": timed("cut 1 KiB short: RunRecord.messages()", size - 1024, lambda: sum(1 for _ in RunRecord(cut).messages())),
+    }
+    print(f"read: {rates['messages']:.1f} MB/s messages, {rates['steps']:.1f} MB/s steps, {rates['timeline']:.1f} MB/s timeline, "
+          f"{rates['cut']:.1f} MB/s cut file (target >= 200 MB/s)")
+
+
+class _NoRecorder:
+    """Accepts every `Recorder` call and writes nothing (the 'without recording' runs)."""
+
+    def __init__(self, path, **kwargs) -> None:
+        self.path = Path(path)
+        self.closed = False
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.closed = True
+
+    def __getattr__(self, name):
+        if name.startswith("log_") or name in ("flush", "close"):
+            return lambda *a, **k: None
+        raise AttributeError(name)
+
+
+def _timer(spent: list[float], depth: list[int]):
+    """A decorator adding the seconds of outermost calls to `spent[0]` (nested timed calls count once)."""
+    def wrap(function):
+        @functools.wraps(function)
+        def timed_function(*a, **k):
+            depth[0] += 1
+            t0 = time.perf_counter()
+            try:
+                return function(*a, **k)
+            finally:
+                depth[0] -= 1
+                if depth[0] == 0:
+                    spent[0] += time.perf_counter() - t0
+        return timed_function
+    return wrap
+
+
+def _timed_recorder(spent: list[float], depth: list[int]):
+    """A `Recorder` subclass timing its constructor and every log call into `spent[0]`."""
+    from biggrasp.record.recorder import Recorder
+
+    wrap = _timer(spent, depth)
+    namespace = {name: wrap(getattr(Recorder, name)) for name in TIMED_METHODS}
+    namespace["__init__"] = wrap(Recorder.__init__)
+    return type("TimedRecorder", (Recorder,), namespace)
+
+
+TOPIC_HELPERS = ("log_scene", "log_view", "log_labels")  # build the messages (meshes, images) and call the Recorder
+
+
+def _quiet_run(argv: list[str]) -> int:
+    """The CLI entry point with its tables and progress bars sent to /dev/null."""
+    import contextlib
+
+    from biggrasp.cli.main import run
+
+    with open(os.devnull, "w") as sink, contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
+        return run(argv)
+
+
+def overhead(args, tmp: Path) -> None:
+    import biggrasp.record as record_package
+    import biggrasp.record.topics as topics
+
+    config = tmp / "gen.yaml"
+    config.write_text("clutter: {min_objects: 10, max_objects: 10}\n")
+    commands = {
+        "demo": lambda out: ["demo", "--out", str(out), "--scenes", str(args.overhead_scenes), "--settle", "none"],
+        "generate": lambda out: ["generate", "--out", str(out), "--scenes", str(args.generate_scenes), "--grippers", "chameleon_dhef",
+                                 "--workers", "1", "--shard-size", "4", "--settle", "none", "--config", str(config)],
+    }
+    real = record_package.Recorder
+    helpers = {name: getattr(topics, name) for name in TOPIC_HELPERS}
+    print("recording overhead (same command with the real Recorder and with a stand-in that writes nothing, alternating;"
+          " one warm-up run of each command first, not counted):")
+    try:
+        for name, argv in commands.items():
+            if _quiet_run(argv(tmp / f"{name}-warmup")) != 0:
+                raise SystemExit(f"{name} warm-up run failed")
+            times = {"with": [], "without": []}
+            inside = []
+            for r in range(args.rounds):
+                for mode in ("with", "without") if r % 2 == 0 else ("without", "with"):
+                    spent, depth = [0.0], [0]
+                    record_package.Recorder = _timed_recorder(spent, depth) if mode == "with" else _NoRecorder
+                    for helper, function in helpers.items():
+                        setattr(topics, helper, _timer(spent, depth)(function))
+                    out = tmp / f"{name}-{mode}-{r}"
+                    t0 = time.perf_counter()
+                    code = _quiet_run(argv(out))
+                    seconds = time.perf_counter() - t0
+                    if code != 0:
+                        raise SystemExit(f"{name} ({mode} recording) failed with status {code}")
+                    times[mode].append(seconds)
+                    if mode == "with":
+                        inside.append(spent[0])
+                    print(f"  {name:8s} round {r} {mode:7s} recording: {seconds:7.2f} s" + (f" ({spent[0]:.3f} s recording)" if mode == "with" else ""))
+            w, wo = statistics.median(times["with"]), statistics.median(times["without"])
+            share = statistics.median(i / t for i, t in zip(inside, times["with"]))
+            print(f"{name}: median {w:.2f} s with recording, {wo:.2f} s without: overhead {100 * (w / wo - 1):+.1f} % "
+                  f"(target <= 5 %); time inside recording calls {statistics.median(inside):.3f} s = {100 * share:.2f} % of the recorded run")
+    finally:
+        record_package.Recorder = real
+        for helper, function in helpers.items():
+            setattr(topics, helper, function)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--demo-scenes", type=int, default=2, help="scenes of the demo record that is copied")
+    parser.add_argument("--copies", type=int, default=100, help="copies of the demo's steps in the large record")
+    parser.add_argument("--overhead-scenes", type=int, default=2, help="demo scenes per overhead run")
+    parser.add_argument("--generate-scenes", type=int, default=8, help="generate scenes per overhead run")
+    parser.add_argument("--rounds", type=int, default=2, help="runs with and without recording, each")
+    parser.add_argument("--skip-read", action="store_true")
+    parser.add_argument("--skip-overhead", action="store_true")
+    args = parser.parse_args()
+    print(f"{platform.node()}: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
+    with tempfile.TemporaryDirectory(prefix="bench_replay_") as folder:
+        tmp = Path(folder)
+        if not args.skip_read:
+            read_throughput(args, tmp)
+        if not args.skip_overhead:
+            overhead(args, tmp)
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    main()
