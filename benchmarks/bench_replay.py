@@ -12,6 +12,9 @@ in MB of file per second of wall time:
   - ``timeline()``: the rows ``biggrasp replay`` prints (steps plus per-image statistics);
   - the same record cut 1 KiB before its end (a crashed run: no footer, no index), ``RunRecord.messages()``.
 
+Outside readers. The demo record cut at 42 evenly spaced offsets: how many messages `RunRecord` and the
+``mcap`` library's readers return from each cut file, and what they raise (docs/mcap.md quotes this).
+
 Recording overhead. Runs ``demo`` and ``generate`` in this process through the CLI entry point, each
 once with the real `Recorder` and once with a stand-in that accepts the same calls and writes nothing,
 alternating `--rounds` times; it prints the median wall times, the overhead ratio ``with / without - 1``, and
@@ -83,6 +86,51 @@ def copy_record(source: Path, target: Path, copies: int) -> Path:
     return target
 
 
+def outside_readers(source: Path, tmp: Path, cuts: int = 42) -> None:
+    """Messages returned by RunRecord and by the mcap library's readers from `source` cut at `cuts` offsets."""
+    import io
+    from collections import Counter
+
+    from mcap.reader import NonSeekingReader, make_reader
+
+    from biggrasp.record import RunRecord
+
+    data = source.read_bytes()
+
+    def count(messages) -> tuple[int, str | None]:
+        n = 0
+        try:
+            for _ in messages():
+                n += 1
+        except Exception as error:  # noqa: BLE001 - what each reader raises is the figure
+            return n, type(error).__name__
+        return n, None
+
+    readers = {
+        "RunRecord(path).messages()": None,
+        "make_reader(f).iter_messages()": lambda b: make_reader(io.BytesIO(b)).iter_messages(),
+        "NonSeekingReader(f).iter_messages()": lambda b: NonSeekingReader(io.BytesIO(b)).iter_messages(),
+        "NonSeekingReader(f).iter_messages(log_time_order=False)": lambda b: NonSeekingReader(io.BytesIO(b)).iter_messages(log_time_order=False),
+    }
+    totals = Counter()
+    same = Counter()
+    raised: dict[str, Counter] = {name: Counter() for name in readers}
+    path = tmp / "cut_outside.mcap"
+    for k in range(1, cuts + 1):
+        cut = data[: len(data) * k // (cuts + 1)]
+        path.write_bytes(cut)
+        ours = sum(1 for _ in RunRecord(path).messages())
+        for name, reader in readers.items():
+            n, error = (ours, None) if reader is None else count(lambda: reader(cut))
+            totals[name] += n
+            same[name] += n == ours
+            if error:
+                raised[name][error] += 1
+    print(f"outside readers on the demo record ({len(data)} bytes) cut at {cuts} offsets:")
+    for name in readers:
+        print(f"  {name:58s} {totals[name]:6d} messages in all; as many as RunRecord at {same[name]} cuts; raised {dict(raised[name]) or 'nothing'}")
+
+
 def timed(label: str, size: int, work) -> float:
     t0 = time.perf_counter()
     count = work()
@@ -100,6 +148,7 @@ def read_throughput(args, tmp: Path) -> None:
     t0 = time.perf_counter()
     source = make_demo_record(tmp, args.demo_scenes)
     print(f"demo record: {source.stat().st_size} bytes, {args.demo_scenes} scenes ({time.perf_counter() - t0:.1f} s)")
+    outside_readers(source, tmp)
     t0 = time.perf_counter()
     big = copy_record(source, tmp / "big.mcap", args.copies)
     size = big.stat().st_size
