@@ -488,26 +488,35 @@ class Replay:
             yield from _steps_of_instant(instant)
 
 
-def _first(record: RunRecord, topic: str) -> dict[str, Any] | None:
+def _run_messages(record: RunRecord) -> tuple[dict[str, Any] | None, int | None, dict[str, Any] | None, int | None, list[TopicInfo]]:
+    """(run info, its log time, run end, the last log time of a JSON message, topics) of a record.
+
+    A complete file answers from its index and summary; a cut one takes two passes over its chunks (the topic
+    scan, then the JSON messages), however many images it holds. Stops quietly at damage.
+    """
+    info = start = end = last = None
     try:
-        for message in record.messages([topic]):
-            return message.data if isinstance(message.data, dict) else None
+        topics = record.topics()
     except DamagedRecordError:
-        return None
-    return None
-
-
-def _span_s(record: RunRecord, start_ns: int | None) -> float | None:
-    """Seconds from `start_ns` to the last message's log time (of a record without ``/run/end``)."""
-    if start_ns is None:
-        return None
-    last = start_ns
+        topics = []
+    if record.truncated:
+        wanted = [t.topic for t in topics if t.message_encoding == "json"]
+    else:
+        wanted = [t for t in (RUN_INFO, RUN_END) if any(i.topic == t for i in topics)]
+    if not wanted:
+        return None, None, None, None, topics
     try:
-        for message in record.messages([t.topic for t in record.topics() if t.schema_name != RAW_IMAGE] or None):
-            last = max(last, message.log_time_ns)
+        for message in record.messages(wanted):
+            if not isinstance(message.data, dict):
+                continue
+            if message.topic == RUN_INFO and info is None:
+                info, start = message.data, message.log_time_ns
+            elif message.topic == RUN_END and end is None:
+                end = message.data
+            last = message.log_time_ns if last is None else max(last, message.log_time_ns)
     except DamagedRecordError:
         pass
-    return (last - start_ns) / 1e9
+    return info, start, end, last, topics
 
 
 def open_replay(path: str | Path) -> Replay:
@@ -555,25 +564,15 @@ def open_replay(path: str | Path) -> Replay:
 
 
 def _summary(path: Path, size: int, library: str | None, record: RunRecord | None, *, truncated: bool) -> RunSummary:
-    info = _first(record, RUN_INFO) if record is not None else None
-    end = _first(record, RUN_END) if record is not None else None
+    info, start_ns, end, last_ns, topics = _run_messages(record) if record is not None else (None, None, None, None, [])
     if record is not None and info is None and library is not None and not truncated:
         raise RecordError(f"{path}: a complete MCAP file without /run/info, not a biggrasp run record")
     info = info or {}
-    start_ns = None
-    if record is not None and info:
-        for message in record.messages([RUN_INFO]):
-            start_ns = message.log_time_ns
-            break
-    try:
-        topics = record.topics() if record is not None else []
-    except DamagedRecordError:
-        topics = []
     if end is not None:
         status, error, duration = end.get("status", "ok"), end.get("error"), end.get("duration_s")
     else:
         status, error = "unfinished", None
-        duration = _span_s(record, start_ns) if record is not None else None
+        duration = (last_ns - start_ns) / 1e9 if start_ns is not None and last_ns is not None else None
     return RunSummary(
         path=path,
         size_bytes=size,
