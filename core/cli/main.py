@@ -151,7 +151,7 @@ def render(
             "device": device,
         }
     )
-    with Recorder(record, command="render", config={**cfg.model_dump(mode="json"), "scene": str(scene_path)}, seed=document.seed, argv=sys.argv) as rec:
+    with Recorder(record, command="render", config={**cfg.model_dump(mode="json"), "scene": str(scene_path), "noise_seed": noise_seed}, seed=document.seed, argv=sys.argv) as rec:
         registry = load_registry()
         pipeline = ScenePipeline(cfg, registry)
         sc = pipeline.resolve(document)
@@ -473,8 +473,10 @@ def _register_subcommands() -> None:
     from biggrasp.cli.dataset import dataset_app
     from biggrasp.cli.generate import generate
     from biggrasp.cli.objects import objects_app
+    from biggrasp.cli.replay import replay
 
     app.command()(generate)
+    app.command()(replay)
     app.command()(compare)
     app.add_typer(dataset_app, name="dataset")
     app.add_typer(objects_app, name="objects")
