@@ -28,3 +28,8 @@ class RecordError(BigGraspError):
 class DatasetError(BigGraspError):
     """A dataset directory is missing, of another format version, mismatched or corrupt; the message names
     the directory and, where it applies, the store, array, scene and shard."""
+
+
+class NetworkError(BigGraspError):
+    """A network, its input or a checkpoint cannot be used: wrong image size or dtype, a checkpoint of another
+    gripper or format version, a head that does not fit the data; the message names which."""
