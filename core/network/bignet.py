@@ -19,7 +19,7 @@ blocks in the direction branch (the paper's text says the direction branch), has
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, Literal
 
 import torch
 import torch.nn.functional as F
@@ -43,6 +43,11 @@ class BigNetConfig(Config):
     cbam_spatial_kernel: int = Field(3, ge=1, le=15, description="CBAM spatial-gate kernel (authors: 3; the CBAM paper: 7)")
     head_kernel: int = Field(3, ge=1, le=15, description="the conv of each output (authors: 3x3)")
     negative_slope: float = Field(NEGATIVE_SLOPE, ge=0.0, le=1.0, description="leaky ReLU slope (authors: torch's default 0.01)")
+    depth_input: Literal["minus_mean", "metres"] = Field(
+        "minus_mean",
+        description="minus_mean: each image's depth minus its mean over pixels with a return, 0 where none (GG-CNN's "
+                    "normalisation; the network then does not depend on the camera's height); metres: the depth as it is",
+    )
 
     @field_validator("encoder_channels")
     @classmethod
@@ -127,7 +132,7 @@ class BigNet(nn.Module):
     gripper, spec : the gripper's name and resolved spec (JSON data), kept for checkpoints; optional.
 
     ``forward(depth)`` takes ``depth`` (N, in_channels, H, W) float, metres along the optical axis (0 where
-    the camera saw nothing), H and W multiples of ``config.stride`` (8), and returns ``{map: (N, C, H, W)}``
+    the camera saw nothing; see `BigNetConfig.depth_input` for what the encoder is given), H and W multiples of ``config.stride`` (8), and returns ``{map: (N, C, H, W)}``
     for every output of the head, in the head's order, after its activation and scale (a sigmoid in [0, 1],
     unit vectors per pixel, a step in metres ...). `forward_raw` returns the values before activation.
     """
@@ -182,10 +187,19 @@ class BigNet(nn.Module):
         if h < s or w < s or h % s or w % s:
             raise NetworkError(f"depth images must be multiples of {s} px a side (the encoder halves them {len(self.config.encoder_channels)} times), got {h} x {w}")
 
+    def normalise(self, depth: torch.Tensor) -> torch.Tensor:
+        """The encoder's input: with ``depth_input`` minus_mean, depth minus its per-image mean over pixels
+        with a return (depth > 0), and 0 where there is none."""
+        if self.config.depth_input == "metres":
+            return depth
+        valid = (depth > 0).to(depth.dtype)
+        mean = (depth * valid).sum(dim=(1, 2, 3), keepdim=True) / valid.sum(dim=(1, 2, 3), keepdim=True).clamp_min(1.0)
+        return (depth - mean) * valid
+
     def forward_raw(self, depth: torch.Tensor) -> dict[str, torch.Tensor]:
         """{map: (N, C, H, W)} before each output's activation."""
         self.check_input(depth)
-        x = self.trunk(self.encoder(depth))
+        x = self.trunk(self.encoder(self.normalise(depth)))
         raw: dict[str, torch.Tensor] = {}
         for branch in self.branches.values():
             raw.update(branch(x))
@@ -195,8 +209,11 @@ class BigNet(nn.Module):
         """Each output's activation and scale applied to `forward_raw`'s values."""
         return {name: _activate(self._outputs[name], x) for name, x in raw.items()}
 
-    def forward(self, depth: torch.Tensor) -> dict[str, torch.Tensor]:
-        return self.activate(self.forward_raw(depth))
+    def forward(self, depth: torch.Tensor, *, with_raw: bool = False):
+        """{map: (N, C, H, W)} after activation; with `with_raw`, (that, the values before activation)."""
+        raw = self.forward_raw(depth)
+        out = self.activate(raw)
+        return (out, raw) if with_raw else out
 
 
 def count_parameters(model: nn.Module) -> int:

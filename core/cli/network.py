@@ -1,0 +1,116 @@
+"""``biggrasp train`` and ``biggrasp evaluate``: BIG-Net on a dataset's labels.
+
+Registered by ``biggrasp.cli.main`` (``app.command()(train)``, ``app.command()(evaluate)``).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.console import Console
+
+from biggrasp.cli.checks import check_output_dir, check_output_file
+from biggrasp.errors import ConfigError
+from biggrasp.seeds import MAX_SEED
+
+out = Console()
+err = Console(stderr=True)
+
+
+def _network_config(path: Path | None):
+    from biggrasp.network.bignet import BigNetConfig
+
+    return BigNetConfig.from_file(path) if path is not None else BigNetConfig()
+
+
+def train(
+    data: Annotated[Path, typer.Option("--data", help="dataset folder made by 'biggrasp generate'")],
+    gripper: Annotated[str, typer.Option("--gripper", help="the gripper whose labels the network learns (its plugin declares the head)")],
+    out_dir: Annotated[Path, typer.Option("--out", help="run folder: checkpoints, final model, records; running the same command again resumes it")],
+    epochs: Annotated[int, typer.Option("--epochs", help="passes over the training scenes", min=1, max=1_000_000)] = 10,
+    batch: Annotated[int, typer.Option("--batch", help="scenes per step (paper: 80)", min=1, max=65536)] = 80,
+    lr: Annotated[float, typer.Option("--lr", help="Adam learning rate (paper: 0.0005)", min=1e-9, max=1.0)] = 5e-4,
+    seed: Annotated[int, typer.Option("--seed", help="initial weights, batch order and depth noise", min=0, max=MAX_SEED)] = 0,
+    device: Annotated[str, typer.Option("--device", help="cpu, cuda, cuda:N or auto (CUDA: bf16 autocast, channels-last, torch.compile)")] = "cpu",
+    max_steps: Annotated[Optional[int], typer.Option("--max-steps", help="stop after this many steps (default: all epochs)", min=1)] = None,
+    val_every: Annotated[Optional[int], typer.Option("--val-every", help="validate every N steps (default: after each epoch)", min=1)] = None,
+    val_scenes: Annotated[int, typer.Option("--val-scenes", help="held-out scenes per validation", min=1)] = 256,
+    checkpoint_every: Annotated[int, typer.Option("--checkpoint-every", help="steps between checkpoints (also after each epoch)", min=1)] = 500,
+    test_fraction: Annotated[float, typer.Option("--test-fraction", help="share of scenes held out for validation", min=1e-6, max=0.999999)] = 0.1,
+    workers: Annotated[int, typer.Option("--workers", help="data-loader processes (0: read in this process)", min=0, max=256)] = 2,
+    network: Annotated[Optional[Path], typer.Option("--network", help="YAML/JSON BigNetConfig: the backbone's channels and kernels (default: the paper's)")] = None,
+    compile_: Annotated[Optional[bool], typer.Option("--compile/--no-compile", help="torch.compile the network (default: on CUDA only)")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="print the summary as JSON")] = False,
+) -> None:
+    """Train BIG-Net with GRIPPER's head on a dataset (masked MSE per output, Adam); resumable after a crash."""
+    from biggrasp.network.train import TrainConfig
+    from biggrasp.network.train import train as run_training
+
+    check_output_dir(out_dir, "--out")
+    if not data.is_dir():
+        raise ConfigError(f"--data {data}: no such folder")
+    config = TrainConfig.parse({
+        "data": str(data.resolve()), "gripper": gripper, "epochs": epochs, "max_steps": max_steps, "batch": batch, "lr": lr, "seed": seed,
+        "test_fraction": test_fraction, "val_every": val_every, "val_scenes": val_scenes, "checkpoint_every": checkpoint_every,
+        "network": _network_config(network).model_dump(mode="json"),
+    })
+    summary = run_training(config, out_dir, device=device, workers=workers, compile=compile_, progress=not as_json, argv=sys.argv, console=err)
+    if as_json:
+        print(json.dumps(summary))
+        return
+    if summary.get("already_finished"):
+        out.print(f"{out_dir}: this run has already finished its {summary['steps']} steps; model {out_dir / 'model.safetensors'}")
+        return
+    val = summary["validation"] or {}
+    errors = ", ".join(f"{k} {v:.4g}" for k, v in (val.get("errors") or {}).items())
+    baseline = ", ".join(f"{k} {v:.4g}" for k, v in summary["baseline_errors"].items())
+    resumed = f" (resumed at step {summary['resumed_from_step']})" if summary.get("resumed_from_step") else ""
+    out.print(f"{out_dir}: {summary['steps']} steps{resumed}, {summary['images_per_s']:.1f} images/s, data loading {100 * summary['data_wait_share']:.1f} % of the time")
+    out.print(f"  validation at step {val.get('step')}: loss {val.get('loss', float('nan')):.4g}; {errors}")
+    out.print(f"  predicting the training means instead: {baseline}")
+    out.print(f"  model {out_dir / 'model.safetensors'}; record {summary['record']}")
+
+
+def evaluate(
+    data: Annotated[list[Path], typer.Option("--data", help="dataset folder(s); repeat for several scenarios (s1, s2, s3)")],
+    checkpoint: Annotated[Path, typer.Option("--checkpoint", help="NAME.safetensors (with NAME.json beside it) or a training run's folder")],
+    split: Annotated[str, typer.Option("--split", help="test: the held-out scenes of the checkpoint's split; all: every scene (a dataset never trained on)")] = "test",
+    scenes: Annotated[Optional[int], typer.Option("--scenes", help="evaluate at most this many scenes per dataset", min=1)] = None,
+    batch: Annotated[int, typer.Option("--batch", help="scenes per forward pass", min=1, max=4096)] = 8,
+    device: Annotated[str, typer.Option("--device", help="cpu, cuda, cuda:N or auto")] = "cpu",
+    workers: Annotated[int, typer.Option("--workers", help="data-loader processes", min=0, max=256)] = 2,
+    png: Annotated[Optional[Path], typer.Option("--png", help="picture like the paper's Fig. 8: depth, labels, predictions and errors of a few scenes")] = None,
+    record: Annotated[Optional[Path], typer.Option("--record", help="MCAP run record (default: beside the checkpoint)")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="print JSON: per dataset its scenario and eps_d_deg, eps_q, eps_s_mm ...")] = False,
+) -> None:
+    """Prediction errors over foreground pixels (eq. 25) per dataset, beside the paper's Table II."""
+    from biggrasp.network.evaluate import evaluate_datasets, table_rows
+
+    check_output_file(png, "--png")
+    check_output_file(record, "--record")
+    if split not in ("test", "all"):
+        raise ConfigError(f"--split {split!r}: expected test or all")
+    result = evaluate_datasets(data, checkpoint, split=split, max_scenes=scenes, batch=batch, device=device, workers=workers,
+                               png=png, record=record, argv=sys.argv)
+    if as_json:
+        print(json.dumps(result))
+        return
+    from rich.table import Table
+
+    for entry in result["datasets"]:
+        out.print(f"{entry['data']}: scenario {entry['scenario'] or 'custom'}, {entry['scenes']} scenes ({entry['split']}), "
+                  f"{entry['pixels']:,} foreground pixels, {entry['image'][0]} x {entry['image'][1]} px")
+    table = Table(title=f"prediction errors over foreground pixels (eq. 25): {result['checkpoint']}")
+    header, rows = table_rows(result)
+    for col in header:
+        table.add_column(col)
+    for row in rows:
+        table.add_row(*row)
+    out.print(table)
+    if png is not None:
+        out.print(f"picture {png}")
+    out.print(f"record {result['record']}")

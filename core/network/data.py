@@ -1,0 +1,94 @@
+"""What training and evaluation read from a dataset: the gripper's head for the dataset's spec, batches in a
+seeded order, and a DataLoader over `biggrasp.data.torch_dataset.GraspDataset`."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+from biggrasp.data.layout import read_layout
+from biggrasp.errors import DatasetError, NetworkError
+from biggrasp.heads import NetworkHeadSpec
+
+
+def dataset_head(root: str | Path, gripper: str, registry) -> tuple[NetworkHeadSpec, dict[str, Any], dict[str, str]]:
+    """(head, spec JSON, {map: unit}) of `gripper` as the dataset at `root` was labelled: the head the plugin
+    declares for the spec stored in the dataset, checked against the maps the dataset holds."""
+    layout = read_layout(root)
+    if gripper not in layout.grippers:
+        raise DatasetError(f"{root}: no gripper {gripper!r} in this dataset; it has {', '.join(sorted(layout.grippers))}")
+    entry = layout.grippers[gripper]
+    definition = registry.gripper(gripper)
+    if definition.network_head is None:
+        raise NetworkError(f"gripper {gripper!r} declares no network head, so it cannot be trained")
+    spec = definition.spec_model.parse(entry.spec)
+    head = definition.network_head(spec)
+    missing = [o.map for o in head.outputs if o.map not in entry.maps]
+    if missing:
+        raise DatasetError(f"{root}: the {gripper!r} labels lack map {', '.join(map(repr, missing))} that its network head predicts")
+    for o in head.outputs:
+        channels = int(np.prod(entry.maps[o.map].leading)) if entry.maps[o.map].leading else 1
+        if channels != o.channels:
+            raise DatasetError(f"{root}: map {o.map!r} has {channels} channel(s) in the dataset, the head predicts {o.channels}")
+    return head, spec.model_dump(mode="json"), {name: schema.unit for name, schema in entry.maps.items()}
+
+
+def epoch_batches(n: int, batch: int, *, seed: int, epoch: int, shuffle: bool = True) -> list[list[int]]:
+    """Indices 0..n-1 in batches of `batch` (the last may be smaller): a permutation fixed by (seed, epoch),
+    so a resumed run sees the same batches in the same order."""
+    order = np.random.default_rng((seed, epoch)).permutation(n) if shuffle else np.arange(n)
+    return [order[i:i + batch].tolist() for i in range(0, n, batch)]
+
+
+def make_loader(dataset, batches: Sequence[Sequence[int]], *, workers: int, pin_memory: bool = False) -> DataLoader:
+    """A DataLoader yielding `batches` of `dataset` in order, read by `workers` processes (0: this one)."""
+    return DataLoader(
+        dataset,
+        batch_sampler=[list(b) for b in batches],
+        num_workers=workers,
+        pin_memory=pin_memory,
+        prefetch_factor=4 if workers > 0 else None,
+    )
+
+
+def to_device(batch: dict[str, torch.Tensor], device: torch.device, *, channels_last: bool = False) -> dict[str, torch.Tensor]:
+    """The batch's tensors on `device` (non-blocking from pinned memory); depth channels-last if asked."""
+    moved = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+    if channels_last:
+        moved["depth"] = moved["depth"].contiguous(memory_format=torch.channels_last)
+    return moved
+
+
+def training_means(dataset, maps: Sequence[str], *, scenes: int = 64) -> dict[str, list[float]]:
+    """Per map, the mean label over the foreground pixels of the first `scenes` scenes (per channel; unit
+    vectors renormalised): the constant prediction a network must beat."""
+    sums: dict[str, np.ndarray] = {}
+    count = 0
+    for k in range(min(scenes, len(dataset))):
+        sample = dataset[k]
+        mask = sample["mask"].numpy()
+        count += int(mask.sum())
+        for name in maps:
+            values = sample[name].numpy()
+            values = values[None] if values.ndim == 2 else values
+            sums[name] = sums.get(name, 0.0) + values[:, mask].sum(axis=1, dtype=np.float64)
+    if count == 0:
+        raise DatasetError(f"{dataset.root}: the first {scenes} training scenes have no labelled pixel")
+    return {name: (s / count).tolist() for name, s in sums.items()}
+
+
+def constant_prediction(head: NetworkHeadSpec, means: dict[str, list[float]], like: torch.Tensor) -> dict[str, torch.Tensor]:
+    """{map: (N, C, H, W)} filled with the training means (unit vectors normalised), shaped like `like`'s depth."""
+    n, _, h, w = like.shape
+    out = {}
+    for o in head.outputs:
+        value = torch.tensor(means[o.map], dtype=torch.float32)
+        if o.activation == "l2_normalize":
+            value = value / value.norm().clamp_min(1e-12) * o.scale
+        out[o.map] = value.view(1, -1, 1, 1).expand(n, o.channels, h, w)
+    return out

@@ -1,0 +1,61 @@
+"""The training loss a head declares, per output, over the label mask (paper eqs. 21-24).
+
+Every loss is an average over foreground pixels (the label mask M), never over the whole image, so scenes
+with few objects weigh as much per pixel as dense ones. Tensors: ``mask`` (N, H, W) bool; a prediction and
+its target (N, C, H, W) float. A one-channel target of shape (N, H, W) is taken as (N, 1, H, W).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import torch
+import torch.nn.functional as F
+
+from biggrasp.errors import NetworkError
+from biggrasp.heads import HeadOutput, NetworkHeadSpec
+
+
+def as_nchw(target: torch.Tensor, channels: int) -> torch.Tensor:
+    """(N, H, W) -> (N, 1, H, W) for one channel; (N, C, H, W) kept. NetworkError on another shape."""
+    if target.ndim == 3 and channels == 1:
+        return target.unsqueeze(1)
+    if target.ndim == 4 and target.shape[1] == channels:
+        return target
+    raise NetworkError(f"a label of shape {tuple(target.shape)} does not fit an output of {channels} channel(s)")
+
+
+def output_loss(output: HeadOutput, pred: torch.Tensor, raw: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """One output's loss, a scalar float32 tensor.
+
+    * ``masked_mse`` (eqs. 22-24): the sum over channels of the squared error of ``pred / scale`` against
+      ``target / scale``, averaged over mask pixels. For the chameleon this is the authors' loss: the
+      direction's three channels summed (|D̂ - D|² per pixel), Q's and S's squared errors, S in units of its
+      deepest step (the sigmoid's range) so that its loss is not 1e-4 times smaller than Q's.
+    * ``masked_bce``: binary cross-entropy of the raw logits against a target in [0, 1] (a flag).
+    * ``masked_cosine``: 1 - cos(pred, target) per pixel, for unit vectors.
+    """
+    m = mask.unsqueeze(1).to(torch.float32)  # (N, 1, H, W)
+    count = m.sum().clamp_min(1.0)
+    target = as_nchw(target, output.channels).to(torch.float32)
+    if output.loss == "masked_mse":
+        err = (pred.to(torch.float32) - target) / output.scale
+        return (err.square() * m).sum() / count
+    if output.loss == "masked_bce":
+        per_pixel = F.binary_cross_entropy_with_logits(raw.to(torch.float32), target / output.scale, reduction="none")
+        return (per_pixel * m).sum() / (count * output.channels)
+    if output.loss == "masked_cosine":
+        cos = F.cosine_similarity(pred.to(torch.float32), target, dim=1, eps=1e-6).unsqueeze(1)
+        return ((1.0 - cos) * m).sum() / count
+    raise NetworkError(f"unknown loss {output.loss!r} of output {output.map!r}")  # pragma: no cover - Literal
+
+
+def head_loss(head: NetworkHeadSpec, outputs: Mapping[str, torch.Tensor], raw: Mapping[str, torch.Tensor],
+              batch: Mapping[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """(total, {map: loss}): eq. 21, the sum of each output's loss times its ``loss_weight``."""
+    missing = [o.map for o in head.outputs if o.map not in batch]
+    if missing:
+        raise NetworkError(f"the batch has no label {', '.join(map(repr, missing))} that the head predicts")
+    parts = {o.map: output_loss(o, outputs[o.map], raw[o.map], batch[o.map], batch["mask"]) for o in head.outputs}
+    total = sum(o.loss_weight * parts[o.map] for o in head.outputs)
+    return total, parts

@@ -1,0 +1,399 @@
+"""Training BIG-Net on a dataset's scenes: Adam on the head's masked losses, periodic validation, resumable
+checkpoints, and a run record.
+
+A run lives in one folder ``RUN``::
+
+    RUN/train.json                     the TrainConfig, the training split's fingerprint and label means
+    RUN/checkpoints/step-NNNNNNNNN.*   resumable checkpoints (weights, BatchNorm statistics, Adam's state)
+    RUN/model.safetensors, model.json  the final network (no optimizer state)
+    RUN/train-K.mcap                   the record of the K-th invocation (losses, validations, sample maps)
+
+The batches of epoch e are a permutation fixed by ``(seed, e)`` and the depth noise of a scene is fixed by
+``(seed, e, scene)``, so the state after step k depends only on the config: a run killed at any moment and
+started again with the same command resumes from its newest whole checkpoint and ends with the same weights
+as a run that was never interrupted (on the same device and thread count).
+
+On CUDA the step runs in bfloat16 autocast with channels-last tensors and, by default, `torch.compile`d;
+under ``torchrun`` (WORLD_SIZE > 1) each process trains on its share of every batch with
+DistributedDataParallel and only rank 0 validates, writes checkpoints and the record.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from pydantic import Field
+
+from biggrasp.config import Config
+from biggrasp.errors import ConfigError, NetworkError
+from biggrasp.network.bignet import BigNet, BigNetConfig, bignet, count_parameters
+from biggrasp.network.checkpoint import checkpoint_name, latest_checkpoint, load_training_state, save_checkpoint
+from biggrasp.network.data import constant_prediction, dataset_head, epoch_batches, make_loader, to_device, training_means
+from biggrasp.network.losses import head_loss
+from biggrasp.network.metrics import ErrorMeter
+from biggrasp.seeds import MAX_SEED
+
+RUN_FILE = "train.json"
+RUN_FORMAT = "biggrasp.train/1"
+
+
+class TrainConfig(Config):
+    """Everything that decides a training run's result (the device and loader workers do not)."""
+
+    data: str = Field(min_length=1, description="dataset directory")
+    gripper: str = Field(min_length=1, description="the gripper whose labels are learnt")
+    epochs: int = Field(10, ge=1, le=1_000_000)
+    max_steps: int | None = Field(None, ge=1, le=10**10, description="stop after this many optimizer steps (default: all epochs)")
+    batch: int = Field(80, ge=1, le=65536, description="scenes per step (paper: 80)")
+    lr: float = Field(5e-4, gt=0.0, le=1.0, description="Adam learning rate (paper: 0.0005)")
+    seed: int = Field(0, ge=0, le=MAX_SEED, description="initial weights, batch order and depth noise")
+    test_fraction: float = Field(0.1, gt=0.0, lt=1.0, description="share of scenes held out for validation (by scene hash)")
+    split_seed: int = Field(0, ge=0, le=MAX_SEED)
+    val_every: int | None = Field(None, ge=1, le=10**10, description="validate every this many steps (default: after each epoch)")
+    val_scenes: int = Field(256, ge=1, le=10**7, description="held-out scenes per validation (the first ones)")
+    checkpoint_every: int = Field(500, ge=1, le=10**10, description="steps between checkpoints (also after each epoch)")
+    keep_checkpoints: int = Field(2, ge=1, le=1000)
+    sample_images: int = Field(2, ge=0, le=64, description="held-out scenes whose predictions are recorded as images at each validation")
+    network: BigNetConfig = Field(default_factory=BigNetConfig)
+
+
+def _differences(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> list[str]:
+    out = []
+    for key in sorted(set(a) | set(b)):
+        x, y = a.get(key), b.get(key)
+        if isinstance(x, dict) and isinstance(y, dict):
+            out += _differences(x, y, f"{prefix}{key}.")
+        elif x != y:
+            out.append(f"{prefix}{key}: run has {x!r}, this command {y!r}")
+    return out
+
+
+def _fingerprint(scenes: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(scenes, dtype=np.int64).tobytes()).hexdigest()
+
+
+def _resolve_device(device: str) -> torch.device:
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        chosen = torch.device(device)
+    except (RuntimeError, TypeError):
+        raise ConfigError(f"--device {device!r}: expected cpu, cuda, cuda:N or auto") from None
+    if chosen.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"--device {device}: this torch has no CUDA device (torch {torch.__version__})")
+    if chosen.type not in ("cpu", "cuda"):
+        raise ConfigError(f"--device {device!r}: expected cpu, cuda, cuda:N or auto")
+    return chosen
+
+
+class _Distributed:
+    """This process's place under torchrun (one process, rank 0, without it)."""
+
+    def __init__(self, device: torch.device) -> None:
+        self.world = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        self.device = device
+        if self.world > 1:
+            import torch.distributed as dist
+
+            if device.type == "cuda":
+                self.device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+                torch.cuda.set_device(self.device)
+            dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+    def share(self, batch: list[int]) -> list[int]:
+        return batch[self.rank::self.world] if self.world > 1 else batch
+
+    def close(self) -> None:
+        if self.world > 1:
+            import torch.distributed as dist
+
+            dist.destroy_process_group()
+
+
+def validate(model: BigNet, loader, *, device: torch.device, amp: bool, channels_last: bool, units: dict[str, str],
+             forward: Callable | None = None, samples: int = 0) -> tuple[dict[str, Any], list[dict[str, np.ndarray]]]:
+    """Loss and eq. 25 errors over `loader`'s scenes; and the first `samples` scenes' inputs, labels and
+    predictions as arrays (for the record)."""
+    forward = forward or model
+    meter = ErrorMeter(model.head, units)
+    loss_sum, parts_sum, pixels = 0.0, {o.map: 0.0 for o in model.head.outputs}, 0
+    kept: list[dict[str, np.ndarray]] = []
+    was_training = model.training
+    model.eval()
+    with torch.no_grad():
+        for batch in loader:
+            batch = to_device(batch, device, channels_last=channels_last)
+            with _autocast(device, amp):
+                outputs, raw = forward(batch["depth"], with_raw=True)
+            outputs = {k: v.float() for k, v in outputs.items()}
+            total, parts = head_loss(model.head, outputs, {k: v.float() for k, v in raw.items()}, batch)
+            n = int(batch["mask"].sum())
+            loss_sum += float(total) * n
+            for k, v in parts.items():
+                parts_sum[k] += float(v) * n
+            pixels += n
+            meter.add(outputs, batch)
+            for i in range(min(samples - len(kept), len(batch["depth"]))):
+                entry = {"scene": int(batch["scene"][i]), "depth": batch["depth"][i, 0].float().cpu().numpy(), "mask": batch["mask"][i].cpu().numpy()}
+                for o in model.head.outputs:
+                    entry[f"{o.map}/label"] = batch[o.map][i].float().cpu().numpy()
+                    entry[f"{o.map}/pred"] = outputs[o.map][i].squeeze(0).cpu().numpy() if o.channels == 1 else outputs[o.map][i].cpu().numpy()
+                kept.append(entry)
+    model.train(was_training)
+    result = {"loss": loss_sum / max(pixels, 1), "losses": {k: v / max(pixels, 1) for k, v in parts_sum.items()},
+              "errors": meter.means(), "pixels": pixels}
+    return result, kept
+
+
+def baseline_errors(model: BigNet, loader, means: dict[str, list[float]], units: dict[str, str]) -> dict[str, float]:
+    """Eq. 25 errors of predicting the training means everywhere (what learning must beat)."""
+    meter = ErrorMeter(model.head, units)
+    for batch in loader:
+        meter.add(constant_prediction(model.head, means, batch["depth"]), batch)
+    return meter.means()
+
+
+def _autocast(device: torch.device, amp: bool):
+    return torch.autocast(device_type="cuda", dtype=torch.bfloat16) if amp and device.type == "cuda" else contextlib.nullcontext()
+
+
+def _log_samples(rec, step: int, samples: list[dict[str, np.ndarray]], time_ns: int, *, labels: bool) -> None:
+    """Each sample's predicted maps (and, with `labels`, its depth and labels) as 32FC1 images, one per channel."""
+    for k, entry in enumerate(samples):
+        base = f"/train/samples/{k}"
+        if labels:
+            rec.log_depth(f"{base}/depth", entry["depth"].astype(np.float32), frame_id="camera", time_ns=time_ns)
+            rec.log_mask(f"{base}/mask", entry["mask"], frame_id="camera", time_ns=time_ns)
+        for key, array in entry.items():
+            if "/" not in key or (key.endswith("/label") and not labels):
+                continue
+            name, kind = key.split("/")
+            array = np.asarray(array, dtype=np.float32)
+            planes = array.reshape(-1, *array.shape[-2:])
+            for c, plane in enumerate(planes):
+                suffix = "" if len(planes) == 1 else f"_{c}"
+                rec.log_depth(f"{base}/{name}{suffix}_{kind}", np.ascontiguousarray(plane), frame_id="camera", time_ns=time_ns)
+
+
+def _prune(folder: Path, keep: int) -> None:
+    pairs = sorted(folder.glob("step-*.safetensors"))
+    for old in pairs[:-keep]:
+        for path in (old, old.with_suffix(".json")):
+            path.unlink(missing_ok=True)
+
+
+def _next_record(out: Path) -> Path:
+    k = 0
+    while (out / f"train-{k}.mcap").exists():
+        k += 1
+    return out / f"train-{k}.mcap"
+
+
+def train(
+    config: TrainConfig,
+    out: str | Path,
+    *,
+    device: str = "cpu",
+    workers: int = 2,
+    compile: bool | None = None,
+    progress: bool = True,
+    registry=None,
+    argv: list[str] | None = None,
+    console=None,
+) -> dict[str, Any]:
+    """Train (or resume) the run in folder `out`; returns its summary (steps, last validation, timings).
+
+    device : ``cpu``, ``cuda``, ``cuda:N`` or ``auto``. On CUDA: bfloat16 autocast, channels-last, and
+        `torch.compile` unless `compile` is False (`compile` True on the CPU compiles there too).
+    workers : DataLoader processes reading the zarr stores (0: this process).
+    """
+    from biggrasp.data.torch_dataset import GraspDataset
+    from biggrasp.record import Recorder
+
+    out = Path(out)
+    if registry is None:
+        from biggrasp.plugin_manager import load_registry
+
+        registry = load_registry()
+    torch_device = _resolve_device(device)
+    head, spec, units = dataset_head(config.data, config.gripper, registry)
+    maps = [o.map for o in head.outputs]
+    split = {"test_fraction": config.test_fraction, "split_seed": config.split_seed, "noise_seed": config.seed, "maps": maps}
+    train_set = GraspDataset(config.data, config.gripper, split="train", **split)
+    val_set = GraspDataset(config.data, config.gripper, split="test", **split)
+    steps_per_epoch = math.ceil(len(train_set) / config.batch)
+    total_steps = config.epochs * steps_per_epoch if config.max_steps is None else min(config.max_steps, config.epochs * steps_per_epoch)
+
+    run_file = out / RUN_FILE
+    fingerprint = _fingerprint(train_set.scene_indices)
+    if run_file.is_file():
+        stored = json.loads(run_file.read_text())
+        if stored.get("format") != RUN_FORMAT:
+            raise NetworkError(f"{run_file}: a run of format {stored.get('format')!r}; this biggrasp writes {RUN_FORMAT!r}")
+        diffs = _differences(stored["config"], config.model_dump(mode="json"))
+        if diffs:
+            raise NetworkError(f"{out}: holds a run of another configuration ({'; '.join(diffs)}); resume it with the same options or choose another --out")
+        if stored["train_fingerprint"] != fingerprint:
+            raise NetworkError(f"{out}: the dataset's training scenes changed since this run started ({stored['train_scenes']} then, {len(train_set)} now); start a new run")
+        means = stored["train_means"]
+    else:
+        means = training_means(train_set, maps)
+        out.mkdir(parents=True, exist_ok=True)
+        run_file.write_text(json.dumps({"format": RUN_FORMAT, "config": config.model_dump(mode="json"), "train_scenes": len(train_set),
+                                        "test_scenes": len(val_set), "train_fingerprint": fingerprint, "train_means": means,
+                                        "steps_per_epoch": steps_per_epoch, "total_steps": total_steps}, indent=1))
+
+    dist = _Distributed(torch_device)
+    torch_device = dist.device
+    cuda = torch_device.type == "cuda"
+    amp, channels_last = cuda, cuda
+    do_compile = cuda if compile is None else compile
+
+    model = bignet(config.gripper, head=head, spec=spec, config=config.network, seed=config.seed).to(torch_device)
+    if channels_last:
+        model = model.to(memory_format=torch.channels_last)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    checkpoints = out / "checkpoints"
+    step, resumed_from = 0, None
+    latest = latest_checkpoint(checkpoints)
+    history: list[dict[str, Any]] = []
+    if latest is not None:
+        state = load_training_state(latest, model, optimizer)
+        step, resumed_from, history = int(state["step"]), str(latest), list(state.get("validations", []))
+    forward: Callable = model
+    if dist.world > 1:
+        from torch.nn.parallel import DistributedDataParallel
+
+        forward = DistributedDataParallel(model, device_ids=[torch_device.index] if cuda else None)
+    if do_compile:
+        forward = torch.compile(forward)
+
+    val_batches = [list(range(i, min(i + config.batch, config.val_scenes, len(val_set)))) for i in range(0, min(config.val_scenes, len(val_set)), config.batch)]
+    pin = cuda
+
+    def val_loader():
+        return make_loader(val_set, val_batches, workers=workers, pin_memory=pin)
+
+    summary: dict[str, Any] = {"out": str(out), "steps": total_steps, "resumed_from_step": step if resumed_from else None,
+                               "parameters": count_parameters(model), "train_scenes": len(train_set), "test_scenes": len(val_set)}
+    if step >= total_steps and (out / "model.safetensors").is_file():
+        summary.update(already_finished=True, validation=history[-1] if history else None)
+        dist.close()
+        return summary
+
+    record = _next_record(out) if dist.main else None
+    runtime = {"device": str(torch_device), "workers": workers, "compile": do_compile, "bf16_autocast": amp, "channels_last": channels_last, "world_size": dist.world}
+    rec_cm = Recorder(record, command="train", config={"train": config.model_dump(mode="json"), "runtime": runtime}, seed=config.seed, argv=argv) if dist.main else contextlib.nullcontext()
+    with rec_cm as rec:
+        baseline = baseline_errors(model, val_loader(), means, units)
+        summary["baseline_errors"] = baseline
+        if rec is not None:
+            rec.log_json("/train/info", {"parameters": summary["parameters"], "steps_per_epoch": steps_per_epoch, "total_steps": total_steps,
+                                         "resumed_from": resumed_from, "start_step": step, "train_scenes": len(train_set), "test_scenes": len(val_set),
+                                         "train_means": means, "baseline_errors": baseline, "runtime": runtime}, schema_name="biggrasp.TrainInfo")
+        wait_s = compute_s = 0.0
+        images = 0
+        t_run = time.perf_counter()
+        first_val = True
+
+        def run_validation(epoch: int) -> None:
+            nonlocal first_val
+            # the bare module: a DistributedDataParallel forward on rank 0 alone would wait for the others
+            result, samples = validate(model, val_loader(), device=torch_device, amp=amp, channels_last=channels_last, units=units,
+                                       samples=config.sample_images)
+            entry = {"step": step, "epoch": epoch, **result}
+            history.append(entry)
+            if rec is not None:
+                now = time.time_ns()
+                rec.log_json("/train/validation", entry, time_ns=now, schema_name="biggrasp.Validation")
+                _log_samples(rec, step, samples, now, labels=first_val)
+            first_val = False
+
+        def save(epoch: int) -> None:
+            if not dist.main:
+                return
+            training = {"step": step, "epoch": epoch, "steps_per_epoch": steps_per_epoch, "total_steps": total_steps,
+                        "config": config.model_dump(mode="json"), "validations": history, "train_means": means, "baseline_errors": baseline}
+            save_checkpoint(checkpoints / checkpoint_name(step), model, optimizer=optimizer, training=training)
+            _prune(checkpoints, config.keep_checkpoints)
+
+        bar = _progress(console, enabled=progress and dist.main)
+        with bar:
+            task = bar.add_task("train", total=total_steps, completed=step, loss=float("nan"), rate=0.0)
+            model.train()
+            while step < total_steps:
+                epoch = step // steps_per_epoch
+                train_set.set_epoch(epoch)
+                batches = epoch_batches(len(train_set), config.batch, seed=config.seed, epoch=epoch)[step % steps_per_epoch:]
+                batches = [dist.share(b) for b in batches[: total_steps - step]]
+                t_wait = time.perf_counter()
+                for batch in make_loader(train_set, batches, workers=workers, pin_memory=pin):
+                    t0 = time.perf_counter()
+                    wait_s += t0 - t_wait
+                    batch = to_device(batch, torch_device, channels_last=channels_last)
+                    with _autocast(torch_device, amp):
+                        outputs, raw = forward(batch["depth"], with_raw=True)
+                    loss, parts = head_loss(head, outputs, raw, batch)
+                    optimizer.zero_grad(set_to_none=True)
+                    loss.backward()
+                    optimizer.step()
+                    loss_value = float(loss.detach())  # waits for the step to finish
+                    t_wait = time.perf_counter()
+                    compute_s += t_wait - t0
+                    step += 1
+                    images += len(batch["depth"]) * dist.world
+                    rate = len(batch["depth"]) * dist.world / max(t_wait - t0 + 1e-9, 1e-9)
+                    if not math.isfinite(loss_value):
+                        raise NetworkError(f"training diverged at step {step}: the loss is {loss_value} (lower --lr?)")
+                    if rec is not None:
+                        rec.log_json("/train/step", {"step": step, "epoch": epoch, "loss": loss_value, "losses": {k: float(v.detach()) for k, v in parts.items()},
+                                                     "lr": optimizer.param_groups[0]["lr"], "images_per_s": rate, "step_s": t_wait - t0},
+                                     schema_name="biggrasp.TrainStep")
+                    bar.update(task, advance=1, loss=loss_value, rate=images / max(compute_s + wait_s, 1e-9))
+                    end_of_epoch = step % steps_per_epoch == 0 or step == total_steps
+                    if (config.val_every is None and end_of_epoch) or (config.val_every is not None and step % config.val_every == 0) or step == total_steps:
+                        if dist.main:
+                            run_validation(epoch)
+                    if step % config.checkpoint_every == 0 or end_of_epoch:
+                        save(epoch)
+        elapsed = time.perf_counter() - t_run
+        if dist.main:
+            if not history or history[-1]["step"] != step:
+                run_validation(max(step - 1, 0) // steps_per_epoch)
+            final_training = {"step": step, "config": config.model_dump(mode="json"), "validations": history[-5:],
+                              "train_means": means, "baseline_errors": baseline}
+            save_checkpoint(out / "model", model, training=final_training)
+        summary.update(validation=history[-1] if history else None, seconds=elapsed, images=images,
+                       images_per_s=images / max(elapsed, 1e-9), data_wait_share=wait_s / max(wait_s + compute_s, 1e-9),
+                       data_wait_s=wait_s, compute_s=compute_s, record=str(record) if record else None)
+        if rec is not None:
+            rec.log_json("/train/summary", summary, schema_name="biggrasp.TrainSummary")
+    dist.close()
+    return summary
+
+
+def _progress(console, *, enabled: bool):
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    return Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+        TextColumn("loss {task.fields[loss]:.4g}"), TextColumn("{task.fields[rate]:.1f} img/s"),
+        TimeElapsedColumn(), TimeRemainingColumn(),
+        console=console, disable=not enabled, transient=False,
+    )
