@@ -42,6 +42,7 @@ def train(
     checkpoint_every: Annotated[int, typer.Option("--checkpoint-every", help="steps between checkpoints (also after each epoch)", min=1)] = 500,
     test_fraction: Annotated[float, typer.Option("--test-fraction", help="share of scenes held out for validation", min=1e-6, max=0.999999)] = 0.1,
     workers: Annotated[int, typer.Option("--workers", help="data-loader processes (0: read in this process)", min=0, max=256)] = 2,
+    cache: Annotated[bool, typer.Option("--cache", help="keep the scenes in memory after their first read (datasets that fit in RAM; same result)")] = False,
     network: Annotated[Optional[Path], typer.Option("--network", help="YAML/JSON BigNetConfig: the backbone's channels and kernels (default: the paper's)")] = None,
     compile_: Annotated[Optional[bool], typer.Option("--compile/--no-compile", help="torch.compile the network (default: on CUDA only)")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print the summary as JSON")] = False,
@@ -58,7 +59,7 @@ def train(
         "test_fraction": test_fraction, "val_every": val_every, "val_scenes": val_scenes, "checkpoint_every": checkpoint_every,
         "network": _network_config(network).model_dump(mode="json"),
     })
-    summary = run_training(config, out_dir, device=device, workers=workers, compile=compile_, progress=not as_json, argv=sys.argv, console=err)
+    summary = run_training(config, out_dir, device=device, workers=workers, compile=compile_, progress=not as_json, cache=cache, argv=sys.argv, console=err)
     if as_json:
         print(json.dumps(summary))
         return

@@ -92,3 +92,42 @@ def constant_prediction(head: NetworkHeadSpec, means: dict[str, list[float]], li
             value = value / value.norm().clamp_min(1e-12) * o.scale
         out[o.map] = value.view(1, -1, 1, 1).expand(n, o.channels, h, w)
     return out
+
+
+class CachedScenes(torch.utils.data.Dataset):
+    """A `GraspDataset`'s samples kept in memory after their first read, for datasets that fit in RAM.
+
+    `clean` must read without noise (``noise_sigma_m=0``); the depth noise is added to each sample as
+    `GraspDataset` adds it (σ `sigma_m`, seeded by ``(noise_seed, epoch, scene)``), so a sample is the same
+    as the uncached dataset's in every epoch. Read it in one process (DataLoader ``num_workers=0``): a
+    worker process would fill a cache of its own and drop it.
+    """
+
+    def __init__(self, clean, *, sigma_m: float, noise_seed: int, epoch: int = 0) -> None:
+        if clean.sigma_m != 0.0:
+            raise NetworkError(f"CachedScenes needs a dataset read without noise, this one adds sigma {clean.sigma_m} m")
+        self.clean = clean
+        self.sigma_m = float(sigma_m)
+        self.noise_seed = int(noise_seed)
+        self.epoch = int(epoch)
+        self.scene_indices = clean.scene_indices
+        self.root = clean.root
+        self._samples: dict[int, dict[str, torch.Tensor]] = {}
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return len(self.clean)
+
+    def __getitem__(self, k: int) -> dict[str, torch.Tensor]:
+        from biggrasp.data.torch_dataset import noise_seed_of
+        from biggrasp.render.noise import add_depth_noise
+
+        if k not in self._samples:
+            self._samples[k] = self.clean[k]
+        sample = dict(self._samples[k])
+        scene = int(sample["scene"])
+        depth = add_depth_noise(sample["depth"][0].numpy(), self.sigma_m, noise_seed_of(self.noise_seed, self.epoch, scene))
+        sample["depth"] = torch.from_numpy(depth).unsqueeze(0)
+        return sample

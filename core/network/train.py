@@ -213,6 +213,7 @@ def train(
     workers: int = 2,
     compile: bool | None = None,
     progress: bool = True,
+    cache: bool = False,
     registry=None,
     argv: list[str] | None = None,
     console=None,
@@ -222,6 +223,8 @@ def train(
     device : ``cpu``, ``cuda``, ``cuda:N`` or ``auto``. On CUDA: bfloat16 autocast, channels-last, and
         `torch.compile` unless `compile` is False (`compile` True on the CPU compiles there too).
     workers : DataLoader processes reading the zarr stores (0: this process).
+    cache : keep every scene in memory after its first read (small datasets; reads in this process). The
+        samples, and so the result, are the same as without it.
     """
     from biggrasp.data.torch_dataset import GraspDataset
     from biggrasp.record import Recorder
@@ -237,6 +240,13 @@ def train(
     split = {"test_fraction": config.test_fraction, "split_seed": config.split_seed, "noise_seed": config.seed, "maps": maps}
     train_set = GraspDataset(config.data, config.gripper, split="train", **split)
     val_set = GraspDataset(config.data, config.gripper, split="test", **split)
+    if cache:  # the same samples, read once and kept in this process
+        from biggrasp.network.data import CachedScenes
+
+        clean = {**split, "noise_sigma_m": 0.0}
+        train_set = CachedScenes(GraspDataset(config.data, config.gripper, split="train", **clean), sigma_m=train_set.sigma_m, noise_seed=config.seed)
+        val_set = CachedScenes(GraspDataset(config.data, config.gripper, split="test", **clean), sigma_m=val_set.sigma_m, noise_seed=config.seed)
+        workers = 0
     steps_per_epoch = math.ceil(len(train_set) / config.batch)
     total_steps = config.epochs * steps_per_epoch if config.max_steps is None else min(config.max_steps, config.epochs * steps_per_epoch)
 
@@ -298,7 +308,7 @@ def train(
         return summary
 
     record = _next_record(out) if dist.main else None
-    runtime = {"device": str(torch_device), "workers": workers, "compile": do_compile, "bf16_autocast": amp, "channels_last": channels_last, "world_size": dist.world}
+    runtime = {"device": str(torch_device), "workers": workers, "cache": cache, "compile": do_compile, "bf16_autocast": amp, "channels_last": channels_last, "world_size": dist.world}
     rec_cm = Recorder(record, command="train", config={"train": config.model_dump(mode="json"), "runtime": runtime}, seed=config.seed, argv=argv) if dist.main else contextlib.nullcontext()
     with rec_cm as rec:
         baseline = baseline_errors(model, val_loader(), means, units)

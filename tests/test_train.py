@@ -1,0 +1,280 @@
+"""Training and evaluation on tiny generated datasets: losses against hand computation, eq. 25 errors of
+known vectors, checkpoints that load in a fresh process with identical outputs, resume after kill -9 equal
+to an uninterrupted run, refusals, and a few hundred CPU steps that learn."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from biggrasp.cli.main import run as cli_run
+from biggrasp.errors import NetworkError
+from biggrasp.heads import HeadOutput, NetworkHeadSpec
+from biggrasp.network import BigNetConfig, bignet
+from biggrasp.network.checkpoint import load_model, load_tensors, read_description, save_checkpoint
+from biggrasp.network.losses import head_loss, output_loss
+from biggrasp.network.metrics import ErrorMeter, error_key
+from biggrasp.network.train import TrainConfig, train
+
+GRIPPER = "chameleon_dhef"
+SLIM = {"encoder_channels": [16, 8, 8], "encoder_kernels": [9, 3, 3]}  # the paper's layout, narrower: fast on 2 cores
+
+
+def _generate(directory: Path, tmp: Path, scenes: int, *, table_m: float, objects: tuple[int, int]) -> Path:
+    """A dataset of 64 x 64 px chameleon-labelled scenes of built-in objects (not settled), via the CLI."""
+    config = tmp / f"pipeline-{directory.name}.json"
+    config.write_text(json.dumps({
+        "objects": {"kind": "builtin", "cache_dir": str(tmp / "cache")},
+        "clutter": {"table_size_m": table_m, "min_objects": objects[0], "max_objects": objects[1]},
+        "camera": {"width_px": 64, "height_px": 64, "focal_px": 140.0},
+        "settle": {"engine": "none"},
+    }))
+    code = cli_run(["generate", "--out", str(directory), "--scenes", str(scenes), "--grippers", GRIPPER, "--config", str(config),
+                    "--workers", "1", "--shard-size", "16"])
+    assert code == 0
+    return directory
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """One torch thread: these networks are tiny, and on a shared 2-core machine two OpenMP threads wait for
+    each other (a 20x slower step measured here); subprocesses get OMP_NUM_THREADS=1 to match."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+ONE_THREAD_ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
+
+
+@pytest.fixture(scope="module")
+def small_dataset(tmp_path_factory) -> Path:
+    tmp = tmp_path_factory.mktemp("small")
+    return _generate(tmp / "data", tmp, 24, table_m=0.35, objects=(3, 5))
+
+
+def _config(data: Path, **changes) -> TrainConfig:
+    values = {"data": str(data), "gripper": GRIPPER, "epochs": 2, "batch": 4, "lr": 2e-3, "test_fraction": 0.25,
+              "checkpoint_every": 2, "network": SLIM, **changes}
+    return TrainConfig.parse(values)
+
+
+def _same_weights(a: Path, b: Path) -> bool:
+    ta, tb = load_tensors(a), load_tensors(b)
+    return ta.keys() == tb.keys() and all(torch.equal(ta[k], tb[k]) for k in ta)
+
+
+# ---------------------------------------------------------------------------------------------- losses and errors
+
+
+def test_masked_mse_averages_squared_errors_over_mask_pixels_only():
+    output = HeadOutput(map="quality", channels=1, activation="sigmoid")
+    target = torch.zeros(1, 2, 2)
+    pred = torch.tensor([[[[0.5, 0.1], [0.9, 0.3]]]])
+    mask = torch.tensor([[[True, False], [True, False]]])
+    loss = output_loss(output, pred, pred, target, mask)
+    assert float(loss) == pytest.approx((0.5**2 + 0.9**2) / 2)
+
+
+def test_masked_mse_of_a_vector_sums_its_channels_and_divides_by_the_scale():
+    direction = HeadOutput(map="direction", channels=3, activation="l2_normalize")
+    target = torch.tensor([0.0, 0.0, 1.0]).view(1, 3, 1, 1)
+    pred = torch.tensor([1.0, 0.0, 0.0]).view(1, 3, 1, 1)
+    assert float(output_loss(direction, pred, pred, target, torch.ones(1, 1, 1, dtype=torch.bool))) == pytest.approx(2.0)  # |(1,0,-1)|^2
+    step = HeadOutput(map="step", channels=1, activation="sigmoid", scale=0.03)
+    loss = output_loss(step, torch.full((1, 1, 1, 1), 0.015), None, torch.zeros(1, 1, 1), torch.ones(1, 1, 1, dtype=torch.bool))
+    assert float(loss) == pytest.approx(0.25)  # (0.015 / 0.03)^2: in units of the deepest step
+
+
+def test_masked_bce_uses_the_logits_and_the_total_weights_each_output():
+    head = NetworkHeadSpec.model_validate({
+        "branches": [{"name": "b", "outputs": [
+            {"map": "quality", "channels": 1, "activation": "sigmoid", "loss_weight": 2.0},
+            {"map": "sealed", "channels": 1, "activation": "sigmoid", "loss": "masked_bce"}]}],
+        "decoding": {},
+    })
+    logits = torch.tensor([[[[0.0]]]])
+    batch = {"mask": torch.ones(1, 1, 1, dtype=torch.bool), "quality": torch.zeros(1, 1, 1), "sealed": torch.ones(1, 1, 1)}
+    outputs = {"quality": torch.sigmoid(logits), "sealed": torch.sigmoid(logits)}
+    total, parts = head_loss(head, outputs, {"quality": logits, "sealed": logits}, batch)
+    assert float(parts["sealed"]) == pytest.approx(math.log(2.0))
+    assert float(parts["quality"]) == pytest.approx(0.25)
+    assert float(total) == pytest.approx(2 * 0.25 + math.log(2.0))
+
+
+def test_eq25_errors_angle_is_sign_free_and_steps_are_in_mm():
+    head = NetworkHeadSpec.model_validate({
+        "branches": [{"name": "b", "outputs": [
+            {"map": "direction", "channels": 3, "activation": "l2_normalize"},
+            {"map": "step", "channels": 1, "activation": "sigmoid", "scale": 0.03}]}],
+        "decoding": {},
+    })
+    meter = ErrorMeter(head, {"direction": "1", "step": "m"})
+    target_d = torch.tensor([[0.0, 0.0], [0.0, 0.0], [1.0, 1.0]]).view(1, 3, 1, 2)
+    pred_d = torch.tensor([[1.0, 0.0], [0.0, 0.0], [0.0, -1.0]]).view(1, 3, 1, 2)  # 90 degrees off; antiparallel counts as 0 (|d.d|)
+    batch = {"mask": torch.ones(1, 1, 2, dtype=torch.bool), "direction": target_d, "step": torch.tensor([[[0.010, 0.020]]])}
+    meter.add({"direction": pred_d, "step": torch.tensor([[[[0.011, 0.017]]]])}, batch)
+    means = meter.means()
+    assert means["eps_d_deg"] == pytest.approx(45.0)
+    assert means["eps_s_mm"] == pytest.approx(2.0)
+    assert error_key(HeadOutput(map="width", channels=1, activation="sigmoid"), "m") == "eps_width_mm"
+
+
+# ---------------------------------------------------------------------------------------------- checkpoints
+
+
+def test_a_checkpoint_loads_in_a_fresh_process_with_identical_outputs(tmp_path, registry):
+    model = bignet(GRIPPER, registry=registry, config=BigNetConfig(**SLIM), seed=4)
+    model.train()
+    with torch.no_grad():  # move the BatchNorm statistics away from their initial values
+        model(0.5 + torch.rand(2, 1, 32, 32))
+    model.eval()
+    path = save_checkpoint(tmp_path / "ckpt", model, training={"step": 0})
+    depth = 0.5 + torch.rand(1, 1, 32, 32, generator=torch.Generator().manual_seed(0))
+    np.save(tmp_path / "depth.npy", depth.numpy())
+    with torch.no_grad():
+        here = {k: v.numpy() for k, v in model(depth).items()}
+    script = (
+        "import sys, numpy as np, torch\n"
+        "from biggrasp.network import bignet\n"
+        f"m = bignet(weights=sys.argv[1])\n"
+        "with torch.no_grad(): out = m(torch.from_numpy(np.load(sys.argv[2])))\n"
+        "np.savez(sys.argv[3], **{k: v.numpy() for k, v in out.items()})\n"
+    )
+    subprocess.run([sys.executable, "-c", script, str(path), str(tmp_path / "depth.npy"), str(tmp_path / "out.npz")], check=True, env=ONE_THREAD_ENV)
+    there = np.load(tmp_path / "out.npz")
+    assert set(there.files) == set(here)
+    for k in here:
+        assert np.array_equal(there[k], here[k]), k
+    doc = json.loads(path.with_suffix(".json").read_text())
+    assert doc["format"] == "biggrasp.checkpoint/1" and doc["gripper"] == GRIPPER and doc["network"]["encoder_channels"] == [16, 8, 8]
+
+
+def test_damaged_or_foreign_checkpoints_are_refused(tmp_path, registry):
+    model = bignet("jaw", registry=registry, config=BigNetConfig(**SLIM))
+    path = save_checkpoint(tmp_path / "jaw", model)
+    with pytest.raises(NetworkError, match="not 'chameleon_dhef'"):
+        bignet(GRIPPER, weights=str(path))
+    doc = json.loads(path.with_suffix(".json").read_text())
+    path.with_suffix(".json").write_text(json.dumps({**doc, "format": "biggrasp.checkpoint/0"}))
+    with pytest.raises(NetworkError, match="checkpoint format 'biggrasp.checkpoint/0'"):
+        load_model(path)
+    path.with_suffix(".json").write_text(json.dumps(doc))
+    data = bytearray(path.read_bytes())
+    data[-1] ^= 0xFF
+    path.write_bytes(bytes(data))
+    with pytest.raises(NetworkError, match="do not match"):
+        load_model(path)
+    with pytest.raises(NetworkError, match="no such checkpoint"):
+        load_model(tmp_path / "missing.safetensors")
+
+
+# ---------------------------------------------------------------------------------------------- training runs
+
+
+def test_resume_after_kill_9_ends_with_the_weights_of_an_uninterrupted_run(small_dataset, tmp_path):
+    common = ["--data", str(small_dataset), "--gripper", GRIPPER, "--epochs", "3", "--batch", "3", "--lr", "0.002",
+              "--test-fraction", "0.25", "--checkpoint-every", "2", "--workers", "0", "--network", str(tmp_path / "slim.json"), "--json"]
+    (tmp_path / "slim.json").write_text(json.dumps(SLIM))
+    whole = tmp_path / "whole"
+    assert cli_run(["train", "--out", str(whole), *common]) == 0
+
+    killed = tmp_path / "killed"
+    command = [sys.executable, "-m", "biggrasp.cli", "train", "--out", str(killed), *common]
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ONE_THREAD_ENV)
+    deadline = time.monotonic() + 120
+    while not (killed / "checkpoints" / "step-000000004.json").exists():
+        assert proc.poll() is None, "the run ended before it could be killed"
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (killed / "model.safetensors").exists()
+    result = subprocess.run(command, capture_output=True, text=True, check=True, env=ONE_THREAD_ENV)
+    summary = json.loads(result.stdout)
+    planned = json.loads((whole / "train.json").read_text())["total_steps"]
+    assert summary["resumed_from_step"] >= 4 and summary["steps"] == planned > summary["resumed_from_step"]
+    assert _same_weights(whole / "model.safetensors", killed / "model.safetensors")
+    records = sorted(p.name for p in killed.glob("train-*.mcap"))
+    assert records == ["train-0.mcap", "train-1.mcap"]  # the killed run's record stays, truncated but readable
+
+
+def test_a_run_folder_refuses_another_configuration(small_dataset, tmp_path):
+    out = tmp_path / "run"
+    train(_config(small_dataset, max_steps=1), out, progress=False, workers=0)
+    with pytest.raises(NetworkError, match=r"lr: run has 0.002, this command 0.001"):
+        train(_config(small_dataset, max_steps=1, lr=1e-3), out, progress=False, workers=0)
+    again = train(_config(small_dataset, max_steps=1), out, progress=False, workers=0)
+    assert again["already_finished"]
+
+
+def test_the_record_holds_losses_validations_and_sample_maps(small_dataset, tmp_path):
+    from biggrasp.record.reader import RunRecord
+
+    summary = train(_config(small_dataset, max_steps=4, val_every=2), tmp_path / "run", progress=False, workers=0)
+    record = RunRecord(summary["record"])
+    topics = {t.topic for t in record.topics()}
+    assert {"/train/info", "/train/step", "/train/validation", "/train/summary"} <= topics
+    assert "/train/samples/0/direction_0_pred" in topics and "/train/samples/0/quality_label" in topics
+    steps = [m.data for m in record.messages(["/train/step"])]
+    assert [s["step"] for s in steps] == [1, 2, 3, 4] and all(math.isfinite(s["loss"]) for s in steps)
+    validations = [m.data for m in record.messages(["/train/validation"])]
+    assert [v["step"] for v in validations] == [2, 4]
+    assert set(validations[-1]["errors"]) == {"eps_q", "eps_d_deg", "eps_s_mm"}
+
+
+def test_cached_scenes_are_the_samples_of_the_dataset(small_dataset):
+    from biggrasp.data.torch_dataset import GraspDataset
+    from biggrasp.network.data import CachedScenes
+
+    plain = GraspDataset(small_dataset, GRIPPER, noise_seed=3, epoch=1)
+    cached = CachedScenes(GraspDataset(small_dataset, GRIPPER, noise_seed=3, noise_sigma_m=0.0), sigma_m=plain.sigma_m, noise_seed=3, epoch=1)
+    for k in (0, 5):
+        a, b = plain[k], cached[k]
+        assert a.keys() == b.keys() and all(torch.equal(a[key], b[key]) for key in a)
+    plain.set_epoch(2)
+    cached.set_epoch(2)
+    assert torch.equal(plain[0]["depth"], cached[0]["depth"])
+
+
+def test_cli_errors_are_one_line(small_dataset, tmp_path, capsys):
+    assert cli_run(["train", "--data", str(small_dataset), "--gripper", "jaw", "--out", str(tmp_path / "r")]) == 2
+    assert "no gripper 'jaw' in this dataset" in capsys.readouterr().err
+    assert cli_run(["train", "--data", str(small_dataset), "--gripper", GRIPPER, "--out", str(tmp_path / "r"), "--device", "cuda:7"]) == 2
+    assert "--device cuda:7" in capsys.readouterr().err
+    assert cli_run(["evaluate", "--data", str(small_dataset), "--checkpoint", str(tmp_path / "none.safetensors")]) == 2
+    assert "no such checkpoint" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_few_hundred_cpu_steps_learn_well_below_predicting_the_training_mean(tmp_path_factory, capsys):
+    """160 scenes of 2-4 objects on a 0.15 m table (2.3 mm pixels), 300 steps of 8: validation errors of every
+    map fall well below those of predicting the training means."""
+    tmp = tmp_path_factory.mktemp("learn")
+    data = _generate(tmp / "data", tmp, 160, table_m=0.15, objects=(2, 4))
+    config = _config(data, epochs=100, max_steps=300, batch=8, lr=2e-3, test_fraction=0.2, checkpoint_every=100)
+    summary = train(config, tmp / "run", progress=False, cache=True)
+    errors, baseline = summary["validation"]["errors"], summary["baseline_errors"]
+    assert errors["eps_d_deg"] < 0.75 * baseline["eps_d_deg"], (errors, baseline)
+    assert errors["eps_q"] < 0.92 * baseline["eps_q"], (errors, baseline)
+    assert errors["eps_s_mm"] < 0.95 * baseline["eps_s_mm"], (errors, baseline)
+
+    capsys.readouterr()
+    code = cli_run(["evaluate", "--data", str(data), "--checkpoint", str(tmp / "run"), "--json", "--png", str(tmp / "fig8.png")])
+    assert code == 0 and (tmp / "fig8.png").stat().st_size > 10_000
+    result = json.loads(capsys.readouterr().out)
+    (entry,) = result["datasets"]
+    assert entry["split"] == "test" and entry["scenario"] is None  # a 64 px table of 0.15 m is none of s1-s3
+    assert entry["eps_d_deg"] == pytest.approx(errors["eps_d_deg"], rel=1e-6)  # the same held-out scenes and noise
+    assert {"eps_d_deg", "eps_q", "eps_s_mm"} <= set(entry)
