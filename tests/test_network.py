@@ -154,3 +154,20 @@ def test_a_smaller_backbone_is_a_configuration():
         assert model(torch.rand(1, 1, 12, 20))["quality"].shape == (1, 1, 12, 20)
     with pytest.raises(Exception, match="kernels must be odd"):
         BigNetConfig(encoder_kernels=(4, 3, 3))
+
+
+def test_folding_batchnorm_keeps_the_outputs(registry):
+    from biggrasp.network.inference import for_inference
+
+    torch.manual_seed(0)
+    model = bignet(GRIPPER, registry=registry, config=BigNetConfig(encoder_channels=(32, 16, 16)))
+    with torch.no_grad():  # BatchNorm statistics away from 0 / 1, so folding changes the weights
+        model.train()(0.7 + 0.05 * torch.rand(4, 1, 64, 64))
+    model.eval()
+    fused = for_inference(model)
+    assert not any(isinstance(m, nn.BatchNorm2d) for m in fused.modules())
+    depth = 0.7 + 0.05 * torch.rand(2, 1, 64, 64)
+    with torch.no_grad():
+        a, b = model(depth), fused(depth.contiguous(memory_format=torch.channels_last))
+    for name in a:
+        assert torch.allclose(a[name], b[name], atol=1e-5), name

@@ -1,0 +1,229 @@
+"""BIG-Net speed: batch-1 latency at 240 x 240 and 480 x 480, and training images/s, on the CPU and, when
+present, on CUDA. Nothing is asserted; every figure is measured in this run.
+
+    python benchmarks/bench_network.py [--threads 2] [--repeats 15] [--gripper chameleon_dhef] [--json PATH]
+                                       [--device cpu|cuda|all] [--train-batch N] [--data DIR]
+
+Latency variants (the chameleon head, the paper's backbone, random weights with BatchNorm statistics
+moved off their initial values):
+
+* ``fp32 eager``      the training module in eval mode, NCHW tensors
+* ``fp32 fused``      BatchNorm folded into the convs, channels-last (`biggrasp.network.inference`)
+* ``bf16 fused``      the fused network with bfloat16 weights and input (AMX / tensor cores where present)
+* ``bf16 compiled``   the same through ``torch.compile`` (inductor; CPU needs a C++ compiler)
+* ``bf16 cuda graph`` CUDA only: ``torch.compile(mode="reduce-overhead")``, which replays CUDA graphs
+
+Each latency is the median (and minimum) over ``--repeats`` calls after warm-up, the variants called in turn
+(so that the load of a shared machine weighs on all alike), synchronising CUDA around every call. The target of the project: <= 150 ms on 2 CPU cores, <= 1 ms on one H100 (paper: 6.34 ms on an
+RTX 2080 Ti). Training images/s: optimizer steps of the paper's loss on 240 x 240 batches of random depth
+and labels (``--train-batch``, default 4 on the CPU and 80 on CUDA; CUDA in bf16 autocast, channels-last,
+compiled), after warm-up. With ``--data DIR`` the benchmark also reads that dataset's training scenes through
+the DataLoader with 0, 2 and 8 workers and reports scenes/s (what keeps a GPU fed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+
+def _sync(device) -> None:
+    import torch
+
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def _latency(fn, x, device, repeats: int, warmup: int = 3) -> dict[str, float]:
+    import torch
+
+    with torch.no_grad():
+        for _ in range(warmup):
+            fn(x)
+        _sync(device)
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn(x)
+            _sync(device)
+            times.append(time.perf_counter() - t0)
+    return {"median_ms": 1e3 * statistics.median(times), "min_ms": 1e3 * min(times)}
+
+
+def _model(gripper: str, device):
+    import torch
+
+    from biggrasp.network import bignet
+
+    model = bignet(gripper, seed=0)
+    model.train()
+    with torch.no_grad():  # BatchNorm statistics of real-looking depth, not the initial 0 / 1
+        for _ in range(3):
+            model(0.7 + 0.05 * torch.rand(4, 1, 240, 240))
+    return model.eval().to(device)
+
+
+def latency_rows(gripper: str, device, repeats: int) -> list[dict]:
+    import torch
+
+    from biggrasp.network.inference import for_inference
+
+    model = _model(gripper, device)
+    fused = for_inference(model, device=device)
+    fused_bf16 = for_inference(model, device=device).to(torch.bfloat16)
+    variants = [("fp32 eager", model, torch.float32, False), ("fp32 fused", fused, torch.float32, True), ("bf16 fused", fused_bf16, torch.bfloat16, True)]
+    compiled = None
+    try:
+        compiled = torch.compile(fused_bf16)
+        variants.append(("bf16 compiled", compiled, torch.bfloat16, True))
+    except Exception as err:  # noqa: BLE001 - reported, the other variants still run
+        print(f"torch.compile unavailable: {err}", file=sys.stderr)
+    if device.type == "cuda":
+        variants.append(("bf16 cuda graph", torch.compile(for_inference(model, device=device).to(torch.bfloat16), mode="reduce-overhead"), torch.bfloat16, True))
+    rows = []
+    for size in (240, 480):
+        x = (0.7 + 0.05 * torch.rand(1, 1, size, size)).to(device)
+        inputs, usable, errors = {}, [], {}
+        for name, fn, dtype, channels_last in variants:
+            xin = x.to(dtype)
+            inputs[name] = xin.contiguous(memory_format=torch.channels_last) if channels_last else xin
+            try:
+                _latency(fn, inputs[name], device, repeats=1, warmup=3)  # warm-up (and compilation)
+                usable.append((name, fn))
+            except Exception as err:  # noqa: BLE001 - e.g. inductor without a working compiler
+                errors[name] = f"{type(err).__name__}: {str(err).splitlines()[0][:120]}"
+        times: dict[str, list[float]] = {name: [] for name, _ in usable}
+        for _ in range(repeats):  # interleaved, so that a shared machine's load changes hit every variant alike
+            for name, fn in usable:
+                times[name].append(_latency(fn, inputs[name], device, repeats=1, warmup=0)["median_ms"])
+        base = statistics.median(times["fp32 eager"]) if "fp32 eager" in times else None
+        for name, _, _, _ in variants:
+            if name in errors:
+                rows.append({"device": str(device), "size": size, "variant": name, "error": errors[name]})
+                continue
+            median, best = statistics.median(times[name]), min(times[name])
+            rows.append({"device": str(device), "size": size, "variant": name, "median_ms": median, "min_ms": best,
+                         "speedup_vs_eager": base / median if base else None})
+            print(f"  {device} {size} px {name:16s} median {median:9.2f} ms  min {best:9.2f} ms", file=sys.stderr)
+    return rows
+
+
+def training_rate(gripper: str, device, batch: int, steps: int) -> dict:
+    import torch
+
+    from biggrasp.network import bignet
+    from biggrasp.network.losses import head_loss
+
+    model = bignet(gripper, seed=0).to(device)
+    cuda = device.type == "cuda"
+    if cuda:
+        model = model.to(memory_format=torch.channels_last)
+    forward = torch.compile(model) if cuda else model
+    optimizer = torch.optim.Adam(model.parameters(), lr=5e-4)
+    g = torch.Generator().manual_seed(0)
+    batch_data = {"depth": 0.7 + 0.05 * torch.rand(batch, 1, 240, 240, generator=g), "mask": torch.rand(batch, 240, 240, generator=g) > 0.5}
+    for o in model.head.outputs:
+        shape = (batch, 240, 240) if o.channels == 1 else (batch, o.channels, 240, 240)
+        batch_data[o.map] = torch.rand(shape, generator=g) * o.scale
+    batch_data = {k: v.to(device) for k, v in batch_data.items()}
+    if cuda:
+        batch_data["depth"] = batch_data["depth"].contiguous(memory_format=torch.channels_last)
+
+    def step() -> None:
+        ctx = torch.autocast("cuda", dtype=torch.bfloat16) if cuda else torch.autocast("cpu", enabled=False)
+        with ctx:
+            outputs, raw = forward(batch_data["depth"], with_raw=True)
+        loss, _ = head_loss(model.head, outputs, raw, batch_data)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+
+    for _ in range(3):
+        step()
+    _sync(device)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        step()
+    _sync(device)
+    elapsed = time.perf_counter() - t0
+    return {"device": str(device), "batch": batch, "steps": steps, "seconds": elapsed, "images_per_s": batch * steps / elapsed,
+            "precision": "bf16 autocast, channels-last, compiled" if cuda else "fp32 eager"}
+
+
+def loader_rates(data: Path, gripper: str, scenes: int) -> list[dict]:
+    from biggrasp.data.torch_dataset import GraspDataset
+    from biggrasp.network.data import make_loader
+    from biggrasp.plugin_manager import load_registry
+    from biggrasp.network.data import dataset_head
+
+    head, _, _ = dataset_head(data, gripper, load_registry())
+    ds = GraspDataset(data, gripper, maps=[o.map for o in head.outputs])
+    n = min(scenes, len(ds))
+    rows = []
+    for workers in (0, 2, 8):
+        batches = [list(range(i, min(i + 16, n))) for i in range(0, n, 16)]
+        t0 = time.perf_counter()
+        count = sum(len(b["depth"]) for b in make_loader(ds, batches, workers=workers))
+        elapsed = time.perf_counter() - t0
+        rows.append({"workers": workers, "scenes": count, "seconds": elapsed, "scenes_per_s": count / elapsed, "image": list(ds[0]["depth"].shape[-2:])})
+        print(f"  loader workers {workers}: {count / elapsed:.1f} scenes/s", file=sys.stderr)
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--threads", type=int, default=2, help="CPU threads of torch (default 2: the project's CPU target)")
+    parser.add_argument("--repeats", type=int, default=15)
+    parser.add_argument("--gripper", default="chameleon_dhef")
+    parser.add_argument("--device", default="all", help="cpu, cuda or all (cpu, and cuda when present)")
+    parser.add_argument("--train-batch", type=int, default=None)
+    parser.add_argument("--train-steps", type=int, default=None)
+    parser.add_argument("--data", type=Path, default=None, help="a dataset whose loading speed to measure")
+    parser.add_argument("--loader-scenes", type=int, default=256)
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args()
+
+    import torch
+
+    torch.set_num_threads(args.threads)
+    devices = []
+    if args.device in ("cpu", "all"):
+        devices.append(torch.device("cpu"))
+    if args.device in ("cuda", "all") and torch.cuda.is_available():
+        devices.append(torch.device("cuda"))
+    report = {"machine": {"platform": platform.platform(), "processor": platform.processor(), "cpu_count": os.cpu_count(), "torch_threads": args.threads,
+                          "torch": torch.__version__, "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None},
+              "latency": [], "training": [], "loader": []}
+    for device in devices:
+        report["latency"] += latency_rows(args.gripper, device, args.repeats)
+        cuda = device.type == "cuda"
+        batch = args.train_batch or (80 if cuda else 4)
+        steps = args.train_steps or (20 if cuda else 3)
+        report["training"].append(training_rate(args.gripper, device, batch, steps))
+        print(f"  {device} training: {report['training'][-1]['images_per_s']:.2f} images/s (batch {batch})", file=sys.stderr)
+    if args.data is not None:
+        report["loader"] = loader_rates(args.data, args.gripper, args.loader_scenes)
+
+    print(f"\nBIG-Net ({args.gripper} head), torch {torch.__version__}, {args.threads} CPU threads; {report['machine']['cuda'] or 'no CUDA'}")
+    print(f"{'device':8s} {'size':>5s} {'variant':16s} {'median ms':>10s} {'min ms':>10s} {'x eager':>8s}")
+    for r in report["latency"]:
+        if "error" in r:
+            print(f"{r['device']:8s} {r['size']:5d} {r['variant']:16s} {r['error']}")
+        else:
+            print(f"{r['device']:8s} {r['size']:5d} {r['variant']:16s} {r['median_ms']:10.2f} {r['min_ms']:10.2f} {r['speedup_vs_eager']:8.2f}")
+    for r in report["training"]:
+        print(f"training {r['device']}: {r['images_per_s']:.2f} images/s at 240 x 240, batch {r['batch']}, {r['precision']}")
+    for r in report["loader"]:
+        print(f"loader: {r['workers']} workers, {r['scenes_per_s']:.1f} scenes/s ({r['image'][0]} x {r['image'][1]} px)")
+    if args.json is not None:
+        args.json.write_text(json.dumps(report, indent=1))
+
+
+if __name__ == "__main__":
+    main()
