@@ -278,3 +278,20 @@ def test_a_few_hundred_cpu_steps_learn_well_below_predicting_the_training_mean(t
     assert entry["split"] == "test" and entry["scenario"] is None  # a 64 px table of 0.15 m is none of s1-s3
     assert entry["eps_d_deg"] == pytest.approx(errors["eps_d_deg"], rel=1e-6)  # the same held-out scenes and noise
     assert {"eps_d_deg", "eps_q", "eps_s_mm"} <= set(entry)
+
+
+@pytest.mark.slow
+def test_torchrun_trains_with_two_processes_and_one_writer(small_dataset, tmp_path):
+    """DistributedDataParallel on the CPU (gloo): both processes take every step, rank 0 alone writes."""
+    (tmp_path / "slim.json").write_text(json.dumps(SLIM))
+    torchrun = Path(sys.executable).with_name("torchrun")
+    out = tmp_path / "run"
+    result = subprocess.run([str(torchrun), "--nproc_per_node", "2", "-m", "biggrasp.cli", "train", "--data", str(small_dataset), "--gripper", GRIPPER,
+                             "--out", str(out), "--epochs", "2", "--batch", "4", "--network", str(tmp_path / "slim.json"), "--workers", "0", "--json"],
+                            capture_output=True, text=True, env=ONE_THREAD_ENV, timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    (line,) = [x for x in result.stdout.splitlines() if x.startswith("{")]  # rank 0 only
+    summary = json.loads(line)
+    assert summary["steps"] == json.loads((out / "train.json").read_text())["total_steps"]
+    assert summary["images"] == 2 * summary["train_scenes"]  # two epochs of every training scene, split between the ranks
+    assert sorted(p.name for p in out.glob("train-*.mcap")) == ["train-0.mcap"] and (out / "model.safetensors").is_file()

@@ -6,6 +6,7 @@ Registered by ``biggrasp.cli.main`` (``app.command()(train)``, ``app.command()(e
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Annotated, Optional
@@ -60,6 +61,8 @@ def train(
         "network": _network_config(network).model_dump(mode="json"),
     })
     summary = run_training(config, out_dir, device=device, workers=workers, compile=compile_, progress=not as_json, cache=cache, argv=sys.argv, console=err)
+    if os.environ.get("RANK", "0") != "0":
+        return  # under torchrun only rank 0 reports
     if as_json:
         print(json.dumps(summary))
         return

@@ -117,7 +117,16 @@ class _Distributed:
         return self.rank == 0
 
     def share(self, batch: list[int]) -> list[int]:
-        return batch[self.rank::self.world] if self.world > 1 else batch
+        """This rank's scenes of a global batch; one (repeated) scene each when the batch is smaller than the world."""
+        if self.world == 1:
+            return batch
+        return batch[self.rank::self.world] if len(batch) >= self.world else [batch[self.rank % len(batch)]]
+
+    def barrier(self) -> None:
+        if self.world > 1:
+            import torch.distributed as dist
+
+            dist.barrier()
 
     def close(self) -> None:
         if self.world > 1:
@@ -205,6 +214,30 @@ def _next_record(out: Path) -> Path:
     return out / f"train-{k}.mcap"
 
 
+def _start_or_check_run(run_file: Path, out: Path, config: TrainConfig, train_set, val_set, fingerprint: str, maps: list[str],
+                        steps_per_epoch: int, total_steps: int) -> dict[str, list[float]]:
+    """Check `run_file` against this command (a resumed run) or write it (a new one); the training label means."""
+    if run_file.is_file():
+        stored = json.loads(run_file.read_text())
+        if stored.get("format") != RUN_FORMAT:
+            raise NetworkError(f"{run_file}: a run of format {stored.get('format')!r}; this biggrasp writes {RUN_FORMAT!r}")
+        diffs = _differences(stored["config"], config.model_dump(mode="json"))
+        if diffs:
+            raise NetworkError(f"{out}: holds a run of another configuration ({'; '.join(diffs)}); resume it with the same options or choose another --out")
+        if stored["train_fingerprint"] != fingerprint:
+            raise NetworkError(f"{out}: the dataset's training scenes changed since this run started ({stored['train_scenes']} then, {len(train_set)} now); start a new run")
+        return stored["train_means"]
+    means = training_means(train_set, maps)
+    out.mkdir(parents=True, exist_ok=True)
+    text = json.dumps({"format": RUN_FORMAT, "config": config.model_dump(mode="json"), "train_scenes": len(train_set),
+                       "test_scenes": len(val_set), "train_fingerprint": fingerprint, "train_means": means,
+                       "steps_per_epoch": steps_per_epoch, "total_steps": total_steps}, indent=1)
+    tmp = run_file.with_name(run_file.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, run_file)
+    return means
+
+
 def train(
     config: TrainConfig,
     out: str | Path,
@@ -250,27 +283,16 @@ def train(
     steps_per_epoch = math.ceil(len(train_set) / config.batch)
     total_steps = config.epochs * steps_per_epoch if config.max_steps is None else min(config.max_steps, config.epochs * steps_per_epoch)
 
-    run_file = out / RUN_FILE
-    fingerprint = _fingerprint(train_set.scene_indices)
-    if run_file.is_file():
-        stored = json.loads(run_file.read_text())
-        if stored.get("format") != RUN_FORMAT:
-            raise NetworkError(f"{run_file}: a run of format {stored.get('format')!r}; this biggrasp writes {RUN_FORMAT!r}")
-        diffs = _differences(stored["config"], config.model_dump(mode="json"))
-        if diffs:
-            raise NetworkError(f"{out}: holds a run of another configuration ({'; '.join(diffs)}); resume it with the same options or choose another --out")
-        if stored["train_fingerprint"] != fingerprint:
-            raise NetworkError(f"{out}: the dataset's training scenes changed since this run started ({stored['train_scenes']} then, {len(train_set)} now); start a new run")
-        means = stored["train_means"]
-    else:
-        means = training_means(train_set, maps)
-        out.mkdir(parents=True, exist_ok=True)
-        run_file.write_text(json.dumps({"format": RUN_FORMAT, "config": config.model_dump(mode="json"), "train_scenes": len(train_set),
-                                        "test_scenes": len(val_set), "train_fingerprint": fingerprint, "train_means": means,
-                                        "steps_per_epoch": steps_per_epoch, "total_steps": total_steps}, indent=1))
-
     dist = _Distributed(torch_device)
     torch_device = dist.device
+    run_file = out / RUN_FILE
+    fingerprint = _fingerprint(train_set.scene_indices)
+    if dist.main:
+        means = _start_or_check_run(run_file, out, config, train_set, val_set, fingerprint, maps, steps_per_epoch, total_steps)
+    dist.barrier()  # rank 0 has written or checked train.json
+    if not dist.main:
+        means = json.loads(run_file.read_text())["train_means"]
+
     cuda = torch_device.type == "cuda"
     amp, channels_last = cuda, cuda
     do_compile = cuda if compile is None else compile
@@ -351,9 +373,10 @@ def train(
                 epoch = step // steps_per_epoch
                 train_set.set_epoch(epoch)
                 batches = epoch_batches(len(train_set), config.batch, seed=config.seed, epoch=epoch)[step % steps_per_epoch:]
-                batches = [dist.share(b) for b in batches[: total_steps - step]]
+                batches = batches[: total_steps - step]
+                sizes = [len(b) for b in batches]  # scenes per step over all processes
                 t_wait = time.perf_counter()
-                for batch in make_loader(train_set, batches, workers=workers, pin_memory=pin):
+                for k, batch in enumerate(make_loader(train_set, [dist.share(b) for b in batches], workers=workers, pin_memory=pin)):
                     t0 = time.perf_counter()
                     wait_s += t0 - t_wait
                     batch = to_device(batch, torch_device, channels_last=channels_last)
@@ -367,8 +390,8 @@ def train(
                     t_wait = time.perf_counter()
                     compute_s += t_wait - t0
                     step += 1
-                    images += len(batch["depth"]) * dist.world
-                    rate = len(batch["depth"]) * dist.world / max(t_wait - t0 + 1e-9, 1e-9)
+                    images += sizes[k]
+                    rate = sizes[k] / max(t_wait - t0, 1e-9)
                     if not math.isfinite(loss_value):
                         raise NetworkError(f"training diverged at step {step}: the loss is {loss_value} (lower --lr?)")
                     if rec is not None:
