@@ -472,13 +472,14 @@ def _register_subcommands() -> None:
     from biggrasp.cli.compare import compare
     from biggrasp.cli.dataset import dataset_app
     from biggrasp.cli.generate import generate
-    from biggrasp.cli.network import evaluate, train
+    from biggrasp.cli.network import evaluate, plan, train
     from biggrasp.cli.objects import objects_app
 
     app.command()(generate)
     app.command()(compare)
     app.command()(train)
     app.command()(evaluate)
+    app.command()(plan)
     app.add_typer(dataset_app, name="dataset")
     app.add_typer(objects_app, name="objects")
 

@@ -118,3 +118,91 @@ def evaluate(
     if png is not None:
         out.print(f"picture {png}")
     out.print(f"record {result['record']}")
+
+
+def plan(
+    scene: Annotated[Optional[Path], typer.Option("--scene", help="scene document (.json): rendered with its camera, noisy depth as the input")] = None,
+    depth: Annotated[Optional[Path], typer.Option("--depth", help="(H, W) float depth image (.npy), metres, 0 where no return; camera from --config")] = None,
+    checkpoint: Annotated[Optional[Path], typer.Option("--checkpoint", help="the network (NAME.safetensors or a run folder); planner network")] = None,
+    planner: Annotated[str, typer.Option("--planner", help="network, oracle (the simulator's labels), random or centroid (the paper's baselines); the last three need --scene")] = "network",
+    gripper: Annotated[Optional[str], typer.Option("--gripper", help="the gripper (default: the checkpoint's)")] = None,
+    top: Annotated[int, typer.Option("--top", help="at most this many grasps, best first", min=1, max=10000)] = 5,
+    seed: Annotated[int, typer.Option("--seed", help="depth noise of --scene and the random planner's choice", min=0, max=MAX_SEED)] = 0,
+    config: Annotated[Optional[Path], typer.Option("--config", help="YAML/JSON PipelineConfig whose camera and table take --depth (default: scenario s1)")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
+) -> None:
+    """Ranked grasps from one depth image: pixel, direction, quality and step in image, camera, world and robot frames."""
+    import numpy as np
+
+    from biggrasp.network.plan import LABEL_PLANNERS, PLANNERS, depth_view, plan_labels, plan_network
+    from biggrasp.robots.iiwa14 import RobotPlacement
+
+    if planner not in PLANNERS:
+        raise ConfigError(f"--planner {planner!r}: choose one of {', '.join(PLANNERS)}")
+    if (scene is None) == (depth is None):
+        raise ConfigError("give one input: --scene scene.json or --depth depth.npy")
+    if planner in LABEL_PLANNERS and scene is None:
+        raise ConfigError(f"--planner {planner} needs --scene (the simulator labels the scene)")
+    if planner == "network" and checkpoint is None:
+        raise ConfigError("--planner network needs --checkpoint")
+    model = None
+    if checkpoint is not None:
+        from biggrasp.network.checkpoint import load_model
+
+        model = load_model(checkpoint)
+        if gripper is not None and gripper != model.gripper:
+            raise ConfigError(f"--checkpoint {checkpoint} is for gripper {model.gripper!r}, not --gripper {gripper}")
+        gripper = model.gripper
+    if gripper is None:
+        raise ConfigError(f"--planner {planner} needs --gripper (or a --checkpoint)")
+    T_world_robot = RobotPlacement().base_T()
+    from biggrasp.plugin_manager import load_registry
+
+    registry = load_registry()
+    definition = registry.gripper(gripper)
+    if scene is not None:
+        from biggrasp.pipeline import PipelineConfig, ScenePipeline
+        from biggrasp.scene.document import SceneDocument
+
+        document = SceneDocument.load(scene)
+        cfg = PipelineConfig.parse({"objects": document.object_set, "clutter": {**document.generator_config},
+                                    "camera": document.camera_config().model_dump(), "settle": {"engine": "none"}})
+        pipeline = ScenePipeline(cfg, registry)
+        sc = pipeline.resolve(document)
+        view = pipeline.render(sc)
+        noisy = pipeline.noisy_depth(view, seed)
+    else:
+        from biggrasp.cli.main import _pipeline_config
+        from biggrasp.render.camera import overhead_camera
+
+        try:
+            array = np.load(depth, allow_pickle=False)
+        except (OSError, ValueError) as err:
+            raise ConfigError(f"--depth {depth}: not a readable .npy array ({err})") from None
+        cfg = _pipeline_config(None, None, config)
+        view = depth_view(array, overhead_camera(cfg.camera, cfg.clutter.table_size_m))
+        noisy = None  # a camera's depth is noisy already
+    if model is not None and (view.depth.shape[0] % model.config.stride or view.depth.shape[1] % model.config.stride):
+        raise ConfigError(f"images of {view.depth.shape[0]} x {view.depth.shape[1]} px; the network needs multiples of {model.config.stride}")
+    if planner == "network":
+        grasps = plan_network(model, view, T_world_robot, top=top, depth=noisy)
+    else:
+        from biggrasp.labelling import label_view, make_contact_model
+
+        spec = definition.spec_model.parse(model.spec) if model is not None and model.spec is not None else definition.spec_model.parse({})
+        labels = label_view(definition, make_contact_model(definition, spec, "cpu"), view, sc, None)
+        head = definition.network_head(spec) if definition.network_head is not None else None
+        if head is None:
+            raise ConfigError(f"gripper {gripper!r} declares no network head, whose decoding the planners use")
+        grasps = plan_labels(planner, labels, view, sc, head.decoding, T_world_robot, top=top, seed=seed)
+    result = {"planner": planner, "gripper": gripper, "image": list(view.depth.shape), "foreground_pixels": int(view.mask.sum()),
+              "grasps": [g.to_json() for g in grasps], "T_world_camera": view.camera.T_world_camera.tolist(), "T_world_robot": T_world_robot.tolist()}
+    if as_json:
+        print(json.dumps(result))
+        return
+    if not grasps:
+        out.print("no grasp: nothing in view stands above the table" if not view.mask.any() else "no grasp: no quality peak above the threshold")
+        return
+    for g in grasps:
+        w, r = g.to_json()["world"], g.to_json()["robot"]
+        out.print(f"#{g.rank}: pixel ({g.pixel[0]}, {g.pixel[1]}) q {g.quality:.3f} s {1000 * g.step_m:.1f} mm; world p {w['p']} d {w['d']}; robot p {r['p']}")

@@ -1,0 +1,146 @@
+"""Depth image -> ranked grasps, each the 8-parameter grasp of eq. (1) in the image, camera, world and robot
+frames (eq. 2), through one interface for every planner.
+
+Planners: ``network`` (a checkpoint's predicted maps, decoded as the gripper's head declares:
+`biggrasp.grasp_picking.pick_grasps`, i.e. the smoothed quality's peaks, posed along the predicted
+direction), ``oracle`` (the same decoding of the simulator's own labels), and the paper's baselines
+``random`` (a foreground pixel) and ``centroid`` (the top object's best pixel near its mass centre), which
+take the labels' pose at their pixel. The label planners need the scene (the simulator labels it).
+
+A grasp: pixel (u, v) and its depth, the approach direction d (unit, pointing out of the surface; the
+gripper moves along -d), the quality q and the gripping step s (metres; the head's ``step`` map where it
+predicts one, else 0). Frames: camera (OpenCV optical), world (table plane z = 0), robot (the arm's base,
+`biggrasp.robots.iiwa14.RobotPlacement`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from biggrasp.errors import NetworkError
+from biggrasp.render.camera import Camera
+from biggrasp.render.view import RenderedView
+
+PLANNERS = ("network", "oracle", "random", "centroid")
+LABEL_PLANNERS = ("oracle", "random", "centroid")
+TABLE_TOLERANCE_M = 0.002  # pixels less than this above the table plane are table, not objects (the 2 mm noise)
+STEP_MAP = "step"
+
+
+@dataclass(frozen=True)
+class PlannedGrasp:
+    """One ranked grasp (rank 0 best). Points in metres, directions unit vectors."""
+
+    rank: int
+    pixel: tuple[int, int]
+    depth_m: float
+    quality: float
+    score: float
+    step_m: float
+    point_world: np.ndarray
+    direction_world: np.ndarray
+    point_camera: np.ndarray
+    direction_camera: np.ndarray
+    point_robot: np.ndarray
+    direction_robot: np.ndarray
+
+    def to_json(self) -> dict[str, Any]:
+        r = lambda a: [round(float(x), 6) for x in a]  # noqa: E731
+        return {
+            "rank": self.rank, "q": self.quality, "score": self.score, "s_m": self.step_m,
+            "image": {"u": self.pixel[0], "v": self.pixel[1], "depth_m": self.depth_m, "d": r(self.direction_camera)},
+            "camera": {"p": r(self.point_camera), "d": r(self.direction_camera)},
+            "world": {"p": r(self.point_world), "d": r(self.direction_world)},
+            "robot": {"p": r(self.point_robot), "d": r(self.direction_robot)},
+        }
+
+
+def depth_view(depth: Any, camera: Camera, *, table_tolerance_m: float = TABLE_TOLERANCE_M) -> RenderedView:
+    """A view of a depth image alone: (H, W) float metres along the optical axis, 0 where no return. The
+    foreground is what stands more than `table_tolerance_m` above the table plane. NetworkError for a
+    depth of another shape or dtype than expected, or with NaN, infinite or negative values."""
+    if not isinstance(depth, np.ndarray):
+        raise NetworkError(f"depth must be a NumPy array, got {type(depth).__name__}")
+    if depth.dtype not in (np.float32, np.float64):
+        raise NetworkError(f"depth must be float32 or float64 metres, got {depth.dtype}")
+    if depth.shape != (camera.height, camera.width):
+        raise NetworkError(f"depth has shape {depth.shape}; the camera takes {camera.height} x {camera.width} images")
+    bad = ~np.isfinite(depth)
+    if bad.any():
+        raise NetworkError(f"depth has {int(bad.sum())} NaN or infinite pixels (use 0 for pixels without a return)")
+    if (depth < 0).any():
+        raise NetworkError(f"depth has {int((depth < 0).sum())} negative pixels")
+    depth = depth.astype(np.float32)
+    view = RenderedView(depth=depth, mask=np.zeros(depth.shape, bool), object_ids=np.zeros(depth.shape, np.int32),
+                        normals=np.zeros((*depth.shape, 3), np.float32), camera=camera)
+    height = view.points_world()[..., 2]
+    mask = (depth > 0) & np.nan_to_num(height > table_tolerance_m, nan=False)
+    return RenderedView(depth=depth, mask=mask, object_ids=view.object_ids, normals=view.normals, camera=camera)
+
+
+def _frames(view: RenderedView, T_world_robot: np.ndarray, points: np.ndarray, directions: np.ndarray):
+    T_camera_world = np.linalg.inv(view.camera.T_world_camera)
+    T_robot_world = np.linalg.inv(T_world_robot)
+
+    def move(T, p, d):
+        return p @ T[:3, :3].T + T[:3, 3], d @ T[:3, :3].T
+
+    return move(T_camera_world, points, directions), move(T_robot_world, points, directions)
+
+
+def _planned(view: RenderedView, T_world_robot: np.ndarray, pixels: np.ndarray, points: np.ndarray, directions: np.ndarray,
+             quality: np.ndarray, score: np.ndarray, step: np.ndarray) -> list[PlannedGrasp]:
+    (pc, dc), (pr, dr) = _frames(view, T_world_robot, points, directions)
+    return [
+        PlannedGrasp(rank=k, pixel=(int(pixels[k, 0]), int(pixels[k, 1])), depth_m=float(view.depth[pixels[k, 1], pixels[k, 0]]),
+                     quality=float(quality[k]), score=float(score[k]), step_m=float(step[k]), point_world=points[k], direction_world=directions[k],
+                     point_camera=pc[k], direction_camera=dc[k], point_robot=pr[k], direction_robot=dr[k])
+        for k in range(len(pixels))
+    ]
+
+
+def decode(maps: dict[str, np.ndarray], mask: np.ndarray, view: RenderedView, decoding, T_world_robot: np.ndarray, top: int) -> list[PlannedGrasp]:
+    """The head's decoding (`pick_grasps`) of `maps` ((H, W) or (C, H, W) arrays) into at most `top` grasps."""
+    from biggrasp.grasp_picking import pick_grasps
+
+    decoding = decoding.with_updates(max_grasps=min(top, decoding.max_grasps) if top else decoding.max_grasps)
+    ranked = pick_grasps(maps, mask, view, decoding)
+    if len(ranked.pixels) == 0:
+        return []
+    us, vs = ranked.pixels[:, 0], ranked.pixels[:, 1]
+    step = np.asarray(maps[STEP_MAP], dtype=np.float64)[vs, us] if STEP_MAP in maps else np.zeros(len(us))
+    return _planned(view, T_world_robot, ranked.pixels, ranked.poses.position, ranked.poses.approach, ranked.quality, ranked.scores, step)
+
+
+def network_maps(model, depth: np.ndarray) -> dict[str, np.ndarray]:
+    """The model's maps of one (H, W) depth image, as (H, W) / (C, H, W) float32 arrays."""
+    import torch
+
+    with torch.no_grad():
+        out = model(torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))[None, None])
+    return {k: v[0, 0].numpy() if v.shape[1] == 1 else v[0].numpy() for k, v in out.items()}
+
+
+def plan_network(model, view: RenderedView, T_world_robot: np.ndarray, *, top: int, depth: np.ndarray | None = None) -> list[PlannedGrasp]:
+    """Grasps from the network's maps of `depth` (default the view's), decoded inside the view's foreground."""
+    maps = network_maps(model, view.depth if depth is None else depth)
+    return decode(maps, view.mask, view, model.head.decoding, T_world_robot, top)
+
+
+def plan_labels(planner: str, labels, view: RenderedView, scene, decoding, T_world_robot: np.ndarray, *, top: int, seed: int) -> list[PlannedGrasp]:
+    """``oracle``: the head's decoding of the simulator's labels; ``random`` / ``centroid``: one grasp at the
+    baseline's pixel, with the labels' pose there."""
+    if planner == "oracle":
+        return decode(dict(labels.maps), labels.mask, view, decoding, T_world_robot, top)
+    from biggrasp.sim.planners import centroid_grasp, random_grasp
+
+    grasp = random_grasp(view, labels, np.random.default_rng(seed)) if planner == "random" else centroid_grasp(view, labels, scene)
+    if grasp is None:
+        return []
+    u, v = grasp.pixel
+    q = float(labels.maps["quality"][v, u]) if "quality" in labels.maps else float("nan")
+    return _planned(view, T_world_robot, np.array([[u, v]]), grasp.point[None], grasp.approach[None], np.array([q]), np.array([q]),
+                    np.array([grasp.depth_m]))

@@ -1,0 +1,117 @@
+"""Planning: a depth image to ranked grasps in image, camera, world and robot frames, for the network and
+the label planners (oracle, random, centroid); bad depth images refused, an empty one gives no grasp."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from biggrasp.cli.main import run as cli_run
+from biggrasp.errors import NetworkError
+from biggrasp.network import BigNetConfig, bignet
+from biggrasp.network.checkpoint import save_checkpoint
+from biggrasp.network.plan import depth_view, plan_network
+from biggrasp.render.camera import CameraConfig, overhead_camera
+from biggrasp.robots.iiwa14 import RobotPlacement
+
+GRIPPER = "chameleon_dhef"
+SLIM = BigNetConfig(encoder_channels=(16, 8, 8))
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory, registry) -> dict[str, Path]:
+    """A 64 x 64 px scene document and a (random-weight) slim chameleon checkpoint."""
+    d = tmp_path_factory.mktemp("plan")
+    config = d / "pipeline.json"
+    config.write_text(json.dumps({"objects": {"kind": "builtin", "cache_dir": str(d / "cache")},
+                                  "clutter": {"table_size_m": 0.15, "min_objects": 2, "max_objects": 3},
+                                  "camera": {"width_px": 64, "height_px": 64, "focal_px": 140.0}, "settle": {"engine": "none"}}))
+    assert cli_run(["scene", "--out", str(d / "scene.json"), "--config", str(config), "--seed", "2"]) == 0
+    torch.manual_seed(0)
+    model = bignet(GRIPPER, registry=registry, config=SLIM, seed=1)
+    save_checkpoint(d / "net", model.eval())
+    save_checkpoint(d / "jaw", bignet("jaw", registry=registry, config=SLIM).eval())
+    return {"scene": d / "scene.json", "checkpoint": d / "net.safetensors", "jaw": d / "jaw.safetensors", "config": config, "dir": d}
+
+
+def _plan(capsys, *argv: str) -> dict:
+    capsys.readouterr()
+    assert cli_run(["plan", *argv, "--json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_network_grasps_agree_across_frames(files, capsys):
+    result = _plan(capsys, "--scene", str(files["scene"]), "--checkpoint", str(files["checkpoint"]), "--top", "4")
+    assert result["planner"] == "network" and 1 <= len(result["grasps"]) <= 4
+    T_wc = np.array(result["T_world_camera"])
+    base = np.array(RobotPlacement().base_xyz_m)
+    scores = [g["score"] for g in result["grasps"]]
+    assert scores == sorted(scores, reverse=True)
+    for g in result["grasps"]:
+        p_w, p_c, p_r = (np.array(g[frame]["p"]) for frame in ("world", "camera", "robot"))
+        d_w, d_c = np.array(g["world"]["d"]), np.array(g["camera"]["d"])
+        assert np.allclose(T_wc[:3, :3] @ p_c + T_wc[:3, 3], p_w, atol=1e-5)
+        assert np.allclose(T_wc[:3, :3] @ d_c, d_w, atol=1e-5) and np.linalg.norm(d_w) == pytest.approx(1.0, abs=1e-5)
+        assert np.allclose(p_r, p_w - base, atol=1e-6)  # the default base stands at (-0.6, 0, 0), unrotated
+        assert p_c[2] == pytest.approx(g["image"]["depth_m"], abs=1e-5)  # the point lies on the pixel's ray at its depth
+        K = np.array([[140.0, 0, 31.5], [0, 140.0, 31.5], [0, 0, 1]])
+        u, v = (K @ p_c)[:2] / p_c[2]
+        assert (u, v) == pytest.approx((g["image"]["u"], g["image"]["v"]), abs=1e-3)
+        assert 0.0 <= g["q"] <= 1.0 and 0.0 <= g["s_m"] <= 0.05
+
+
+def test_label_planners_share_the_interface(files, capsys):
+    oracle = _plan(capsys, "--scene", str(files["scene"]), "--planner", "oracle", "--gripper", GRIPPER, "--top", "3")
+    assert len(oracle["grasps"]) >= 1
+    for planner in ("random", "centroid"):
+        result = _plan(capsys, "--scene", str(files["scene"]), "--planner", planner, "--gripper", GRIPPER, "--seed", "4")
+        (g,) = result["grasps"]
+        assert set(g) == set(oracle["grasps"][0]) and g["world"]["p"][2] > 0.0  # on an object, above the table
+
+
+def test_an_empty_table_gives_no_grasp(files, registry, capsys):
+    camera = overhead_camera(CameraConfig(), 0.35)
+    table = np.full((240, 240), camera.T_world_camera[2, 3], np.float32)  # every pixel on the table plane
+    view = depth_view(table, camera)
+    assert not view.mask.any()
+    model = bignet(GRIPPER, registry=registry, config=SLIM).eval()
+    assert plan_network(model, view, RobotPlacement().base_T(), top=5) == []
+    np.save(files["dir"] / "table.npy", table)
+    capsys.readouterr()
+    assert cli_run(["plan", "--depth", str(files["dir"] / "table.npy"), "--checkpoint", str(files["checkpoint"])]) == 0
+    assert "no grasp" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("depth", "message"),
+    [
+        (np.full((240, 240), np.nan, np.float32), "57600 NaN or infinite pixels"),
+        (np.zeros((240, 240), np.int32), "float32 or float64"),
+        (np.zeros((100, 120), np.float32), r"shape \(100, 120\); the camera takes 240 x 240"),
+        (-np.ones((240, 240), np.float32), "negative pixels"),
+        ([[0.5]], "NumPy array"),
+    ],
+)
+def test_bad_depth_images_are_refused(depth, message):
+    with pytest.raises(NetworkError, match=message):
+        depth_view(depth, overhead_camera(CameraConfig(), 0.35))
+
+
+def test_plan_refuses_inconsistent_options(files, capsys):
+    cases = [
+        (["--scene", str(files["scene"])], "--planner network needs --checkpoint"),
+        (["--depth", "x.npy", "--planner", "oracle", "--gripper", GRIPPER], "needs --scene"),
+        (["--scene", str(files["scene"]), "--depth", "x.npy", "--checkpoint", str(files["checkpoint"])], "give one input"),
+        (["--scene", str(files["scene"]), "--checkpoint", str(files["jaw"]), "--gripper", GRIPPER], "is for gripper 'jaw'"),
+        (["--scene", str(files["scene"]), "--planner", "bogus"], "--planner 'bogus'"),
+        (["--depth", str(files["dir"] / "missing.npy"), "--checkpoint", str(files["checkpoint"])], "not a readable .npy"),
+    ]
+    for argv, message in cases:
+        capsys.readouterr()
+        assert cli_run(["plan", *argv]) == 2, argv
+        err = capsys.readouterr().err
+        assert message in err and err.count("error:") == 1, (argv, err)
