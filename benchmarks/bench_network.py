@@ -17,7 +17,8 @@ Each latency is the median (and minimum) over ``--repeats`` calls after warm-up,
 (so that the load of a shared machine weighs on all alike), synchronising CUDA around every call. The target of the project: <= 150 ms on 2 CPU cores, <= 1 ms on one H100 (paper: 6.34 ms on an
 RTX 2080 Ti). Training images/s: optimizer steps of the paper's loss on 240 x 240 batches of random depth
 and labels (``--train-batch``, default 4 on the CPU and 80 on CUDA; CUDA in bf16 autocast, channels-last,
-compiled), after warm-up. With ``--data DIR`` the benchmark also reads that dataset's training scenes through
+compiled), after warm-up. Depth to pose: from the noisy depth of a built-in s1 scene to 5 ranked grasps
+(`biggrasp.network.plan.plan_network`: the network, then the head's decoding on the CPU). With ``--data DIR`` the benchmark also reads that dataset's training scenes through
 the DataLoader with 0, 2 and 8 workers and reports scenes/s (what keeps a GPU fed).
 """
 
@@ -114,6 +115,41 @@ def latency_rows(gripper: str, device, repeats: int) -> list[dict]:
     return rows
 
 
+def depth_to_pose(gripper: str, device, repeats: int) -> list[dict]:
+    """Median ms from a 240 x 240 depth image (a built-in s1 scene, rendered once) to ranked grasp poses:
+    the network (BatchNorm folded, bf16 where the CPU or GPU has it) and the head's decoding on the CPU."""
+    import torch
+
+    from biggrasp.network.inference import for_inference
+    from biggrasp.network.plan import network_maps, plan_network
+    from biggrasp.pipeline import PipelineConfig, ScenePipeline
+    from biggrasp.plugin_manager import load_registry
+    from biggrasp.robots.iiwa14 import RobotPlacement
+
+    pipeline = ScenePipeline(PipelineConfig.parse({"settle": {"engine": "none"}}), load_registry())
+    view = pipeline.render(pipeline.scene(0))
+    depth = pipeline.noisy_depth(view, 0)
+    base = RobotPlacement().base_T()
+    rows = []
+    model = _model(gripper, device)
+    for name, net in (("fp32 fused", for_inference(model, device=device)), ("bf16 fused", for_inference(model, device=device).to(torch.bfloat16))):
+        plan_network(net, view, base, top=5, depth=depth)
+        network, total = [], []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            network_maps(net, depth)
+            _sync(device)
+            t1 = time.perf_counter()
+            grasps = plan_network(net, view, base, top=5, depth=depth)
+            t2 = time.perf_counter()
+            network.append(t1 - t0)
+            total.append(t2 - t1)
+        rows.append({"device": str(device), "variant": name, "network_and_copy_ms": 1e3 * statistics.median(network),
+                     "depth_to_pose_ms": 1e3 * statistics.median(total), "grasps": len(grasps), "foreground_px": int(view.mask.sum())})
+        print(f"  {device} depth to pose {name}: {rows[-1]['depth_to_pose_ms']:.2f} ms (network and copies {rows[-1]['network_and_copy_ms']:.2f} ms)", file=sys.stderr)
+    return rows
+
+
 def training_rate(gripper: str, device, batch: int, steps: int) -> dict:
     import torch
 
@@ -199,9 +235,10 @@ def main() -> None:
         devices.append(torch.device("cuda"))
     report = {"machine": {"platform": platform.platform(), "processor": platform.processor(), "cpu_count": os.cpu_count(), "torch_threads": args.threads,
                           "torch": torch.__version__, "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None},
-              "latency": [], "training": [], "loader": []}
+              "latency": [], "depth_to_pose": [], "training": [], "loader": []}
     for device in devices:
         report["latency"] += latency_rows(args.gripper, device, args.repeats)
+        report["depth_to_pose"] += depth_to_pose(args.gripper, device, max(3, args.repeats // 2))
         cuda = device.type == "cuda"
         batch = args.train_batch or (80 if cuda else 4)
         steps = args.train_steps or (20 if cuda else 3)
@@ -217,6 +254,8 @@ def main() -> None:
             print(f"{r['device']:8s} {r['size']:5d} {r['variant']:16s} {r['error']}")
         else:
             print(f"{r['device']:8s} {r['size']:5d} {r['variant']:16s} {r['median_ms']:10.2f} {r['min_ms']:10.2f} {r['speedup_vs_eager']:8.2f}")
+    for r in report["depth_to_pose"]:
+        print(f"depth to pose {r['device']} {r['variant']}: {r['depth_to_pose_ms']:.2f} ms at 240 x 240 ({r['grasps']} grasps; network and copies {r['network_and_copy_ms']:.2f} ms)")
     for r in report["training"]:
         print(f"training {r['device']}: {r['images_per_s']:.2f} images/s at 240 x 240, batch {r['batch']}, {r['precision']}")
     for r in report["loader"]:

@@ -116,12 +116,15 @@ def decode(maps: dict[str, np.ndarray], mask: np.ndarray, view: RenderedView, de
 
 
 def network_maps(model, depth: np.ndarray) -> dict[str, np.ndarray]:
-    """The model's maps of one (H, W) depth image, as (H, W) / (C, H, W) float32 arrays."""
+    """The model's maps of one (H, W) depth image, as (H, W) / (C, H, W) float32 arrays (the model may sit on
+    any device, in any float dtype)."""
     import torch
 
+    weight = next(model.parameters())
+    x = torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))[None, None].to(device=weight.device, dtype=weight.dtype)
     with torch.no_grad():
-        out = model(torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))[None, None])
-    return {k: v[0, 0].numpy() if v.shape[1] == 1 else v[0].numpy() for k, v in out.items()}
+        out = model(x.contiguous(memory_format=torch.channels_last))
+    return {k: (v[0, 0] if v.shape[1] == 1 else v[0]).float().cpu().numpy() for k, v in out.items()}
 
 
 def plan_network(model, view: RenderedView, T_world_robot: np.ndarray, *, top: int, depth: np.ndarray | None = None) -> list[PlannedGrasp]:
