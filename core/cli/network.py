@@ -1,0 +1,208 @@
+"""``biggrasp train`` and ``biggrasp evaluate``: BIG-Net on a dataset's labels.
+
+Registered by ``biggrasp.cli.main`` (``app.command()(train)``, ``app.command()(evaluate)``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.console import Console
+
+from biggrasp.cli.checks import check_output_dir, check_output_file
+from biggrasp.errors import ConfigError
+from biggrasp.seeds import MAX_SEED
+
+out = Console()
+err = Console(stderr=True)
+
+
+def _network_config(path: Path | None):
+    from biggrasp.network.bignet import BigNetConfig
+
+    return BigNetConfig.from_file(path) if path is not None else BigNetConfig()
+
+
+def train(
+    data: Annotated[Path, typer.Option("--data", help="dataset folder made by 'biggrasp generate'")],
+    gripper: Annotated[str, typer.Option("--gripper", help="the gripper whose labels the network learns (its plugin declares the head)")],
+    out_dir: Annotated[Path, typer.Option("--out", help="run folder: checkpoints, final model, records; running the same command again resumes it")],
+    epochs: Annotated[int, typer.Option("--epochs", help="passes over the training scenes", min=1, max=1_000_000)] = 10,
+    batch: Annotated[int, typer.Option("--batch", help="scenes per step (paper: 80)", min=1, max=65536)] = 80,
+    lr: Annotated[float, typer.Option("--lr", help="Adam learning rate (paper: 0.0005)", min=1e-9, max=1.0)] = 5e-4,
+    seed: Annotated[int, typer.Option("--seed", help="initial weights, batch order and depth noise", min=0, max=MAX_SEED)] = 0,
+    device: Annotated[str, typer.Option("--device", help="cpu, cuda, cuda:N or auto (CUDA: bf16 autocast, channels-last, torch.compile)")] = "cpu",
+    max_steps: Annotated[Optional[int], typer.Option("--max-steps", help="stop after this many steps (default: all epochs)", min=1)] = None,
+    val_every: Annotated[Optional[int], typer.Option("--val-every", help="validate every N steps (default: after each epoch)", min=1)] = None,
+    val_scenes: Annotated[int, typer.Option("--val-scenes", help="held-out scenes per validation", min=1)] = 256,
+    checkpoint_every: Annotated[int, typer.Option("--checkpoint-every", help="steps between checkpoints (also after each epoch)", min=1)] = 500,
+    test_fraction: Annotated[float, typer.Option("--test-fraction", help="share of scenes held out for validation", min=1e-6, max=0.999999)] = 0.1,
+    workers: Annotated[int, typer.Option("--workers", help="data-loader processes (0: read in this process)", min=0, max=256)] = 2,
+    cache: Annotated[bool, typer.Option("--cache", help="keep the scenes in memory after their first read (datasets that fit in RAM; same result)")] = False,
+    network: Annotated[Optional[Path], typer.Option("--network", help="YAML/JSON BigNetConfig: the backbone's channels and kernels (default: the paper's)")] = None,
+    compile_: Annotated[Optional[bool], typer.Option("--compile/--no-compile", help="torch.compile the network (default: on CUDA only)")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="print the summary as JSON")] = False,
+) -> None:
+    """Train BIG-Net with GRIPPER's head on a dataset (masked MSE per output, Adam); resumable after a crash."""
+    from biggrasp.network.train import TrainConfig
+    from biggrasp.network.train import train as run_training
+
+    check_output_dir(out_dir, "--out")
+    if not data.is_dir():
+        raise ConfigError(f"--data {data}: no such folder")
+    config = TrainConfig.parse({
+        "data": str(data.resolve()), "gripper": gripper, "epochs": epochs, "max_steps": max_steps, "batch": batch, "lr": lr, "seed": seed,
+        "test_fraction": test_fraction, "val_every": val_every, "val_scenes": val_scenes, "checkpoint_every": checkpoint_every,
+        "network": _network_config(network).model_dump(mode="json"),
+    })
+    summary = run_training(config, out_dir, device=device, workers=workers, compile=compile_, progress=not as_json, cache=cache, argv=sys.argv, console=err)
+    if os.environ.get("RANK", "0") != "0":
+        return  # under torchrun only rank 0 reports
+    if as_json:
+        print(json.dumps(summary))
+        return
+    if summary.get("already_finished"):
+        out.print(f"{out_dir}: this run has already finished its {summary['steps']} steps; model {out_dir / 'model.safetensors'}")
+        return
+    val = summary["validation"] or {}
+    errors = ", ".join(f"{k} {v:.4g}" for k, v in (val.get("errors") or {}).items())
+    baseline = ", ".join(f"{k} {v:.4g}" for k, v in summary["baseline_errors"].items())
+    resumed = f" (resumed at step {summary['resumed_from_step']})" if summary.get("resumed_from_step") else ""
+    out.print(f"{out_dir}: {summary['steps']} steps{resumed}, {summary['images_per_s']:.1f} images/s, data loading {100 * summary['data_wait_share']:.1f} % of the time")
+    out.print(f"  validation at step {val.get('step')}: loss {val.get('loss', float('nan')):.4g}; {errors}")
+    out.print(f"  predicting the training means instead: {baseline}")
+    out.print(f"  model {out_dir / 'model.safetensors'}; record {summary['record']}")
+
+
+def evaluate(
+    data: Annotated[list[Path], typer.Option("--data", help="dataset folder(s); repeat for several scenarios (s1, s2, s3)")],
+    checkpoint: Annotated[Path, typer.Option("--checkpoint", help="NAME.safetensors (with NAME.json beside it) or a training run's folder")],
+    split: Annotated[str, typer.Option("--split", help="test: the held-out scenes of the checkpoint's split; all: every scene (a dataset never trained on)")] = "test",
+    scenes: Annotated[Optional[int], typer.Option("--scenes", help="evaluate at most this many scenes per dataset", min=1)] = None,
+    batch: Annotated[int, typer.Option("--batch", help="scenes per forward pass", min=1, max=4096)] = 8,
+    device: Annotated[str, typer.Option("--device", help="cpu, cuda, cuda:N or auto")] = "cpu",
+    workers: Annotated[int, typer.Option("--workers", help="data-loader processes", min=0, max=256)] = 2,
+    png: Annotated[Optional[Path], typer.Option("--png", help="picture like the paper's Fig. 8: depth, labels, predictions and errors of a few scenes")] = None,
+    record: Annotated[Optional[Path], typer.Option("--record", help="MCAP run record (default: beside the checkpoint)")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="print JSON: per dataset its scenario and eps_d_deg, eps_q, eps_s_mm ...")] = False,
+) -> None:
+    """Prediction errors over foreground pixels (eq. 25) per dataset, beside the paper's Table II."""
+    from biggrasp.network.evaluate import evaluate_datasets, table_rows
+
+    check_output_file(png, "--png")
+    check_output_file(record, "--record")
+    if split not in ("test", "all"):
+        raise ConfigError(f"--split {split!r}: expected test or all")
+    result = evaluate_datasets(data, checkpoint, split=split, max_scenes=scenes, batch=batch, device=device, workers=workers,
+                               png=png, record=record, argv=sys.argv)
+    if as_json:
+        print(json.dumps(result))
+        return
+    from rich.table import Table
+
+    for entry in result["datasets"]:
+        out.print(f"{entry['data']}: scenario {entry['scenario'] or 'custom'}, {entry['scenes']} scenes ({entry['split']}), "
+                  f"{entry['pixels']:,} foreground pixels, {entry['image'][0]} x {entry['image'][1]} px")
+    table = Table(title=f"prediction errors over foreground pixels (eq. 25): {result['checkpoint']}")
+    header, rows = table_rows(result)
+    for col in header:
+        table.add_column(col)
+    for row in rows:
+        table.add_row(*row)
+    out.print(table)
+    if png is not None:
+        out.print(f"picture {png}")
+    out.print(f"record {result['record']}")
+
+
+def plan(
+    scene: Annotated[Optional[Path], typer.Option("--scene", help="scene document (.json): rendered with its camera, noisy depth as the input")] = None,
+    depth: Annotated[Optional[Path], typer.Option("--depth", help="(H, W) float depth image (.npy), metres, 0 where no return; camera from --config")] = None,
+    checkpoint: Annotated[Optional[Path], typer.Option("--checkpoint", help="the network (NAME.safetensors or a run folder); planner network")] = None,
+    planner: Annotated[str, typer.Option("--planner", help="network, oracle (the simulator's labels), random or centroid (the paper's baselines); the last three need --scene")] = "network",
+    gripper: Annotated[Optional[str], typer.Option("--gripper", help="the gripper (default: the checkpoint's)")] = None,
+    top: Annotated[int, typer.Option("--top", help="at most this many grasps, best first", min=1, max=10000)] = 5,
+    seed: Annotated[int, typer.Option("--seed", help="depth noise of --scene and the random planner's choice", min=0, max=MAX_SEED)] = 0,
+    config: Annotated[Optional[Path], typer.Option("--config", help="YAML/JSON PipelineConfig whose camera and table take --depth (default: scenario s1)")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
+) -> None:
+    """Ranked grasps from one depth image: pixel, direction, quality and step in image, camera, world and robot frames."""
+    import numpy as np
+
+    from biggrasp.network.plan import LABEL_PLANNERS, PLANNERS, depth_view, plan_labels, plan_network
+    from biggrasp.robots.iiwa14 import RobotPlacement
+
+    if planner not in PLANNERS:
+        raise ConfigError(f"--planner {planner!r}: choose one of {', '.join(PLANNERS)}")
+    if (scene is None) == (depth is None):
+        raise ConfigError("give one input: --scene scene.json or --depth depth.npy")
+    if planner in LABEL_PLANNERS and scene is None:
+        raise ConfigError(f"--planner {planner} needs --scene (the simulator labels the scene)")
+    if planner == "network" and checkpoint is None:
+        raise ConfigError("--planner network needs --checkpoint")
+    model = None
+    if checkpoint is not None:
+        from biggrasp.network.checkpoint import load_model
+
+        model = load_model(checkpoint)
+        if gripper is not None and gripper != model.gripper:
+            raise ConfigError(f"--checkpoint {checkpoint} is for gripper {model.gripper!r}, not --gripper {gripper}")
+        gripper = model.gripper
+    if gripper is None:
+        raise ConfigError(f"--planner {planner} needs --gripper (or a --checkpoint)")
+    T_world_robot = RobotPlacement().base_T()
+    from biggrasp.plugin_manager import load_registry
+
+    registry = load_registry()
+    definition = registry.gripper(gripper)
+    if scene is not None:
+        from biggrasp.pipeline import PipelineConfig, ScenePipeline
+        from biggrasp.scene.document import SceneDocument
+
+        document = SceneDocument.load(scene)
+        cfg = PipelineConfig.parse({"objects": document.object_set, "clutter": {**document.generator_config},
+                                    "camera": document.camera_config().model_dump(), "settle": {"engine": "none"}})
+        pipeline = ScenePipeline(cfg, registry)
+        sc = pipeline.resolve(document)
+        view = pipeline.render(sc)
+        noisy = pipeline.noisy_depth(view, seed)
+    else:
+        from biggrasp.cli.main import _pipeline_config
+        from biggrasp.render.camera import overhead_camera
+
+        try:
+            array = np.load(depth, allow_pickle=False)
+        except (OSError, ValueError) as err:
+            raise ConfigError(f"--depth {depth}: not a readable .npy array ({err})") from None
+        cfg = _pipeline_config(None, None, config)
+        view = depth_view(array, overhead_camera(cfg.camera, cfg.clutter.table_size_m))
+        noisy = None  # a camera's depth is noisy already
+    if model is not None and (view.depth.shape[0] % model.config.stride or view.depth.shape[1] % model.config.stride):
+        raise ConfigError(f"images of {view.depth.shape[0]} x {view.depth.shape[1]} px; the network needs multiples of {model.config.stride}")
+    if planner == "network":
+        grasps = plan_network(model, view, T_world_robot, top=top, depth=noisy)
+    else:
+        from biggrasp.labelling import label_view, make_contact_model
+
+        spec = definition.spec_model.parse(model.spec) if model is not None and model.spec is not None else definition.spec_model.parse({})
+        labels = label_view(definition, make_contact_model(definition, spec, "cpu"), view, sc, None)
+        head = definition.network_head(spec) if definition.network_head is not None else None
+        if head is None:
+            raise ConfigError(f"gripper {gripper!r} declares no network head, whose decoding the planners use")
+        grasps = plan_labels(planner, labels, view, sc, head.decoding, T_world_robot, top=top, seed=seed)
+    result = {"planner": planner, "gripper": gripper, "image": list(view.depth.shape), "foreground_pixels": int(view.mask.sum()),
+              "grasps": [g.to_json() for g in grasps], "T_world_camera": view.camera.T_world_camera.tolist(), "T_world_robot": T_world_robot.tolist()}
+    if as_json:
+        print(json.dumps(result))
+        return
+    if not grasps:
+        out.print("no grasp: nothing in view stands above the table" if not view.mask.any() else "no grasp: no quality peak above the threshold")
+        return
+    for g in grasps:
+        w, r = g.to_json()["world"], g.to_json()["robot"]
+        out.print(f"#{g.rank}: pixel ({g.pixel[0]}, {g.pixel[1]}) q {g.quality:.3f} s {1000 * g.step_m:.1f} mm; world p {w['p']} d {w['d']}; robot p {r['p']}")
