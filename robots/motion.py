@@ -162,6 +162,7 @@ def plan_approach(
     depth_m: float,
     target_id: int,
     config: MotionConfig,
+    closing_axis: np.ndarray | None = None,
 ) -> ApproachPlan | MotionFailure:
     """The move to the pre-grasp and the straight approach to the grip, collision-checked.
 
@@ -175,6 +176,9 @@ def plan_approach(
     approach_axis : (3,) unit a, world, pointing away from the surface (the tool moves along -a).
     depth_m : s >= 0, how far past O the TCP goes at the grip.
     target_id : the object to be gripped (>= 1): the tool may touch it only beyond O (the table never).
+    closing_axis : (3,) unit, world, perpendicular to a: the TCP's x axis at the grip (a parallel jaw's
+        closing axis; its reverse is tried too, the jaw being symmetric), or None when the rotation about
+        the tool axis is free (an axisymmetric pad).
 
     The joint-space move and the approach down to O are checked against every object and the table;
     from O to the grip the target is left out (the pad wraps it there).
@@ -188,7 +192,18 @@ def plan_approach(
     O = np.asarray(grasp_point, dtype=np.float64)
     Rb = world_to_base[:3, :3]
     pre_T = tool_pose(world_to_base[:3, :3] @ (O + config.pregrasp_distance_m * a) + world_to_base[:3, 3], -(Rb @ a))
-    pre = kinematics.solve(pre_T, q_now, axis_only=True)
+    if closing_axis is None:
+        pre = kinematics.solve(pre_T, q_now, axis_only=True)
+    else:
+        x = Rb @ np.asarray(closing_axis, dtype=np.float64)
+        z = pre_T[:3, 2]
+        x = x - np.dot(x, z) * z
+        x /= np.linalg.norm(x)
+        for sign in (1.0, -1.0):
+            pre_T[:3, 0], pre_T[:3, 1] = sign * x, np.cross(z, sign * x)
+            pre = kinematics.solve(pre_T, q_now)
+            if pre.success:
+                break
     if not pre.success:
         return MotionFailure(UNREACHABLE, "pre-grasp", pre.reason)
     pre_T = kinematics.tcp_pose(pre.q)

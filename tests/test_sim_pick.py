@@ -11,7 +11,8 @@ from biggrasp.objects.collision import DecompositionConfig, collision_parts
 from biggrasp.plugins.chameleon_dhef.spec import ChameleonSpec
 from biggrasp.quality import STANDARD_GRAVITY_M_S2
 from biggrasp.robots.motion import COLLISION, UNREACHABLE
-from biggrasp.sim import REASONS, ChameleonExecutor, Grasp, PickSimulation, pick_once
+from biggrasp.plugins.chameleon_dhef.executor import ChameleonExecutor
+from biggrasp.sim import REASONS, Grasp, PickSimulation, pick_once
 from biggrasp.sim.pick import DROPPED, NO_SEAL, SUCCESS, TOO_WEAK, WRONG_OBJECT
 from biggrasp.sim.scenes import builtin_objects_scene
 
@@ -80,7 +81,7 @@ def test_a_too_weak_spec_fails_with_its_reason(cache):
 def test_the_bare_table_holds_nothing(cache):
     scene, parts = can_scene(cache)
     result = pick_once(scene, top_grasp(0.1, 0.1, 0.0), ChameleonExecutor(ChameleonSpec()), parts)
-    assert result.reason == NO_SEAL and result.grip.target_id == 0
+    assert result.reason == NO_SEAL and not result.grip.held and int(result.grip.result.target[0]) == 0
 
 
 def test_an_unreachable_grasp_moves_nothing(cache):
@@ -108,7 +109,7 @@ def test_the_wrong_object_lifted_is_a_failure_but_leaves_the_pile(cache):
 
 
 def test_every_reason_is_declared():
-    assert len(set(REASONS)) == len(REASONS) == 8
+    assert len(set(REASONS)) == len(REASONS) == 9
 
 
 def test_malformed_grasps_are_refused():

@@ -2,21 +2,23 @@
 
 - `world.SimWorld`: the settled pile, the table and the arm in one PhysX scene; PD drives follow
   trajectories; the pose actually reached is read back.
-- `executor`: the `Executor` shape a gripper takes in the simulation, and `ChameleonExecutor` (a
-  force-limited attachment whose limit is the chameleon model's F_z at the reached pose).
+- `attachment` / `executor`: the force-limited attachment and the executor shared by grippers that hold
+  through one (a soft pad, a suction cup); each plugin's own executor comes through its
+  ``GripperDefinition.executor`` (`biggrasp.executor.Executor`).
 - `pick`: `PickSimulation` / `pick_once`: plan, approach, grip, lift, hold, with a reason for every failure.
-- `planners`: the random and centroid grasp choices on a gripper's label maps.
+- `planners`: random, centroid and oracle grasp choices, labelling only the pixels they need.
+- `rounds`: clutter-removal rounds; `benchmark`: rounds in worker processes, rates with Wilson intervals.
 
 Heavy modules (SAPIEN, Pinocchio, Warp) are imported where they are used.
 """
 
-from biggrasp.sim.executor import AttachmentConfig, ChameleonExecutor, Executor, Grip
-from biggrasp.sim.pick import REASONS, Grasp, PickConfig, PickResult, PickSimulation, pick_once
+from biggrasp.executor import Executor, Grasp, Grip
+from biggrasp.sim.attachment import AttachmentConfig
+from biggrasp.sim.pick import REASONS, PickConfig, PickResult, PickSimulation, pick_once
 from biggrasp.sim.world import SimConfig, SimWorld
 
 __all__ = [
     "AttachmentConfig",
-    "ChameleonExecutor",
     "Executor",
     "Grasp",
     "Grip",

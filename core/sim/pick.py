@@ -34,22 +34,24 @@ from biggrasp.robots.kinematics import ArmKinematics, IKConfig
 from biggrasp.robots.motion import COLLISION, UNREACHABLE, MotionConfig, MotionFailure, plan_approach, plan_lift, tool_pose
 from biggrasp.scene.scene import Scene
 from biggrasp.scene.settle import TABLE_THICKNESS_M
-from biggrasp.sim.executor import Executor, Grip
+from biggrasp.executor import Executor, Grasp, Grip
+from biggrasp.sim.executor import reached_pose
 from biggrasp.sim.world import SimConfig, SimWorld
 
 SUCCESS = "success"
 NO_SEAL = "no seal"
+NO_GRIP = "no grip"
 TOO_WEAK = "too weak"
 DROPPED = "dropped during lift"
 SLIPPED = "slipped"
 WRONG_OBJECT = "wrong object lifted"
-REASONS = (SUCCESS, UNREACHABLE, COLLISION, NO_SEAL, TOO_WEAK, DROPPED, SLIPPED, WRONG_OBJECT)
+REASONS = (SUCCESS, UNREACHABLE, COLLISION, NO_SEAL, NO_GRIP, TOO_WEAK, DROPPED, SLIPPED, WRONG_OBJECT)
 
 
 class PickConfig(Config):
     """Everything an attempt needs besides the scene, the grasp and the gripper."""
 
-    tool: ToolConfig = Field(default_factory=ToolConfig)
+    tool: ToolConfig | None = Field(None, description="the gripper body on the flange; None: the executor's own (`Executor.tool`)")
     placement: RobotPlacement = Field(default_factory=RobotPlacement)
     ik: IKConfig = Field(default_factory=IKConfig)
     motion: MotionConfig = Field(default_factory=MotionConfig)
@@ -60,39 +62,6 @@ class PickConfig(Config):
     lift_tolerance_m: float = Field(0.02, ge=0.0, le=0.1, description="success needs the mass centre risen by at least lift_height_m minus this, metres")
     settle_after_s: float = Field(0.2, ge=0.0, le=5.0, description="simulated time the pile is given after an attempt, seconds")
     collision_margin_m: float = Field(0.002, ge=0.0, le=0.05, description="planned motions keep this far from the scene, metres")
-
-
-@dataclass(frozen=True)
-class Grasp:
-    """A grasp to execute: the surface point O and approach axis a of the gripper's labels.
-
-    Attributes
-    ----------
-    point : (3,) O, world metres.
-    approach : (3,) unit a, world (pointing away from the object; the gripper moves along -a).
-    depth_m : how far past O the TCP goes at the grip (the chameleon's gripping step S).
-    object_id : the object meant to be picked.
-    """
-
-    point: np.ndarray
-    approach: np.ndarray
-    depth_m: float
-    object_id: int
-    pixel: tuple[int, int] | None = None
-    quality: float = float("nan")
-
-    def __post_init__(self) -> None:
-        point = np.asarray(self.point, dtype=np.float64).reshape(-1)
-        approach = np.asarray(self.approach, dtype=np.float64).reshape(-1)
-        if point.shape != (3,) or approach.shape != (3,) or not (np.all(np.isfinite(point)) and np.all(np.isfinite(approach))):
-            raise ValueError(f"a grasp needs a finite (3,) point and approach, got {self.point!r} and {self.approach!r}")
-        norm = float(np.linalg.norm(approach))
-        if norm < 1e-9:
-            raise ValueError("the approach axis of a grasp must not be zero")
-        if not (np.isfinite(self.depth_m) and self.depth_m >= 0.0):
-            raise ValueError(f"depth_m must be >= 0, got {self.depth_m}")
-        object.__setattr__(self, "point", point)
-        object.__setattr__(self, "approach", approach / norm)
 
 
 @dataclass
@@ -114,6 +83,10 @@ class PickResult:
     fell_off : objects that left the table during the attempt (removed from the pile).
     timings : wall seconds by stage: ``planning`` (IK, collision checks), ``physics``, ``gripper``
         (the contact model at the reached pose).
+    grasp : the grasp attempted.
+    states : the arm and the pile at the end of each stage: dicts with ``stage``, ``time_s`` (simulated,
+        from the attempt's start), ``q`` (7 joint angles, radians) and ``objects`` (id -> (4, 4) pose as
+        nested lists, world frame).
     """
 
     success: bool
@@ -129,6 +102,8 @@ class PickResult:
     sim_time_s: float = 0.0
     fell_off: tuple[int, ...] = ()
     timings: dict = field(default_factory=dict)
+    grasp: Grasp | None = None
+    states: list = field(default_factory=list)
 
     def summary(self) -> dict:
         """JSON-ready summary."""
@@ -146,6 +121,9 @@ class PickResult:
             "sim_time_s": self.sim_time_s,
             "fell_off": list(self.fell_off),
             "timings": dict(self.timings),
+            "grasp": None if self.grasp is None else self.grasp.summary(),
+            "grip": None if self.grip is None else {"target": self.grip.target, "reason": self.grip.reason, "evaluation": _json_ready(self.grip.evaluation)},
+            "reached_tcp_T": None if self.reached_tcp_T is None else np.asarray(self.reached_tcp_T).tolist(),
         }
 
 
@@ -156,7 +134,7 @@ class PickSimulation:
     ----------
     scene : the (settled) pile.
     parts_of : model -> convex pieces, the same the settle stage used (`ScenePipeline.collision_parts`).
-    executor : the gripper in the simulation (e.g. `ChameleonExecutor`).
+    executor : the gripper in the simulation (a plugin's `biggrasp.executor.Executor`).
     config : robot, motions and physics.
     """
 
@@ -165,14 +143,16 @@ class PickSimulation:
         cfg = self.config
         self.executor = executor
         self.parts_of = parts_of
-        self.kinematics = ArmKinematics(cfg.tool, cfg.ik)
+        self.tool = cfg.tool if cfg.tool is not None else executor.tool
+        self.kinematics = ArmKinematics(self.tool, cfg.ik)
         self.base_T = cfg.placement.base_T()
         home = self.kinematics.solve(np.linalg.inv(self.base_T) @ tool_pose(np.array(cfg.home_tcp_m), np.array([0.0, 0.0, -1.0])), axis_only=True)
         if not home.success:
             raise ValueError(f"the home TCP position {cfg.home_tcp_m} is out of reach: {home.reason}")
         self.q_home = home.q
-        self.world = SimWorld(scene, parts_of, cfg.tool, cfg.placement, self.q_home, cfg.sim)
+        self.world = SimWorld(scene, parts_of, self.tool, cfg.placement, self.q_home, cfg.sim)
         self.collision = SceneCollision(self.kinematics, self.base_T, scene.table_size_m, TABLE_THICKNESS_M, cfg.collision_margin_m)
+        executor.prepare(self.world)
 
     def scene(self) -> Scene:
         """The pile as it is now (simulated poses, picked objects gone)."""
@@ -181,77 +161,99 @@ class PickSimulation:
     def remaining(self) -> list[int]:
         return sorted(self.world.bodies)
 
+    def _state(self, stage: str, start_sim: float) -> dict:
+        world = self.world
+        return {"stage": stage, "time_s": world.time_s - start_sim, "q": [float(v) for v in world.q()],
+                "objects": {int(oid): b.T().tolist() for oid, b in world.bodies.items()}}
+
     def pick(self, grasp: Grasp) -> PickResult:
         """Attempt `grasp` on the pile as it is now; the world is left ready for the next attempt."""
         cfg = self.config
         world = self.world
+        executor = self.executor
         start_sim, start_physics = world.time_s, world.physics_s
         self._fell_off: list[int] = []
+        states = [self._state("start", start_sim)]
         timings = {"planning": 0.0, "physics": 0.0, "gripper": 0.0}
         t0 = time.perf_counter()
         self.collision.set_objects({oid: self.parts_of(b.model) for oid, b in world.bodies.items()}, {oid: b.T() for oid, b in world.bodies.items()})
-        plan = plan_approach(self.kinematics, self.collision, world.q(), self.base_T, grasp.point, grasp.approach, grasp.depth_m, grasp.object_id, cfg.motion)
+        plan = plan_approach(self.kinematics, self.collision, world.q(), self.base_T, grasp.point, grasp.approach, grasp.depth_m, grasp.object_id, cfg.motion,
+                             closing_axis=grasp.closing_axis)
         timings["planning"] += time.perf_counter() - t0
 
         def result(success: bool, reason: str, detail: str, **extra) -> PickResult:
             timings["physics"] = world.physics_s - start_physics
-            return PickResult(success, reason, detail, grasp.object_id, sim_time_s=world.time_s - start_sim, fell_off=tuple(self._fell_off), timings=timings, **extra)
+            states.append(self._state("end", start_sim))
+            return PickResult(success, reason, detail, grasp.object_id, sim_time_s=world.time_s - start_sim, fell_off=tuple(self._fell_off), timings=timings,
+                              grasp=grasp, states=states, **extra)
 
         if isinstance(plan, MotionFailure):
             return result(False, plan.reason, f"{plan.stage}: {plan.detail}")
         tracking = 0.0
-        for segment in (plan.to_pregrasp, plan.approach):
+        for stage, segment in (("pre-grasp", plan.to_pregrasp), ("approach", plan.approach)):
             done = world.follow(segment)
             tracking = max(tracking, done.max_tracking_error_rad)
+            states.append(self._state(stage, start_sim))
         reached = world.tcp_T()
         planned_grip = self.base_T @ plan.grip_T
         tcp_error = float(np.linalg.norm(reached[:3, 3] - planned_grip[:3, 3]))
         t1 = time.perf_counter()
-        grip = self.executor.grip(world)
-        timings["gripper"] += time.perf_counter() - t1
+        physics_before = world.physics_s
+        grip = executor.grip(world, reached_pose(reached))
+        timings["gripper"] += time.perf_counter() - t1 - (world.physics_s - physics_before)  # a jaw's closing is physics
+        states.append(self._state("grip", start_sim))
         common = {"grip": grip, "reached_tcp_T": reached, "tcp_error_m": tcp_error}
-        if not grip.held_id:
-            self._reset()
-            return result(False, NO_SEAL, f"the gripper holds nothing at the reached pose (target {grip.target_id}, F_z {grip.evaluation.get('force_z_n', 0.0):.2f} N)", max_tracking_error_rad=tracking, **common)
-        held = grip.held_id
+        if not grip.held:
+            self._reset(grip)
+            reason = grip.reason or NO_SEAL
+            return result(False, reason, f"the gripper holds nothing at the reached pose ({reason}; model target {grip.evaluation.get('target', -1)}, "
+                          f"force {grip.evaluation.get('force_n', 0.0):.2f} N)", max_tracking_error_rad=tracking, **common)
+        held = grip.target
         start_com = world.centre_of_mass(held)
         t2 = time.perf_counter()
         lift = plan_lift(self.kinematics, world.q(), cfg.motion, self.base_T)
         timings["planning"] += time.perf_counter() - t2
         if isinstance(lift, MotionFailure):
-            self.executor.release()
-            self._reset()
+            self._reset(grip)
             return result(False, lift.reason, f"{lift.stage}: {lift.detail}", max_tracking_error_rad=tracking, **common)
-        done = world.follow(lift, self.executor.monitor)
+
+        def monitor() -> str:
+            if executor.holding(world, grip):
+                return ""
+            executor.release(world, grip)
+            return SLIPPED
+
+        done = world.follow(lift, monitor)
         tracking = max(tracking, done.max_tracking_error_rad)
+        states.append(self._state("lift", start_sim))
         weak = grip.force_limit_n < grip.weight_n
         if done.stopped:
             lifted = float(world.centre_of_mass(held)[2] - start_com[2]) if held in world.bodies else 0.0
-            self._reset()
+            self._reset(grip)
             reason = TOO_WEAK if weak else DROPPED
-            return result(False, reason, f"object {held} slipped out during the lift (F_z {grip.force_limit_n:.2f} N, m g {grip.weight_n:.2f} N)", max_tracking_error_rad=tracking, lifted_m=lifted, **common)
-        stopped = world.hold(cfg.hold_s, self.executor.monitor)
-        lifted = float(world.centre_of_mass(held)[2] - start_com[2])
+            return result(False, reason, f"object {held} slipped out during the lift (holding {grip.force_limit_n:.2f} N, m g {grip.weight_n:.2f} N)", max_tracking_error_rad=tracking, lifted_m=lifted, **common)
+        stopped = world.hold(cfg.hold_s, monitor)
+        states.append(self._state("hold", start_sim))
+        lifted = float(world.centre_of_mass(held)[2] - start_com[2]) if held in world.bodies else 0.0
         if stopped:
-            self._reset()
+            self._reset(grip)
             reason = TOO_WEAK if weak else SLIPPED
-            return result(False, reason, f"object {held} slipped out while held (F_z {grip.force_limit_n:.2f} N, m g {grip.weight_n:.2f} N)", max_tracking_error_rad=tracking, lifted_m=lifted, **common)
+            return result(False, reason, f"object {held} slipped out while held (holding {grip.force_limit_n:.2f} N, m g {grip.weight_n:.2f} N)", max_tracking_error_rad=tracking, lifted_m=lifted, **common)
         if lifted < cfg.motion.lift_height_m - cfg.lift_tolerance_m:
-            self.executor.release()
-            self._reset()
+            self._reset(grip)
             return result(False, DROPPED, f"object {held} rose only {lifted * 1000:.0f} mm", max_tracking_error_rad=tracking, lifted_m=lifted, **common)
-        self.executor.release()
+        executor.release(world, grip)
         world.remove(held)
-        self._reset()
+        self._reset(grip)
         if held != grasp.object_id:
             return result(False, WRONG_OBJECT, f"object {held} was lifted instead of object {grasp.object_id}", removed_id=held, max_tracking_error_rad=tracking, lifted_m=lifted, **common)
         return result(True, SUCCESS, f"object {held} lifted {lifted * 1000:.0f} mm and held {cfg.hold_s:g} s", removed_id=held, max_tracking_error_rad=tracking, lifted_m=lifted, **common)
 
-    def _reset(self) -> None:
-        """The arm back at home (set, not simulated: it has lifted clear or never left), the pile given time to rest,
-        objects that fell off the table removed."""
-        self.executor.release()
+    def _reset(self, grip: Grip | None) -> None:
+        """The arm back at home (set, not simulated: it has lifted clear or never left), the gripper let go and
+        opened, the pile given time to rest, objects that fell off the table removed."""
         self.world.set_robot(self.q_home)
+        self.executor.release(self.world, grip)
         self.world.hold(self.config.settle_after_s)
         half = self.world.document.table_size_m / 2.0
         for oid in list(self.world.bodies):
@@ -259,6 +261,21 @@ class PickSimulation:
             if abs(com[0]) > half or abs(com[1]) > half or com[2] < 0.0:
                 self.world.remove(oid)
                 self._fell_off.append(oid)
+
+
+def _json_ready(value):
+    """Numbers, lists and dicts as JSON takes them (numpy scalars and arrays converted)."""
+    if isinstance(value, dict):
+        return {str(k): _json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_ready(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
 
 
 def pick_once(scene: Scene, grasp: Grasp, executor: Executor, parts_of: Callable[[ObjectModel], tuple[np.ndarray, ...]], config: PickConfig | None = None) -> PickResult:

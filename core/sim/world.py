@@ -99,6 +99,7 @@ class SimWorld:
         self.timestep_s = physics.timestep_s
         self.time_s = 0.0
         self.physics_s = 0.0
+        self.before_step: list[Callable[[], None]] = []  # called before every PhysX step (a gripper's bodies following the TCP)
         self.base_T = placement.base_T()
         self.robot = self._load_robot(tool, placement)
         self.joints = list(self.robot.active_joints)
@@ -188,6 +189,8 @@ class SimWorld:
     def step(self, count: int = 1) -> None:
         t0 = time.perf_counter()
         for _ in range(count):
+            for hook in self.before_step:
+                hook()
             self.world.step()
         self.physics_s += time.perf_counter() - t0
         self.time_s += count * self.timestep_s

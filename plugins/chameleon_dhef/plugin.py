@@ -13,6 +13,7 @@ def biggrasp_grippers() -> list[GripperDefinition]:
 
     return [
         GripperDefinition(
+            executor=_executor,
             name="chameleon_dhef",
             spec_model=ChameleonSpec,
             contact_model=ChameleonContactModel,
@@ -25,3 +26,10 @@ def biggrasp_grippers() -> list[GripperDefinition]:
             dataset_maps=("direction", "quality", "step", "force_z", "sealed", "holds"),
         )
     ]
+
+
+def _executor(spec):
+    """The picking simulation's executor (imported only when a pick needs it: it brings SAPIEN)."""
+    from biggrasp.plugins.chameleon_dhef.executor import chameleon_executor
+
+    return chameleon_executor(spec)

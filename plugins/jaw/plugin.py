@@ -13,6 +13,7 @@ def biggrasp_grippers() -> list[GripperDefinition]:
 
     return [
         GripperDefinition(
+            executor=_executor,
             name="jaw",
             spec_model=JawSpec,
             contact_model=JawContactModel,
@@ -24,3 +25,10 @@ def biggrasp_grippers() -> list[GripperDefinition]:
             dataset_maps=("quality", "cos2phi", "sin2phi", "width", "holds"),
         )
     ]
+
+
+def _executor(spec):
+    """The picking simulation's executor (imported only when a pick needs it: it brings SAPIEN)."""
+    from biggrasp.plugins.jaw.executor import jaw_executor
+
+    return jaw_executor(spec)

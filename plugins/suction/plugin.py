@@ -13,6 +13,7 @@ def biggrasp_grippers() -> list[GripperDefinition]:
 
     return [
         GripperDefinition(
+            executor=_executor,
             name="suction",
             spec_model=SuctionSpec,
             contact_model=SuctionContactModel,
@@ -24,3 +25,10 @@ def biggrasp_grippers() -> list[GripperDefinition]:
             dataset_maps=("approach", "quality", "sealed", "holds"),
         )
     ]
+
+
+def _executor(spec):
+    """The picking simulation's executor (imported only when a pick needs it: it brings SAPIEN)."""
+    from biggrasp.plugins.suction.executor import suction_executor
+
+    return suction_executor(spec)

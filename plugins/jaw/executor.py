@@ -1,0 +1,312 @@
+"""The parallel jaw in the picking simulation: two fingers that close with a force limit, held by friction alone.
+
+Nothing of the jaw's contact model decides the outcome here: the fingers are PhysX bodies, and whatever
+they hold, they hold through their contacts' friction. That makes the simulation an independent check of
+the model (`JawContactModel`, whose holding force along the approach is 2 μ F): the model is evaluated at
+the reached pose only for the record.
+
+Each finger is a box (thickness T along the closing axis, width b, length D below the palm) on a PhysX D6
+joint to the TCP link: locked on every axis but the closing axis (the TCP's x), along which it slides
+between fully open (its inner face at W / 2 from the centre) and the centre, driven towards the centre with
+a force capped at F (the spec's ``grip_force_n``; PhysX caps drives by an impulse per step, so the cap is F
+dt). A finger resting on the object presses it with F, so the fingers hold at most 2 μ F along the approach.
+The fingers have gravity off (the gripper's own drive carries them), do not collide with the robot or each
+other, and touch the objects with the spec's friction μ: PhysX averages the two materials' coefficients, so
+the finger material's is 2 μ - μ_object.
+
+The TCP is the fingertips' centre: the palm is D above it. A grasp of the labels puts the fingertips the
+label's ``depth_m`` below its grasp point with the TCP's x along the label's closing axis.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydantic import Field
+
+from biggrasp.config import Config
+from biggrasp.executor import Grasp, Grip
+from biggrasp.grasps import GraspPoses, GraspResults
+from biggrasp.objects.collision import import_sapien
+from biggrasp.plugins.jaw.spec import JawSpec
+from biggrasp.quality import STANDARD_GRAVITY_M_S2
+from biggrasp.robots.iiwa14 import ToolConfig
+
+NO_GRIP = "no grip"
+
+
+class FingerConfig(Config):
+    """How the simulated fingers move (ours: quick enough to close within the grip time, light and stiff)."""
+
+    close_s: float = Field(0.5, gt=0.0, le=5.0, description="simulated time the fingers are given to close at the grip, seconds")
+    closing_speed_m_s: float = Field(0.1, gt=0.0, le=5.0, description="speed the fingers close at, m/s (0.1 m/s: 0.43 s for the full stroke; a 2F-85 closes at 0.02-0.15 m/s)")
+    saturation_m_s: float = Field(0.01, gt=0.0, le=1.0, description="the velocity drive reaches the force limit F when the finger lags the closing speed by this, m/s")
+    squeeze_m: float = Field(0.002, gt=0.0, le=0.05, description="once closed, each finger's spring aims this far past where it rests, reaching F there, metres")
+    finger_density_kg_m3: float = Field(10000.0, gt=0.0, le=20000.0, description="density of the finger boxes (48 g each at the defaults; lighter fingers tunnel through thin walls)")
+    slip_tolerance_m: float = Field(0.01, gt=0.0, le=0.2, description="the object has slipped once it lags this far from its gripped pose, metres")
+    slip_tolerance_rad: float = Field(0.35, gt=0.0, le=math.pi, description="... or has turned this far, radians")
+
+
+def jaw_tool(spec: JawSpec) -> ToolConfig:
+    """The gripper's body on the flange: a cylinder about as wide as the open jaw's base (a Robotiq 2F-85 is
+    about 75 mm across, 130 mm long with its fingers), and the fingers' length D beyond it to the TCP. The
+    fingers are not the tool's collision shape: they are simulated bodies of their own."""
+    return ToolConfig(body_radius_m=0.0375, body_length_m=0.100, pad_length_m=spec.finger_depth_m, body_mass_kg=0.9)
+
+
+class JawFingers:
+    """The two finger bodies and their joints in one world."""
+
+    def __init__(self, world, spec: JawSpec, config: FingerConfig) -> None:
+        from biggrasp.scene.settle import _sapien_pose
+        from biggrasp.sim.world import ROBOT_COLLISION_GROUPS
+
+        sapien = import_sapien()
+        physx = sapien.physx
+        self.world, self.spec, self.config = world, spec, config
+        object_friction = float(world.material.static_friction)
+        finger_friction = 2.0 * spec.friction - object_friction
+        if finger_friction < 0.0:
+            raise ValueError(f"a jaw friction of {spec.friction} is below half the objects' {object_friction}: PhysX averages the two")
+        material = physx.PhysxMaterial(finger_friction, finger_friction, 0.0)
+        half = np.array([spec.finger_thickness_m / 2.0, spec.finger_width_m / 2.0, spec.finger_depth_m / 2.0], dtype=np.float32)
+        physics = world.config.physics
+        force = spec.grip_force_n
+        # A velocity drive: force c (v_target - v), capped at F, so a free finger closes at the closing speed and
+        # one resting on the object presses it with F.
+        c = force / config.saturation_m_s
+        # The fingers' joints hang on a kinematic "hand" that follows the TCP step by step: with the TCP link of
+        # the articulation as their parent, PhysX gave the fingers' contacts no friction at all (a 0.18 kg cube
+        # stayed on the table under a 2 x 5 N squeeze), while on a kinematic body they lift it as 2 mu F allows.
+        hand = physx.PhysxRigidDynamicComponent()
+        hand.kinematic = True
+        hand_entity = sapien.Entity()
+        hand_entity.name = "jaw hand"
+        hand_entity.add_component(hand)
+        hand_entity.set_pose(_sapien_pose(world.tcp_T()))
+        world.world.add_entity(hand_entity)
+        self.hand, self.hand_entity = hand, hand_entity
+        world.before_step.append(self.follow)
+        self.bodies, self.drives, self.entities, self.signs = [], [], [], (1.0, -1.0)
+        for sign in self.signs:
+            shape = physx.PhysxCollisionShapeBox(half, material)
+            shape.set_collision_groups(ROBOT_COLLISION_GROUPS)
+            shape.contact_offset = physics.contact_offset_m
+            shape.rest_offset = 0.0
+            shape.density = config.finger_density_kg_m3
+            body = physx.PhysxRigidDynamicComponent()
+            body.attach(shape)
+            body.disable_gravity = True
+            body.solver_position_iterations = physics.solver_position_iterations
+            body.solver_velocity_iterations = physics.solver_velocity_iterations
+            entity = sapien.Entity()
+            entity.name = f"jaw finger {'+x' if sign > 0 else '-x'}"
+            entity.add_component(body)
+            entity.set_pose(_sapien_pose(world.tcp_T() @ self.open_T(sign)))
+            world.world.add_entity(entity)
+            drive = physx.PhysxDriveComponent(body)
+            drive.parent = hand
+            drive.pose_in_parent = _sapien_pose(self.open_T(sign))
+            drive.pose_in_child = _sapien_pose(np.eye(4))
+            travel = spec.max_opening_m / 2.0
+            if sign > 0:
+                drive.set_limit_x(-travel, 0.0)
+            else:
+                drive.set_limit_x(0.0, travel)
+            drive.set_limit_y(0.0, 0.0)  # every other axis locked
+            drive.set_limit_z(0.0, 0.0)
+            drive.set_limit_twist(0.0, 0.0)
+            drive.set_limit_cone(0.0, 0.0)
+            drive.set_drive_property_x(0.0, c, force * world.timestep_s, "force")
+            drive.set_drive_target(_sapien_pose(np.eye(4)))
+            entity.add_component(drive)
+            self.bodies.append(body)
+            self.drives.append(drive)
+            self.entities.append(entity)
+        self.command(close=False)
+
+    def open_T(self, sign: float) -> np.ndarray:
+        """(4, 4) pose of a finger's centre, open, in the TCP frame (fingertips at z = 0, palm at z = -D)."""
+        T = np.eye(4)
+        T[0, 3] = sign * (self.spec.max_opening_m / 2.0 + self.spec.finger_thickness_m / 2.0)
+        T[2, 3] = -self.spec.finger_depth_m / 2.0
+        return T
+
+    def _finger_x(self, sign: float) -> float:
+        """A finger's travel along the TCP's x from its open position, metres."""
+        k = self.signs.index(sign)
+        local = np.linalg.inv(_entity_T(self.hand_entity)) @ _entity_T(self.entities[k])
+        return float(local[0, 3]) - float(self.open_T(sign)[0, 3])
+
+    def squeeze(self) -> None:
+        """Closed on something: each finger becomes a spring aiming `squeeze_m` past where it rests, reaching F
+        there. The two fingers then press with F each and, unlike two free force-limited sliders, keep the
+        object centred between them the way a real jaw's linkage does (a pair that drifts by d along the
+        closing axis is pushed back by F d / squeeze_m)."""
+        from biggrasp.scene.settle import _sapien_pose
+
+        force = self.spec.grip_force_n
+        k = force / self.config.squeeze_m
+        for sign, drive in zip(self.signs, self.drives):
+            target = np.eye(4)
+            target[0, 3] = self._finger_x(sign) - sign * self.config.squeeze_m
+            drive.set_drive_property_x(k, 2.0 * np.sqrt(k * self.bodies[0].mass), force * self.world.timestep_s, "force")
+            drive.set_drive_target(_sapien_pose(target))
+            drive.set_drive_velocity_target(np.zeros(3, dtype=np.float32), np.zeros(3, dtype=np.float32))
+
+    def follow(self) -> None:
+        """Move the hand to the TCP's pose over the next step (one step behind the arm: 0.4 mm at 0.1 m/s)."""
+        from biggrasp.scene.settle import _sapien_pose
+
+        self.hand.kinematic_target = _sapien_pose(self.world.tcp_T())
+
+    def command(self, close: bool) -> None:
+        """Drive both fingers towards the centre (close) or against their open stops."""
+        from biggrasp.scene.settle import _sapien_pose
+
+        speed = self.config.closing_speed_m_s
+        force = self.spec.grip_force_n
+        for sign, drive in zip(self.signs, self.drives):
+            direction = -sign if close else sign
+            drive.set_drive_property_x(0.0, force / self.config.saturation_m_s, force * self.world.timestep_s, "force")
+            drive.set_drive_target(_sapien_pose(np.eye(4)))
+            drive.set_drive_velocity_target(np.array([direction * speed, 0.0, 0.0], dtype=np.float32), np.zeros(3, dtype=np.float32))
+        for body in self.bodies:
+            body.wake_up()
+
+    def place_open(self) -> None:
+        """Put the fingers open at the TCP as it is now, at rest (after the arm was set somewhere)."""
+        from biggrasp.scene.settle import _sapien_pose
+
+        self.command(close=False)
+        tcp = self.world.tcp_T()
+        self.hand_entity.set_pose(_sapien_pose(tcp))
+        self.hand.kinematic_target = _sapien_pose(tcp)
+        for sign, entity, body in zip(self.signs, self.entities, self.bodies):
+            entity.set_pose(_sapien_pose(tcp @ self.open_T(sign)))
+            body.linear_velocity = np.zeros(3, dtype=np.float32)
+            body.angular_velocity = np.zeros(3, dtype=np.float32)
+
+    def opening_m(self) -> float:
+        """Distance between the fingers' inner faces along the TCP's x, metres."""
+        tcp_inv = np.linalg.inv(self.world.tcp_T())
+        x = [float((tcp_inv @ _entity_T(e))[0, 3]) for e in self.entities]
+        return abs(x[0] - x[1]) - self.spec.finger_thickness_m
+
+    def touching(self) -> list[set[int]]:
+        """For each finger, the ids of the objects it touches now (within 0.5 mm, or pressing)."""
+        owners = {b.entity.name: oid for oid, b in self.world.bodies.items()}
+        mine = [e.name for e in self.entities]
+        found: list[set[int]] = [set(), set()]
+        for contact in self.world.world.get_contacts():
+            if not any(p.separation <= 5e-4 or float(np.linalg.norm(p.impulse)) > 0.0 for p in contact.points):
+                continue
+            a, b = (x.entity.name for x in contact.bodies)
+            for k, finger in enumerate(mine):
+                other = b if a == finger else a if b == finger else None
+                if other in owners:
+                    found[k].add(owners[other])
+        return found
+
+
+def _entity_T(entity) -> np.ndarray:
+    from biggrasp.scene.settle import _matrix
+
+    return _matrix(entity.get_pose())
+
+
+class JawExecutor:
+    """The parallel jaw's fingers in the simulation (see the module docstring).
+
+    Parameters
+    ----------
+    spec : the jaw's parameters (opening W, finger size, friction μ, squeeze F).
+    config : how the fingers move.
+    device : Warp device of the contact model (evaluated at the reached pose for the record).
+    """
+
+    def __init__(self, spec: JawSpec, config: FingerConfig | None = None, device: str = "cpu") -> None:
+        from biggrasp.plugins.jaw.model import JawContactModel
+
+        self.spec = spec
+        self.config = config or FingerConfig()
+        self.model = JawContactModel(spec, device)
+        self.tool = jaw_tool(spec)
+        self.fingers: JawFingers | None = None
+
+    def grasp(self, results: GraspResults, index: int) -> Grasp:
+        """The label's grasp point and axis, the fingertips its depth below the point, x its closing axis."""
+        return Grasp(
+            point=np.asarray(results.poses.position[index], dtype=np.float64),
+            approach=np.asarray(results.poses.approach[index], dtype=np.float64),
+            depth_m=max(0.0, float(results.extras["depth_m"][index])),
+            object_id=int(results.target[index]),
+            closing_axis=np.asarray(results.poses.closing_axis[index], dtype=np.float64),
+        )
+
+    def prepare(self, world) -> None:
+        self.fingers = JawFingers(world, self.spec, self.config)
+
+    def grip(self, world, pose: GraspPoses | None = None) -> Grip:
+        from biggrasp.sim.executor import reached_pose
+
+        if self.fingers is None or self.fingers.world is not world:
+            raise ValueError("JawExecutor.grip on a world it was not prepared for (call prepare(world) first)")
+        tcp = world.tcp_T()
+        pose = reached_pose(tcp) if pose is None else pose
+        result = self.model.evaluate(world.scene(), pose) if pose.approach[0, 2] > 0.0 else None
+        row = {} if result is None else result.row(0)
+        # A body resting in the pile is usually asleep, and a sleeping body's contacts with the closing fingers
+        # never gave friction (the cube stayed on the table while the fingers slid up it): wake every object
+        # within reach of the fingers before they close.
+        reach = self.spec.max_opening_m + self.spec.finger_depth_m
+        for body in world.bodies.values():
+            if np.linalg.norm(body.centre_of_mass() - tcp[:3, 3]) < reach + 0.1:
+                body.body.wake_up()
+        # The fingers are put back exactly open at the TCP (they are there to within micrometres): after riding
+        # an approach the fingers' contacts gave no friction at all (a 0.18 kg cube stayed on the table while
+        # the fingers slid up it), re-seated they lift it as 2 mu F allows (tests/test_sim_jaw.py).
+        self.fingers.place_open()
+        self.fingers.command(close=True)
+        world.hold(self.config.close_s)
+        touching = self.fingers.touching()
+        both = sorted(touching[0] & touching[1] - {0})
+        row["opening_m"] = self.fingers.opening_m()
+        row["finger_contacts"] = [sorted(t) for t in touching]
+        if not both:
+            return Grip(0, pose, result, reason=NO_GRIP, evaluation=row)
+        self.fingers.squeeze()
+        # Several objects between the fingers: the one whose mass centre is nearest the TCP's axis.
+        axis = tcp[:3, 2]
+
+        def off_axis(oid: int) -> float:
+            d = world.centre_of_mass(oid) - tcp[:3, 3]
+            return float(np.linalg.norm(d - np.dot(d, axis) * axis))
+
+        target = min(both, key=off_axis)
+        for oid in touching[0] | touching[1]:
+            if oid in world.bodies:
+                world.bodies[oid].body.wake_up()
+        relative = np.linalg.inv(tcp) @ world.object_T(target)
+        weight = float(world.bodies[target].model.mass_kg) * STANDARD_GRAVITY_M_S2
+        return Grip(target, pose, result, force_limit_n=self.spec.pull_force_n, weight_n=weight, evaluation=row, handle=relative)
+
+    def holding(self, world, grip: Grip) -> bool:
+        if grip.target not in world.bodies:
+            return False
+        expected = world.tcp_T() @ grip.handle
+        actual = world.object_T(grip.target)
+        turn = expected[:3, :3].T @ actual[:3, :3]
+        angle = math.acos(max(-1.0, min(1.0, (float(np.trace(turn)) - 1.0) / 2.0)))
+        distance = float(np.linalg.norm(actual[:3, 3] - expected[:3, 3]))
+        return distance <= self.config.slip_tolerance_m and angle <= self.config.slip_tolerance_rad
+
+    def release(self, world, grip: Grip | None) -> None:
+        if self.fingers is not None and self.fingers.world is world:
+            self.fingers.place_open()
+
+
+def jaw_executor(spec: JawSpec) -> JawExecutor:
+    """The plugin's executor factory ``(spec) -> Executor``."""
+    return JawExecutor(spec)
