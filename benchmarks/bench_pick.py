@@ -83,12 +83,16 @@ def _grasp_poses(rng, count, base_T, tool_pose):
 def picking_report(args) -> None:
     from biggrasp.pipeline import PipelineConfig, ScenePipeline, objects_config
     from biggrasp.plugin_manager import load_registry
-    from biggrasp.plugins.chameleon_dhef.spec import ChameleonSpec
-    from biggrasp.sim.executor import ChameleonExecutor
+    from biggrasp.labelling import make_contact_model
+    from biggrasp.sim.planners import make_planner
     from biggrasp.sim.rounds import STAGES, declutter_round
 
-    pipeline = ScenePipeline(PipelineConfig.for_scenario("s1", objects=objects_config(args.objects).model_dump(mode="json")), load_registry())
-    executor = ChameleonExecutor(ChameleonSpec())
+    registry = load_registry()
+    pipeline = ScenePipeline(PipelineConfig.for_scenario("s1", objects=objects_config(args.objects).model_dump(mode="json")), registry)
+    definition = registry.gripper(args.gripper)
+    spec = definition.spec_model()
+    model = make_contact_model(definition, spec, "cpu")
+    executor = definition.executor(spec)
     seeds = list(range(args.seed, args.seed + args.seeds))
     scenes = {seed: pipeline.scene(seed) for seed in seeds}
     print(f"{len(seeds)} s1 {args.objects} piles (seeds {seeds[0]}..{seeds[-1]}), {sum(len(s.document.objects) for s in scenes.values())} objects after settling")
@@ -100,7 +104,7 @@ def picking_report(args) -> None:
         ends: Counter = Counter()
         for seed in seeds:
             t0 = time.perf_counter()
-            result = declutter_round(pipeline, scenes[seed], executor, planner, seed)
+            result = declutter_round(pipeline, scenes[seed], model, executor, make_planner(planner), seed)
             wall += time.perf_counter() - t0
             for s in STAGES:
                 totals[s] += result.seconds[s]
@@ -108,7 +112,7 @@ def picking_report(args) -> None:
             successes += result.successes
             removed += result.removed
             objects += result.objects
-            reasons.update(a.reason for a in result.attempts)
+            reasons.update(a.result.reason for a in result.attempts)
             ends[result.end] += 1
         rest = wall - sum(totals.values())
         shares = ", ".join(f"{s} {100.0 * totals[s] / wall:.1f} %" for s in STAGES) + f", other {100.0 * rest / wall:.1f} %"
@@ -125,6 +129,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--planners", default="centroid,random")
+    parser.add_argument("--gripper", default="chameleon_dhef", help="registered gripper with an executor")
     parser.add_argument("--objects", default="builtin", help="builtin, household, adversarial or a folder")
     parser.add_argument("--kinematics-samples", type=int, default=500)
     parser.add_argument("--kinematics-only", action="store_true")

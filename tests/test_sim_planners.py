@@ -1,16 +1,21 @@
-"""Random and centroid grasp choices on the chameleon's labels, and a clutter-removal round."""
+"""Random, centroid and oracle grasp choices on any gripper, labelling only the pixels they need, and a
+clutter-removal round."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
 
+from biggrasp.errors import ConfigError
+from biggrasp.plugins.chameleon_dhef.executor import ChameleonExecutor
 from biggrasp.plugins.chameleon_dhef.spec import ChameleonSpec
 from biggrasp.render.camera import CameraConfig, overhead_camera
 from biggrasp.render.raycast import MeshBank
 from biggrasp.render.view import render_view
-from biggrasp.sim import REASONS, ChameleonExecutor
-from biggrasp.sim.planners import centroid_grasp, random_grasp, top_object
+from biggrasp.sim import REASONS
+from biggrasp.sim.planners import CentroidPlanner, OraclePlanner, RandomPlanner, label_pixels, make_planner, top_object
 from biggrasp.sim.scenes import builtin_objects_scene
 
 
@@ -18,40 +23,70 @@ from biggrasp.sim.scenes import builtin_objects_scene
 def labelled(tmp_path_factory):
     scene, _ = builtin_objects_scene([("can", (0.0, 0.0)), ("cube", (0.1, 0.05))], cache_dir=tmp_path_factory.mktemp("planners"))
     view = render_view(scene.geometry(MeshBank("cpu")), overhead_camera(CameraConfig(), scene.table_size_m))
-    labels = ChameleonExecutor(ChameleonSpec()).model.label(view, scene)
-    return scene, view, labels
+    executor = ChameleonExecutor(ChameleonSpec())
+    return scene, view, executor, executor.model.label(view, scene)
+
+
+def test_labelling_a_few_pixels_gives_the_full_labels_there(labelled):
+    scene, view, executor, full = labelled
+    pixels = np.zeros_like(view.mask)
+    v, u = np.nonzero(view.mask)
+    pixels[v[::50], u[::50]] = True
+    part = label_pixels(executor.model, view, scene, pixels)
+    assert part.mask.sum() == pixels.sum() and len(part.results) == pixels.sum()
+    for name in ("quality", "step", "force_z", "holds"):
+        np.testing.assert_allclose(part.maps[name][pixels], full.maps[name][pixels], rtol=1e-5, atol=1e-6)
 
 
 def test_centroid_takes_the_best_pixel_near_the_top_objects_mass_centre(labelled):
-    scene, view, labels = labelled
+    scene, view, executor, labels = labelled
     assert top_object(view, scene) == 1  # the can's mass centre (50 mm) is above the cube's (28.5 mm)
-    grasp = centroid_grasp(view, labels, scene)
+    choice = CentroidPlanner().choose(view, scene, executor.model, executor, np.random.default_rng(0))
+    grasp = choice.grasp
     assert grasp.object_id == 1
     centre = view.camera.project(np.asarray(scene.centres_of_mass()[1])[None])[0]
-    assert np.hypot(grasp.pixel[0] - centre[0], grasp.pixel[1] - centre[1]) <= 10.0
-    u, v = grasp.pixel
     near = (view.object_ids == 1) & (np.hypot(*np.meshgrid(np.arange(view.shape[1]) - centre[0], np.arange(view.shape[0]) - centre[1])) <= 10.0)
-    assert grasp.quality == pytest.approx(float(labels.maps["quality"][near].max()))
+    assert choice.labelled == near.sum() < view.mask.sum() / 5  # only the pixels near the mass centre were labelled
+    assert np.hypot(grasp.pixel[0] - centre[0], grasp.pixel[1] - centre[1]) <= 10.0
+    assert grasp.quality == pytest.approx(float(labels.maps["quality"][near].max()), rel=1e-5)
     assert grasp.point[2] == pytest.approx(0.1, abs=1e-3) and grasp.approach[2] > 0.99
 
 
-def test_random_draws_foreground_pixels_reproducibly(labelled):
-    scene, view, labels = labelled
-    first = [random_grasp(view, labels, np.random.default_rng(7)).pixel for _ in range(3)]
-    assert len(set(first)) == 1
+def test_random_labels_one_foreground_pixel_reproducibly(labelled):
+    scene, view, executor, _ = labelled
+    first = {RandomPlanner().choose(view, scene, executor.model, executor, np.random.default_rng(7)).grasp.pixel for _ in range(3)}
+    assert len(first) == 1
     rng = np.random.default_rng(8)
-    for _ in range(20):
-        grasp = random_grasp(view, labels, rng)
-        u, v = grasp.pixel
-        assert view.mask[v, u] and grasp.object_id == view.object_ids[v, u]
+    for _ in range(10):
+        choice = RandomPlanner().choose(view, scene, executor.model, executor, rng)
+        u, v = choice.grasp.pixel
+        assert choice.labelled == 1 and view.mask[v, u] and choice.grasp.object_id == view.object_ids[v, u]
+
+
+def test_oracle_takes_the_best_holding_pixel(labelled):
+    scene, view, executor, labels = labelled
+    choice = OraclePlanner().choose(view, scene, executor.model, executor, np.random.default_rng(0))
+    holds = labels.maps["holds"] > 0.5
+    assert choice.labelled == view.mask.sum()
+    assert choice.grasp.quality == pytest.approx(float(labels.maps["quality"][holds].max()), rel=1e-6)
+    u, v = choice.grasp.pixel
+    assert holds[v, u]
 
 
 def test_nothing_in_view_gives_no_grasp(labelled):
-    scene, view, labels = labelled
-    from biggrasp.contact import LabelMaps
+    scene, view, executor, _ = labelled
+    empty = dataclasses.replace(view, mask=np.zeros_like(view.mask), object_ids=np.zeros_like(view.object_ids))
+    for planner in (RandomPlanner(), CentroidPlanner(), OraclePlanner()):
+        choice = planner.choose(empty, scene, executor.model, executor, np.random.default_rng(0))
+        assert choice.grasp is None and choice.labelled == 0
 
-    empty = LabelMaps(mask=np.zeros_like(labels.mask), maps=labels.maps, units=labels.units)
-    assert random_grasp(view, empty, np.random.default_rng(0)) is None
+
+def test_planner_names():
+    assert [make_planner(n).name for n in ("random", "centroid", "oracle")] == ["random", "centroid", "oracle"]
+    with pytest.raises(ConfigError, match="bignet"):
+        make_planner("bignet:model.pt")
+    with pytest.raises(ConfigError, match="unknown planner"):
+        make_planner("best")
 
 
 @pytest.mark.slow
@@ -61,8 +96,9 @@ def test_a_clutter_removal_round_on_a_settled_pile(registry, pose_cache):
 
     pipeline = ScenePipeline(PipelineConfig.for_scenario("s1", objects={"kind": "builtin", "cache_dir": str(pose_cache)}), registry)
     scene = pipeline.scene(1)
-    result = declutter_round(pipeline, scene, ChameleonExecutor(ChameleonSpec()), "centroid", seed=1)
-    assert result.attempts and all(a.reason in REASONS for a in result.attempts)
+    executor = ChameleonExecutor(ChameleonSpec())
+    result = declutter_round(pipeline, scene, executor.model, executor, CentroidPlanner(), seed=1)
+    assert result.attempts and all(a.result.reason in REASONS for a in result.attempts)
     assert result.successes >= 1 and result.removed <= result.objects
     assert result.end in ("clear", "two failures", "no grasp", "attempt limit")
     assert all(result.seconds[s] > 0 for s in ("rendering", "labelling", "planning", "physics"))

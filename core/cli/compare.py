@@ -35,6 +35,12 @@ def compare(
     settle: Annotated[Optional[str], typer.Option("--settle", help="default physx; none keeps the drop poses")] = None,
     pictures: Annotated[int, typer.Option("--pictures", help=f"side-by-side PNGs of the first N scenes (at most {MAX_PICTURES})", min=0, max=MAX_PICTURES)] = 3,
     device: Annotated[str, typer.Option("--device", help="Warp device: cpu or cuda")] = "cpu",
+    pick: Annotated[bool, typer.Option("--pick", help="compare picking instead: every gripper x planner clears the same piles in the simulation")] = False,
+    planners: Annotated[str, typer.Option("--planners", help="with --pick: comma-separated planners (random, centroid, oracle)")] = "centroid",
+    layout: Annotated[str, typer.Option("--layout", help="with --pick: isolated or stacked")] = "stacked",
+    rounds: Annotated[int, typer.Option("--rounds", help="with --pick: piles per cell; round r is scene seed --seed + r", min=1, max=100000)] = 5,
+    objects_per_round: Annotated[int, typer.Option("--objects-per-round", help="with --pick: objects in each pile", min=1, max=20)] = 5,
+    workers: Annotated[int, typer.Option("--workers", help="with --pick: rounds run in this many worker processes", min=1, max=256)] = 1,
 ) -> None:
     """Label the same scenes with several grippers and report, per gripper and object, what holds.
 
@@ -43,6 +49,8 @@ def compare(
     maps per scene and a ranking by one metric. A gripper whose plugin fails is named, left out, and the others
     finish; the command then ends with status 2.
     """
+    if pick:
+        return compare_picks(out_dir, parse_grippers(grippers), planners, objects or "builtin", layout, rounds, objects_per_round, seed, workers, device)
     from biggrasp.cli.main import _pipeline_config
     from biggrasp.compare import GripperComparison, save_histogram_png, write_markdown
     from biggrasp.label_stats import holds_image
@@ -116,3 +124,75 @@ def compare(
     if report["failed"]:
         raise GripperError(f"{len(report['failed'])} gripper(s) failed and were left out of the report: "
                            + "; ".join(f"{g}: {why}" for g, why in report["failed"].items()))
+
+
+def compare_picks(out_dir: Path, names: list[str], planners: str, objects: str, layout: str, rounds: int, per_round: int, seed: int, workers: int, device: str) -> None:
+    """``compare --pick``: every gripper x planner on the same piles; DIR/pick_report.md (a table like the
+    paper's Tables III-IV), pick_report.json and pick_rates.png, the run record DIR/compare_pick.mcap."""
+    from biggrasp.cli.pick import check_layout, rate_line, run_cell
+    from biggrasp.errors import ConfigError
+    from biggrasp.record import Recorder
+    from biggrasp.record.picks import SUMMARY
+    from biggrasp.sim.benchmark import PickBenchmarkConfig, check_benchmark
+
+    check_output_dir(out_dir, "--out")
+    check_seed(seed, "--seed", count=rounds)
+    check_device(device)
+    check_layout(layout)
+    chosen = [p.strip() for p in planners.split(",")]
+    if not chosen or any(not p for p in chosen):
+        raise ConfigError(f"--planners {planners!r}: name at least one planner, separated by commas")
+    cells = [PickBenchmarkConfig(gripper=g, planner=p, objects=objects, layout=layout, rounds=rounds, objects_per_round=per_round, seed=seed, device=device)
+             for g in names for p in chosen]
+    for cell in cells:
+        check_benchmark(cell)  # everything refused before any work
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results = []
+    with Recorder(out_dir / "compare_pick.mcap", command="compare --pick", config={"cells": [c.model_dump(mode="json") for c in cells], "workers": workers}, seed=seed, argv=sys.argv) as rec:
+        with err.status("picking") as status:
+            for k, cell in enumerate(cells):
+                _, summary = run_cell(cell, workers, rec, status, label=f"{cell.gripper} / {cell.planner} ({k + 1} of {len(cells)}): ")
+                rec.log_json(SUMMARY, {"gripper": cell.gripper, "planner": cell.planner, **summary}, schema_name="biggrasp.PickSummary")
+                results.append({"gripper": cell.gripper, "planner": cell.planner, **summary})
+    title = f"Picking on the same clutter: {rounds} {layout} {objects} piles of {per_round} objects from seed {seed}"
+    lines = [f"# {title}", "", "| gripper | planner | attempts | grasp success (95 % CI) | declutter (95 % CI) | main failures |", "|---|---|---|---|---|---|"]
+    for r in results:
+        def cell_text(rate, ci) -> str:
+            return "-" if rate is None else f"{100 * rate:.1f} % ({100 * ci[0]:.1f}-{100 * ci[1]:.1f})"
+
+        failures = ", ".join(f"{n} {why}" for why, n in r["reasons"].items() if why != "success") or "none"
+        lines.append(f"| {r['gripper']} | {r['planner']} | {r['attempts']} | {cell_text(r['grasp_success_rate'], r['grasp_success_ci95'])} | "
+                     f"{cell_text(r['declutter_rate'], r['declutter_ci95'])} | {failures} |")
+    lines += ["", "Every gripper and planner met the same piles (round r: scene seed seed + r), object for object.", "", "![rates](pick_rates.png)", ""]
+    (out_dir / "pick_report.md").write_text("\n".join(lines))
+    (out_dir / "pick_report.json").write_text(json.dumps({"title": title, "cells": results}, indent=1))
+    save_rates_png(results, out_dir / "pick_rates.png", title)
+    for r in results:
+        out.print(f"{r['gripper']:16s} {r['planner']:9s} {rate_line(r)}", highlight=False)
+    out.print(f"{out_dir}/pick_report.md (numbers in pick_report.json, picture pick_rates.png); record {out_dir / 'compare_pick.mcap'}", highlight=False)
+
+
+def save_rates_png(results: list[dict], path: Path, title: str) -> None:
+    """Grouped bars of grasp success and declutter rates per gripper x planner, with their 95 % intervals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    labels = [f"{r['gripper']}\n{r['planner']}" for r in results]
+    x = np.arange(len(results))
+    fig, ax = plt.subplots(figsize=(max(4.0, 1.6 * len(results)), 3.6), dpi=120)
+    for offset, key, ci, name in ((-0.18, "grasp_success_rate", "grasp_success_ci95", "grasp success"), (0.18, "declutter_rate", "declutter_ci95", "declutter")):
+        rate = np.array([r[key] or 0.0 for r in results])
+        low = np.array([r[ci][0] for r in results])
+        high = np.array([r[ci][1] for r in results])
+        ax.bar(x + offset, 100 * rate, 0.36, label=name, yerr=[100 * np.maximum(rate - low, 0), 100 * np.maximum(high - rate, 0)], capsize=3)
+    ax.set_xticks(x, labels, fontsize=8)
+    ax.set_ylim(0, 105)
+    ax.set_ylabel("%")
+    ax.set_title(title, fontsize=8)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

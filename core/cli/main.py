@@ -473,8 +473,10 @@ def _register_subcommands() -> None:
     from biggrasp.cli.dataset import dataset_app
     from biggrasp.cli.generate import generate
     from biggrasp.cli.objects import objects_app
+    from biggrasp.cli.pick import pick
 
     app.command()(generate)
+    app.command()(pick)
     app.command()(compare)
     app.add_typer(dataset_app, name="dataset")
     app.add_typer(objects_app, name="objects")

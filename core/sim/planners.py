@@ -1,43 +1,68 @@
-"""Grasp choices on a gripper's label maps: random (a baseline) and centroid (the top object's best pixel).
+"""Grasp planners: random, centroid and oracle, on any gripper, labelling only the pixels they need.
 
-Both read the maps every gripper's labels carry for a pose-based grasp: ``grasp_point`` (3, H, W) world
-points O, ``approach`` (3, H, W) unit axes a, and for the chameleon ``step`` (H, W) metres (the
-gripping depth; 0 where a gripper has none) and ``quality`` (H, W).
+A planner looks at the rendered view of the pile as it is now, picks the pixels it wants evaluated, has
+the gripper's contact model label just those (`label_pixels`: the model's own `label` on the view with its
+mask cut down to them), and turns the one it prefers into a `Grasp` through the gripper's executor
+(`Executor.grasp`: where the TCP goes for that label). Labelling is most of a pick's time, so:
+
+- ``random`` (a baseline): one foreground pixel drawn uniformly (seeded); one pixel labelled.
+- ``centroid``: the visible object whose mass centre is highest; among its pixels within `radius_px` of
+  its mass centre's image, the one of highest quality (the object's pixel nearest that image when none is
+  that close); those pixels labelled (a few hundred).
+- ``oracle``: the simulator's own labels of every foreground pixel; the best-quality pixel among those whose
+  grasp holds its object (``holds``), else the best-quality pixel.
+- ``bignet[:CKPT]``: the trained network; refused with a clear error until the network lands.
 """
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
+from typing import Protocol
+
 import numpy as np
 
 from biggrasp.contact import LabelMaps
+from biggrasp.errors import ConfigError
+from biggrasp.executor import Executor, Grasp
 from biggrasp.render.view import RenderedView
 from biggrasp.scene.scene import Scene
-from biggrasp.sim.pick import Grasp
 
-PLANNERS = ("random", "centroid")
-
-
-def grasp_at_pixel(view: RenderedView, labels: LabelMaps, v: int, u: int) -> Grasp:
-    """The grasp the labels hold at pixel (v, u), for the object the pixel sees."""
-    maps = labels.maps
-    step = float(maps["step"][v, u]) if "step" in maps else 0.0
-    return Grasp(
-        point=np.asarray(maps["grasp_point"][:, v, u], dtype=np.float64),
-        approach=np.asarray(maps["approach"][:, v, u], dtype=np.float64),
-        depth_m=step,
-        object_id=int(view.object_ids[v, u]),
-        pixel=(int(u), int(v)),
-        quality=float(maps["quality"][v, u]) if "quality" in maps else float("nan"),
-    )
+PLANNERS = ("random", "centroid", "oracle", "bignet")
 
 
-def random_grasp(view: RenderedView, labels: LabelMaps, rng: np.random.Generator) -> Grasp | None:
-    """A foreground pixel drawn uniformly; None when nothing is in view."""
-    v, u = np.nonzero(labels.mask)
-    if len(v) == 0:
-        return None
-    k = int(rng.integers(len(v)))
-    return grasp_at_pixel(view, labels, int(v[k]), int(u[k]))
+@dataclass(frozen=True)
+class Choice:
+    """A planner's answer: the grasp (None: nothing to grasp) and how many pixels it had labelled."""
+
+    grasp: Grasp | None
+    labelled: int
+
+
+class Planner(Protocol):
+    """What the clutter-removal loop asks of a planner."""
+
+    name: str
+
+    def choose(self, view: RenderedView, scene: Scene, model, executor: Executor, rng: np.random.Generator) -> Choice:
+        """The grasp to attempt on `scene` as `view` shows it, from `model`'s labels of some pixels."""
+        ...
+
+
+def label_pixels(model, view: RenderedView, scene: Scene, pixels: np.ndarray) -> LabelMaps:
+    """`model`'s labels of the foreground pixels in `pixels` (H, W) bool only (the rest of the view unlabelled)."""
+    if pixels.shape != view.mask.shape:
+        raise ValueError(f"pixels must be {view.mask.shape}, got {pixels.shape}")
+    return model.label(dataclasses.replace(view, mask=pixels & view.mask), scene)
+
+
+def grasp_of(labels: LabelMaps, view: RenderedView, executor: Executor, v: int, u: int) -> Grasp:
+    """The executor's grasp for the labelled pixel (v, u), for the object the pixel sees, with its quality."""
+    if labels.results is None or not labels.mask[v, u]:
+        raise ValueError(f"pixel (v={v}, u={u}) was not labelled")
+    index = int(np.count_nonzero(labels.mask.reshape(-1)[: v * labels.mask.shape[1] + u]))  # row-major order of np.nonzero(mask)
+    grasp = executor.grasp(labels.results, index)
+    return dataclasses.replace(grasp, object_id=int(view.object_ids[v, u]), pixel=(int(u), int(v)), quality=float(labels.maps["quality"][v, u]))
 
 
 def top_object(view: RenderedView, scene: Scene, min_pixels: int = 20) -> int:
@@ -50,19 +75,78 @@ def top_object(view: RenderedView, scene: Scene, min_pixels: int = 20) -> int:
     return max(centres, key=lambda oid: (centres[oid][2], -oid))
 
 
-def centroid_grasp(view: RenderedView, labels: LabelMaps, scene: Scene, radius_px: float = 10.0) -> Grasp | None:
-    """The highest-quality pixel of the top object within `radius_px` of its mass centre's image (the
-    object's pixel nearest to that image when none is that close); None when nothing is in view."""
-    oid = top_object(view, scene)
-    if oid == 0:
-        return None
-    centre = view.camera.project(np.asarray(scene.centres_of_mass()[oid])[None])[0]
-    v, u = np.nonzero(view.object_ids == oid)
-    distance = np.hypot(u - centre[0], v - centre[1])
-    near = distance <= radius_px
-    if near.any():
+class RandomPlanner:
+    """One foreground pixel drawn uniformly."""
+
+    name = "random"
+
+    def choose(self, view, scene, model, executor, rng) -> Choice:
+        v, u = np.nonzero(view.mask)
+        if len(v) == 0:
+            return Choice(None, 0)
+        k = int(rng.integers(len(v)))
+        pixels = np.zeros_like(view.mask)
+        pixels[v[k], u[k]] = True
+        labels = label_pixels(model, view, scene, pixels)
+        return Choice(grasp_of(labels, view, executor, int(v[k]), int(u[k])), 1)
+
+
+class CentroidPlanner:
+    """The best pixel near the top object's mass centre (see the module docstring)."""
+
+    name = "centroid"
+
+    def __init__(self, radius_px: float = 10.0) -> None:
+        self.radius_px = float(radius_px)
+
+    def choose(self, view, scene, model, executor, rng) -> Choice:
+        oid = top_object(view, scene)
+        if oid == 0:
+            return Choice(None, 0)
+        centre = view.camera.project(np.asarray(scene.centres_of_mass()[oid])[None])[0]
+        v, u = np.nonzero(view.object_ids == oid)
+        distance = np.hypot(u - centre[0], v - centre[1])
+        near = distance <= self.radius_px
+        if not near.any():
+            near = distance == distance.min()
+            near[np.flatnonzero(near)[1:]] = False
+        pixels = np.zeros_like(view.mask)
+        pixels[v[near], u[near]] = True
+        labels = label_pixels(model, view, scene, pixels)
         quality = labels.maps["quality"][v[near], u[near]]
-        k = int(np.flatnonzero(near)[int(np.argmax(quality))])
-    else:
-        k = int(np.argmin(distance))
-    return grasp_at_pixel(view, labels, int(v[k]), int(u[k]))
+        k = int(np.argmax(quality))
+        return Choice(grasp_of(labels, view, executor, int(v[near][k]), int(u[near][k])), int(near.sum()))
+
+
+class OraclePlanner:
+    """The simulator's labels of every foreground pixel: the best pixel that holds, else the best one."""
+
+    name = "oracle"
+
+    def choose(self, view, scene, model, executor, rng) -> Choice:
+        if not view.mask.any():
+            return Choice(None, 0)
+        labels = model.label(view, scene)
+        v, u = np.nonzero(labels.mask)
+        quality = np.asarray(labels.maps["quality"][v, u], dtype=np.float64)
+        if "holds" in labels.maps:
+            holds = np.asarray(labels.maps["holds"][v, u]) > 0.5
+            if holds.any():
+                quality = np.where(holds, quality, -1.0)
+        k = int(np.argmax(quality))
+        return Choice(grasp_of(labels, view, executor, int(v[k]), int(u[k])), int(len(v)))
+
+
+def make_planner(spec: str) -> Planner:
+    """The planner a ``--planner`` value names: random, centroid, oracle, or bignet[:CKPT] (not yet available)."""
+    name, _, argument = spec.partition(":")
+    if name == "random" and not argument:
+        return RandomPlanner()
+    if name == "centroid" and not argument:
+        return CentroidPlanner()
+    if name == "oracle" and not argument:
+        return OraclePlanner()
+    if name == "bignet":
+        raise ConfigError("planner 'bignet' needs a trained BIG-Net checkpoint, and the network is not part of this version yet; "
+                          "use random, centroid or oracle")
+    raise ConfigError(f"unknown planner {spec!r}; choose from random, centroid, oracle, bignet[:CKPT]")

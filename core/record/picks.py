@@ -1,0 +1,62 @@
+"""The topics of a picking run (``biggrasp pick``, ``biggrasp compare --pick``) and how an attempt is logged.
+
+Per round: ``/pick/round`` (JSON: seed, objects, how it ended), the pile's document and meshes
+(``/scene/document``, ``/scene/meshes``). Per attempt, at the simulated time of each stage: the depth view
+the grasp was chosen in (``/camera/depth`` with ``/camera/calibration`` and ``/tf`` world -> camera),
+the chosen grasp and the TCP reached (``/pick/tf``: world -> ``grasp`` and world -> ``tcp``), the arm's
+joint angles (``/pick/joint_states``, JSON), every object's pose (``/pick/tf``: world -> ``object_<id>``),
+and the outcome (``/pick/attempt``, JSON: reason, detail, grasp, grip, force limit, weight, timings).
+``/pick/summary`` (JSON) closes the run with the rates.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from biggrasp.record.recorder import Recorder
+from biggrasp.record.topics import CAMERA_FRAME, CAMERA_INFO, DEPTH, TRANSFORMS, WORLD_FRAME
+
+ROUND = "/pick/round"
+ATTEMPT = "/pick/attempt"
+JOINT_STATES = "/pick/joint_states"
+PICK_TF = "/pick/tf"
+SUMMARY = "/pick/summary"
+GRASP_FRAME = "grasp"
+TCP_FRAME = "tcp"
+JOINT_NAMES = tuple(f"iiwa_joint_{k}" for k in range(1, 8))
+
+
+def grasp_frame(grasp: dict) -> np.ndarray:
+    """(4, 4) world pose of a recorded grasp: at O, z = the approach axis a, x the closing axis (or any)."""
+    from biggrasp.grasps import approach_frames
+
+    T = np.eye(4)
+    a = np.asarray(grasp["approach"], dtype=np.float64)
+    R = approach_frames(a[None])[0]
+    if grasp.get("closing_axis") is not None:
+        x = np.asarray(grasp["closing_axis"], dtype=np.float64)
+        R = np.stack([x, np.cross(a, x), a], axis=-1)
+    T[:3, :3], T[:3, 3] = R, np.asarray(grasp["point_m"], dtype=np.float64)
+    return T
+
+
+def log_attempt(recorder: Recorder, attempt: dict, camera, *, start_ns: int, labels: dict) -> int:
+    """Log one attempt record (`biggrasp.sim.benchmark.run_round`'s) from `start_ns`; the time its last
+    message got. `labels` (gripper, planner, round, attempt) go into every JSON message."""
+    recorder.log_transforms(TRANSFORMS, [(WORLD_FRAME, CAMERA_FRAME, camera.T_world_camera)], time_ns=start_ns)
+    recorder.log_camera(CAMERA_INFO, K=camera.K, width=camera.width, height=camera.height, frame_id=CAMERA_FRAME, time_ns=start_ns)
+    recorder.log_depth(DEPTH, np.asarray(attempt["depth"], dtype=np.float32), frame_id=CAMERA_FRAME, time_ns=start_ns)
+    if attempt.get("grasp") is not None:
+        recorder.log_transforms(PICK_TF, [(WORLD_FRAME, GRASP_FRAME, grasp_frame(attempt["grasp"]))], time_ns=start_ns)
+    last = start_ns
+    for state in attempt.get("states", []):
+        stamp = start_ns + int(round(state["time_s"] * 1e9))
+        recorder.log_json(JOINT_STATES, {**labels, "stage": state["stage"], "name": list(JOINT_NAMES), "position_rad": state["q"]},
+                          time_ns=stamp, schema_name="biggrasp.JointStates")
+        recorder.log_transforms(PICK_TF, [(WORLD_FRAME, f"object_{oid}", np.asarray(T)) for oid, T in state["objects"].items()], time_ns=stamp)
+        last = max(last, stamp)
+    if attempt.get("reached_tcp_T") is not None:
+        recorder.log_transforms(PICK_TF, [(WORLD_FRAME, TCP_FRAME, np.asarray(attempt["reached_tcp_T"]))], time_ns=last)
+    record = {k: v for k, v in attempt.items() if k not in ("depth", "states")}
+    recorder.log_json(ATTEMPT, {**labels, **record}, time_ns=last, schema_name="biggrasp.PickAttempt")
+    return last
