@@ -84,6 +84,23 @@ def check_benchmark(config: PickBenchmarkConfig):
     return registry, definition, spec
 
 
+def make_executor(definition, spec):
+    """The gripper's executor for `spec`, checked against the `biggrasp.executor.Executor` protocol."""
+    from biggrasp.executor import executor_problems
+    from biggrasp.labelling import GripperError
+
+    if definition.executor is None:
+        raise ConfigError(f"gripper {definition.name!r} has no executor for the picking simulation")
+    try:
+        executor = definition.executor(spec)
+    except Exception as error:  # noqa: BLE001 - a plugin's failure is reported by name, not as a crash
+        raise GripperError(f"gripper {definition.name!r}: its executor factory failed: {type(error).__name__}: {error}") from error
+    problems = executor_problems(executor)
+    if problems:
+        raise GripperError(f"gripper {definition.name!r}: its executor {type(executor).__name__} does not satisfy biggrasp.executor.Executor: {'; '.join(problems)}")
+    return executor
+
+
 def run_round(config: PickBenchmarkConfig, index: int) -> dict:
     """Round `index` of `config` in this process: a JSON-ready record (attempts with their depth views as
     float32 arrays under ``depth``)."""
@@ -99,7 +116,7 @@ def run_round(config: PickBenchmarkConfig, index: int) -> dict:
     scene = pipeline.scene(seed)
     scene_s = time.perf_counter() - t0
     model = make_contact_model(definition, spec, config.device)
-    executor = definition.executor(spec)
+    executor = make_executor(definition, spec)
     result = declutter_round(pipeline, scene, model, executor, make_planner(config.planner), seed, max_attempts=config.max_attempts)
     from biggrasp.sim.pick import _json_ready
 

@@ -42,6 +42,7 @@ class FingerConfig(Config):
     close_s: float = Field(0.5, gt=0.0, le=5.0, description="simulated time the fingers are given to close at the grip, seconds")
     closing_speed_m_s: float = Field(0.1, gt=0.0, le=5.0, description="speed the fingers close at, m/s (0.1 m/s: 0.43 s for the full stroke; a 2F-85 closes at 0.02-0.15 m/s)")
     saturation_m_s: float = Field(0.01, gt=0.0, le=1.0, description="the velocity drive reaches the force limit F when the finger lags the closing speed by this, m/s")
+    turn_stiffness_nm_rad: float = Field(1.0e4, gt=0.0, le=1e8, description="angular spring that keeps each finger square to the hand, N m / rad")
     squeeze_m: float = Field(0.002, gt=0.0, le=0.05, description="once closed, each finger's spring aims this far past where it rests, reaching F there, metres")
     finger_density_kg_m3: float = Field(10000.0, gt=0.0, le=20000.0, description="density of the finger boxes (48 g each at the defaults; lighter fingers tunnel through thin walls)")
     slip_tolerance_m: float = Field(0.01, gt=0.0, le=0.2, description="the object has slipped once it lags this far from its gripped pose, metres")
@@ -116,8 +117,10 @@ class JawFingers:
                 drive.set_limit_x(0.0, travel)
             drive.set_limit_y(0.0, 0.0)  # every other axis locked
             drive.set_limit_z(0.0, 0.0)
-            drive.set_limit_twist(0.0, 0.0)
-            drive.set_limit_cone(0.0, 0.0)
+            # The angular limits of SAPIEN's drive left the finger free to turn (a pyramid's face turned both fingers
+            # by 23 degrees), so a stiff angular spring holds the finger square: 1e4 N m/rad turns it by 0.06 mrad
+            # under a 40 N squeeze at its tip.
+            drive.set_drive_property_slerp(config.turn_stiffness_nm_rad, 2.0 * math.sqrt(config.turn_stiffness_nm_rad * 1e-4), 1e6)
             drive.set_drive_property_x(0.0, c, force * world.timestep_s, "force")
             drive.set_drive_target(_sapien_pose(np.eye(4)))
             entity.add_component(drive)

@@ -1,0 +1,90 @@
+"""``biggrasp pick`` and ``biggrasp compare --pick``: rounds, rates with Wilson intervals, records, same piles."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+
+from biggrasp.sim.benchmark import wilson_interval
+
+
+def _biggrasp(*args):
+    return subprocess.run([sys.executable, "-m", "biggrasp.cli", *args], capture_output=True, text=True, timeout=900)
+
+
+def test_wilson_interval_matches_the_closed_form():
+    # 8 of 10: centre (0.8 + 1.92 / 10) / 1.384, half 1.96 sqrt(0.016 + 0.0096) / 1.384 (z = 1.96)
+    low, high = wilson_interval(8, 10)
+    z = 1.959963984540054
+    centre = (0.8 + z * z / 20) / (1 + z * z / 10)
+    half = z * math.sqrt(0.8 * 0.2 / 10 + z * z / 400) / (1 + z * z / 10)
+    assert (low, high) == pytest.approx((centre - half, centre + half))
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == pytest.approx(1.0)
+    assert wilson_interval(0, 0) == (0.0, 1.0)
+    assert wilson_interval(50, 100) == pytest.approx((0.4038, 0.5962), abs=1e-4)
+
+
+@pytest.fixture(scope="module")
+def picked(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pick") / "run"
+    result = _biggrasp("pick", "--gripper", "chameleon_dhef", "--planner", "centroid", "--objects", "builtin", "--layout", "isolated",
+                       "--rounds", "2", "--objects-per-round", "2", "--seed", "3", "--workers", "2", "--out", str(out), "--json")
+    assert result.returncode == 0, result.stderr
+    return out, json.loads(result.stdout)
+
+
+def test_pick_prints_rates_with_intervals_and_saves_every_attempt(picked):
+    out, summary = picked
+    for key in ("grasp_success_rate", "declutter_rate", "attempts", "grasp_success_ci95", "declutter_ci95"):
+        assert key in summary
+    saved = json.loads((out / "pick.json").read_text())
+    rounds = saved["rounds"]
+    assert [r["seed"] for r in rounds] == [3, 4] and all(r["objects"] == 2 for r in rounds)
+    attempts = [a for r in rounds for a in r["attempts"]]
+    assert summary["attempts"] == len(attempts) >= 2
+    successes = sum(a["success"] for a in attempts)
+    assert summary["grasp_success_rate"] == pytest.approx(successes / len(attempts))
+    assert summary["declutter_rate"] == pytest.approx(sum(r["removed"] for r in rounds) / 4)
+    low, high = summary["grasp_success_ci95"]
+    assert low <= summary["grasp_success_rate"] <= high
+    assert sum(summary["reasons"].values()) == len(attempts)
+    for r in rounds:  # a round ends for one of the protocol's reasons, and only then
+        assert r["end"] in ("clear", "two failures", "no grasp", "attempt limit")
+        if r["end"] == "clear":
+            assert r["removed"] + sum(len(a["fell_off"]) for a in r["attempts"]) == r["objects"]
+    assert all(a["labelled"] < 2000 for a in attempts)  # the centroid planner labels a few hundred pixels, not the view
+
+
+def test_the_record_holds_depth_grasp_joint_states_object_poses_and_outcomes(picked):
+    from biggrasp.record import RunRecord
+
+    out, summary = picked
+    record = RunRecord(out / "pick.mcap")
+    topics = {t.topic: t.message_count for t in record.topics()}
+    n = summary["attempts"]
+    assert topics["/pick/attempt"] == n and topics["/camera/depth"] == n and topics["/pick/round"] == 2
+    assert topics["/pick/joint_states"] >= 2 * n and topics["/pick/summary"] == 1
+    attempts = [m.data for m in record.messages(topics=["/pick/attempt"])]
+    assert all(a["reason"] and a["grasp"]["approach"] for a in attempts)
+    states = [m.data for m in record.messages(topics=["/pick/joint_states"])]
+    assert all(len(s["position_rad"]) == 7 for s in states) and {s["stage"] for s in states} >= {"start", "end"}
+    frames = {t.child_frame_id for m in record.messages(topics=["/pick/tf"]) for t in m.data.transforms}
+    assert "grasp" in frames and any(f.startswith("object_") for f in frames)
+
+
+def test_compare_pick_runs_every_gripper_on_the_same_piles(tmp_path):
+    out = tmp_path / "cmp"
+    result = _biggrasp("compare", "--pick", "--grippers", "chameleon_dhef,suction", "--planners", "centroid", "--rounds", "1",
+                       "--objects-per-round", "2", "--seed", "7", "--layout", "isolated", "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    report = json.loads((out / "pick_report.json").read_text())
+    assert [(c["gripper"], c["planner"]) for c in report["cells"]] == [("chameleon_dhef", "centroid"), ("suction", "centroid")]
+    assert (out / "pick_rates.png").stat().st_size > 0 and "| chameleon_dhef | centroid |" in (out / "pick_report.md").read_text()
+    from biggrasp.record import RunRecord
+
+    piles = [m.data for m in RunRecord(out / "compare_pick.mcap").messages(topics=["/scene/document"])]
+    assert len(piles) == 2 and piles[0] == piles[1]  # the same pile, object for object, for both grippers
