@@ -32,9 +32,9 @@ def side_grasp(depth_m: float = 0.02, x: float = 0.0) -> Grasp:
     return Grasp(point=np.array([x, 0.0, CUBE_M]), approach=UP, depth_m=depth_m, object_id=1, closing_axis=np.array([1.0, 0.0, 0.0]))
 
 
-@pytest.mark.parametrize("density, reason", [(2000.0, SUCCESS), (3500.0, TOO_WEAK)])
+@pytest.mark.parametrize("density, reason", [(2000.0, SUCCESS), (2500.0, SUCCESS), (3000.0, TOO_WEAK), (3500.0, TOO_WEAK)])
 def test_friction_alone_holds_up_to_two_mu_f(cache, density, reason):
-    # 2000 kg/m^3: m g = 3.6 N < 2 μ F = 5 N, lifted and held; 3500 kg/m^3: m g = 6.3 N > 5 N, it slides out.
+    # 2 μ F = 5 N against m g = 3.61, 4.51 N (held: 72 % and 90 % of the limit) and 5.41, 6.31 N (slides out: 108 %, 126 %).
     scene, parts = cube_scene(cache, density)
     spec = JawSpec(grip_force_n=SQUEEZE_N)
     weight = scene.document.objects[0].mass_kg * STANDARD_GRAVITY_M_S2
@@ -47,7 +47,7 @@ def test_friction_alone_holds_up_to_two_mu_f(cache, density, reason):
     assert result.grip.evaluation["opening_m"] == pytest.approx(CUBE_M, abs=1.5e-3)
     assert result.grip.evaluation["finger_contacts"] == [[1], [1]]
     if reason == SUCCESS:
-        assert result.lifted_m == pytest.approx(0.10, abs=0.005)
+        assert 0.08 <= result.lifted_m <= 0.105  # the success criterion; the fingers creep a few mm near the limit
     else:
         assert result.lifted_m < 0.02 and result.removed_id == 0
 

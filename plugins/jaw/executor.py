@@ -42,6 +42,9 @@ class FingerConfig(Config):
     close_s: float = Field(0.5, gt=0.0, le=5.0, description="simulated time the fingers are given to close at the grip, seconds")
     closing_speed_m_s: float = Field(0.1, gt=0.0, le=5.0, description="speed the fingers close at, m/s (0.1 m/s: 0.43 s for the full stroke; a 2F-85 closes at 0.02-0.15 m/s)")
     saturation_m_s: float = Field(0.01, gt=0.0, le=1.0, description="the velocity drive reaches the force limit F when the finger lags the closing speed by this, m/s")
+    # With the pile's 8 TGS position iterations, 40 N fingers closed straight through 10 g YCB shells (4 attempts of
+    # 2 household piles); 32 held them (2 lifted). PhysX solves an island with the most iterations of its bodies.
+    solver_position_iterations: int = Field(32, ge=1, le=255, description="TGS position iterations of the fingers (and of the island they touch)")
     turn_stiffness_nm_rad: float = Field(1.0e4, gt=0.0, le=1e8, description="angular spring that keeps each finger square to the hand, N m / rad")
     squeeze_m: float = Field(0.002, gt=0.0, le=0.05, description="once closed, each finger's spring aims this far past where it rests, reaching F there, metres")
     finger_density_kg_m3: float = Field(10000.0, gt=0.0, le=20000.0, description="density of the finger boxes (48 g each at the defaults; lighter fingers tunnel through thin walls)")
@@ -99,7 +102,7 @@ class JawFingers:
             body = physx.PhysxRigidDynamicComponent()
             body.attach(shape)
             body.disable_gravity = True
-            body.solver_position_iterations = physics.solver_position_iterations
+            body.solver_position_iterations = config.solver_position_iterations
             body.solver_velocity_iterations = physics.solver_velocity_iterations
             entity = sapien.Entity()
             entity.name = f"jaw finger {'+x' if sign > 0 else '-x'}"
