@@ -322,6 +322,8 @@ CASES: list[Case] = [
     c("pick", "--out", "{o}/p", "--gripper", "jaw", "--objects", "{d}/meshes_empty", contains="holds no"),
     c("compare", "--pick", "--out", "{o}/c", "--grippers", "jaw", "--planners", "best", contains="unknown planner 'best'"),
     c("compare", "--pick", "--out", "{o}/c", "--grippers", "jaw", "--layout", "heap", contains="choose isolated or stacked"),
+    c("compare", "--pick", "--out", "{o}/c", "--grippers", "jaw", "--metric", "lift", contains="do not apply with --pick"),
+    c("compare", "--pick", "--out", "{o}/c", "--grippers", "jaw", "--planners", "centroid,", contains="name at least one planner"),
     # --- compare
     c("compare"),
     c("compare", "--out", "{o}/c", contains="Missing option '--grippers'"),

@@ -73,6 +73,18 @@ def test_oracle_takes_the_best_holding_pixel(labelled):
     assert holds[v, u]
 
 
+def test_the_oracle_finds_no_grasp_where_nothing_has_quality(labelled):
+    scene, view, executor, _ = labelled
+
+    class Hopeless:  # the chameleon's labels with every quality 0
+        def label(self, view, scene):
+            labels = executor.model.label(view, scene)
+            return labels.replace({"quality": np.zeros_like(labels.maps["quality"])})
+
+    choice = OraclePlanner().choose(view, scene, Hopeless(), executor, np.random.default_rng(0))
+    assert choice.grasp is None and choice.labelled == view.mask.sum()
+
+
 def test_nothing_in_view_gives_no_grasp(labelled):
     scene, view, executor, _ = labelled
     empty = dataclasses.replace(view, mask=np.zeros_like(view.mask), object_ids=np.zeros_like(view.object_ids))

@@ -50,6 +50,11 @@ def compare(
     finish; the command then ends with status 2.
     """
     if pick:
+        given = [name for name, value in (("--metric", metric), ("--scenario", scenario), ("--config", config), ("--settle", settle)) if value is not None]
+        if given:
+            from biggrasp.errors import ConfigError
+
+            raise ConfigError(f"{', '.join(given)} do not apply with --pick (its piles are the s1 table with --objects, --layout and --objects-per-round)")
         return compare_picks(out_dir, parse_grippers(grippers), planners, objects or "builtin", layout, rounds, objects_per_round, seed, workers, device)
     from biggrasp.cli.main import _pipeline_config
     from biggrasp.compare import GripperComparison, save_histogram_png, write_markdown

@@ -27,6 +27,7 @@ import numpy as np
 from pydantic import Field
 
 from biggrasp.config import Config
+from biggrasp.executor import Executor, Grasp, Grip
 from biggrasp.objects.model import ObjectModel
 from biggrasp.robots.collision import SceneCollision
 from biggrasp.robots.iiwa14 import RobotPlacement, ToolConfig
@@ -34,7 +35,6 @@ from biggrasp.robots.kinematics import ArmKinematics, IKConfig
 from biggrasp.robots.motion import COLLISION, UNREACHABLE, MotionConfig, MotionFailure, plan_approach, plan_lift, tool_pose
 from biggrasp.scene.scene import Scene
 from biggrasp.scene.settle import TABLE_THICKNESS_M
-from biggrasp.executor import Executor, Grasp, Grip
 from biggrasp.sim.executor import reached_pose
 from biggrasp.sim.world import SimConfig, SimWorld
 

@@ -10,7 +10,7 @@ mask cut down to them), and turns the one it prefers into a `Grasp` through the 
   its mass centre's image, the one of highest quality (the object's pixel nearest that image when none is
   that close); those pixels labelled (a few hundred).
 - ``oracle``: the simulator's own labels of every foreground pixel; the best-quality pixel among those whose
-  grasp holds its object (``holds``), else the best-quality pixel.
+  grasp holds its object (``holds``), else the best-quality pixel; no grasp when every quality is 0.
 - ``bignet[:CKPT]``: the trained network; refused with a clear error until the network lands.
 """
 
@@ -119,7 +119,8 @@ class CentroidPlanner:
 
 
 class OraclePlanner:
-    """The simulator's labels of every foreground pixel: the best pixel that holds, else the best one."""
+    """The simulator's labels of every foreground pixel: the best pixel that holds, else the best one (none
+    when every pixel's quality is 0)."""
 
     name = "oracle"
 
@@ -134,6 +135,8 @@ class OraclePlanner:
             if holds.any():
                 quality = np.where(holds, quality, -1.0)
         k = int(np.argmax(quality))
+        if not quality[k] > 0.0:
+            return Choice(None, int(len(v)))  # the simulator sees no grasp it believes in anywhere
         return Choice(grasp_of(labels, view, executor, int(v[k]), int(u[k])), int(len(v)))
 
 
