@@ -474,9 +474,11 @@ def _register_subcommands() -> None:
     from biggrasp.cli.generate import generate
     from biggrasp.cli.network import evaluate, plan, train
     from biggrasp.cli.objects import objects_app
+    from biggrasp.cli.pick import pick
     from biggrasp.cli.replay import replay
 
     app.command()(generate)
+    app.command()(pick)
     app.command()(replay)
     app.command()(compare)
     app.command()(train)
