@@ -88,3 +88,19 @@ def test_compare_pick_runs_every_gripper_on_the_same_piles(tmp_path):
 
     piles = [m.data for m in RunRecord(out / "compare_pick.mcap").messages(topics=["/scene/document"])]
     assert len(piles) == 2 and piles[0] == piles[1]  # the same pile, object for object, for both grippers
+
+
+def test_pick_with_a_bignet_checkpoint_attempts_the_networks_grasps(tmp_path, registry):
+    from biggrasp.network import BigNetConfig, bignet
+    from biggrasp.network.checkpoint import save_checkpoint
+
+    save_checkpoint(tmp_path / "net", bignet("chameleon_dhef", registry=registry, config=BigNetConfig(encoder_channels=(16, 8, 8)), seed=1).eval())
+    result = _biggrasp("pick", "--gripper", "chameleon_dhef", "--planner", f"bignet:{tmp_path / 'net.safetensors'}", "--objects", "builtin",
+                       "--layout", "isolated", "--rounds", "1", "--objects-per-round", "2", "--seed", "0", "--out", str(tmp_path / "run"), "--json")
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    attempts = [a for r in json.loads((tmp_path / "run" / "pick.json").read_text())["rounds"] for a in r["attempts"]]
+    assert summary["attempts"] == len(attempts) >= 1 and all(a["labelled"] == 1 for a in attempts)  # one pose evaluated per attempt
+    wrong = _biggrasp("pick", "--gripper", "jaw", "--planner", f"bignet:{tmp_path / 'net.safetensors'}", "--objects", "builtin",
+                      "--rounds", "1", "--out", str(tmp_path / "wrong"))
+    assert wrong.returncode == 2 and "trained for gripper 'chameleon_dhef', not 'jaw'" in wrong.stderr

@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from biggrasp.errors import ConfigError
+from biggrasp.errors import ConfigError, NetworkError
 from biggrasp.plugins.chameleon_dhef.executor import ChameleonExecutor
 from biggrasp.plugins.chameleon_dhef.spec import ChameleonSpec
 from biggrasp.render.camera import CameraConfig, overhead_camera
@@ -93,10 +93,54 @@ def test_nothing_in_view_gives_no_grasp(labelled):
         assert choice.grasp is None and choice.labelled == 0
 
 
+@pytest.fixture(scope="module")
+def checkpoints(tmp_path_factory, registry):
+    """Slim random-weight BIG-Nets for the chameleon and the jaw, saved as checkpoints."""
+    from biggrasp.network import BigNetConfig, bignet
+    from biggrasp.network.checkpoint import save_checkpoint
+
+    d = tmp_path_factory.mktemp("bignet")
+    slim = BigNetConfig(encoder_channels=(16, 8, 8))
+    save_checkpoint(d / "chameleon", bignet("chameleon_dhef", registry=registry, config=slim, seed=1).eval())
+    save_checkpoint(d / "jaw", bignet("jaw", registry=registry, config=slim, seed=1).eval())
+    return d
+
+
+def test_bignet_takes_the_networks_pose_and_step_and_labels_one_pixel(labelled, checkpoints):
+    from biggrasp.grasp_picking import pick_grasps
+    from biggrasp.network.plan import network_maps
+
+    scene, view, executor, _ = labelled
+    planner = make_planner(f"bignet:{checkpoints / 'chameleon.safetensors'}", "chameleon_dhef")
+    choice = planner.choose(view, scene, executor.model, executor, np.random.default_rng(0))
+    maps = network_maps(planner.network, view.depth)
+    best = pick_grasps(maps, view.mask, view, planner.network.head.decoding.with_updates(max_grasps=1))
+    u, v = (int(x) for x in best.pixels[0])
+    grasp = choice.grasp
+    assert choice.labelled == 1 and grasp.pixel == (u, v) and view.mask[v, u] and grasp.object_id == view.object_ids[v, u]
+    np.testing.assert_allclose(grasp.approach, best.poses.approach[0], atol=1e-6)  # the network's direction, not the label's
+    assert grasp.depth_m == pytest.approx(max(float(maps["step"][v, u]), 0.0), abs=1e-7)  # and its gripping step
+    assert grasp.quality == pytest.approx(float(best.quality[0]), rel=1e-6)
+    # the same choice on every call: the network has no randomness at inference
+    again = planner.choose(view, scene, executor.model, executor, np.random.default_rng(5)).grasp
+    assert again.pixel == grasp.pixel and np.array_equal(again.point, grasp.point)
+
+
+def test_bignet_refuses_another_grippers_checkpoint_and_finds_nothing_in_an_empty_view(labelled, checkpoints):
+    scene, view, executor, _ = labelled
+    with pytest.raises(ConfigError, match="trained for gripper 'jaw', not 'chameleon_dhef'"):
+        make_planner(f"bignet:{checkpoints / 'jaw.safetensors'}", "chameleon_dhef")
+    empty = dataclasses.replace(view, mask=np.zeros_like(view.mask), object_ids=np.zeros_like(view.object_ids))
+    choice = make_planner(f"bignet:{checkpoints / 'chameleon.safetensors'}").choose(empty, scene, executor.model, executor, np.random.default_rng(0))
+    assert choice.grasp is None and choice.labelled == 0
+
+
 def test_planner_names():
     assert [make_planner(n).name for n in ("random", "centroid", "oracle")] == ["random", "centroid", "oracle"]
-    with pytest.raises(ConfigError, match="bignet"):
-        make_planner("bignet:model.pt")
+    with pytest.raises(ConfigError, match="needs a trained BIG-Net checkpoint"):
+        make_planner("bignet")
+    with pytest.raises(NetworkError, match="no such checkpoint"):
+        make_planner("bignet:no/such/model.safetensors")
     with pytest.raises(ConfigError, match="unknown planner"):
         make_planner("best")
 

@@ -82,7 +82,7 @@ def run_cell(config, workers: int, recorder, status=None, label: str = "") -> tu
 def pick(
     gripper: Annotated[str, typer.Option("--gripper", help="registered gripper (see 'biggrasp plugins')")],
     out_dir: Annotated[Path, typer.Option("--out", help="output folder: pick.json (rates and every attempt) and pick.mcap (the run record)")],
-    planner: Annotated[str, typer.Option("--planner", help="random, centroid, oracle (the simulator's own labels) or bignet[:CKPT]")] = "centroid",
+    planner: Annotated[str, typer.Option("--planner", help="random, centroid, oracle (the simulator's own labels) or bignet:CKPT (a trained checkpoint of the same gripper)")] = "centroid",
     objects: ObjectsPickOpt = "builtin",
     layout: LayoutOpt = "stacked",
     rounds: RoundsOpt = 10,

@@ -44,7 +44,7 @@ class PickBenchmarkConfig(Config):
     """One benchmark cell: a gripper and a planner on R seeded piles."""
 
     gripper: str = Field(..., description="registered gripper")
-    planner: str = Field("centroid", description="random, centroid, oracle or bignet[:CKPT]")
+    planner: str = Field("centroid", description="random, centroid, oracle or bignet:CKPT")
     objects: str = Field("builtin", description="builtin, household, adversarial or a folder of meshes")
     layout: Literal["isolated", "stacked"] = Field("stacked", description="isolated: every object on the free table; stacked: half dropped on the others")
     rounds: int = Field(10, ge=1, le=100000, description="piles; round r is scene seed seed + r")
@@ -72,7 +72,7 @@ def check_benchmark(config: PickBenchmarkConfig):
     from biggrasp.plugin_manager import load_registry
     from biggrasp.sim.planners import make_planner
 
-    make_planner(config.planner)
+    make_planner(config.planner, config.gripper)
     registry = load_registry()
     definition = registry.gripper(config.gripper)
     if definition.executor is None:
@@ -117,7 +117,7 @@ def run_round(config: PickBenchmarkConfig, index: int) -> dict:
     scene_s = time.perf_counter() - t0
     model = make_contact_model(definition, spec, config.device)
     executor = make_executor(definition, spec)
-    result = declutter_round(pipeline, scene, model, executor, make_planner(config.planner), seed, max_attempts=config.max_attempts)
+    result = declutter_round(pipeline, scene, model, executor, make_planner(config.planner, config.gripper), seed, max_attempts=config.max_attempts)
     from biggrasp.sim.pick import _json_ready
 
     attempts = [{"labelled": a.labelled, "depth": a.depth, **_json_ready({**a.result.summary(), "states": a.result.states})} for a in result.attempts]

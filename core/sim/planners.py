@@ -11,7 +11,11 @@ mask cut down to them), and turns the one it prefers into a `Grasp` through the 
   that close); those pixels labelled (a few hundred).
 - ``oracle``: the simulator's own labels of every foreground pixel; the best-quality pixel among those whose
   grasp holds its object (``holds``), else the best-quality pixel; no grasp when every quality is 0.
-- ``bignet[:CKPT]``: the trained network; refused with a clear error until the network lands.
+- ``bignet:CKPT``: a trained BIG-Net checkpoint (`biggrasp train`) of the same gripper: its maps of the
+  view's depth, decoded as the gripper's head declares (the best peak of the smoothed quality, posed along
+  the predicted direction and, for a jaw, the predicted angle). The contact model evaluates that pose for the
+  executor (as it does wherever the arm ends up), and a predicted gripping step (a ``step`` map) sets how
+  deep the gripper goes: the robot does what the network says. One pixel's pose evaluated.
 """
 
 from __future__ import annotations
@@ -140,8 +144,38 @@ class OraclePlanner:
         return Choice(grasp_of(labels, view, executor, int(v[k]), int(u[k])), int(len(v)))
 
 
-def make_planner(spec: str) -> Planner:
-    """The planner a ``--planner`` value names: random, centroid, oracle, or bignet[:CKPT] (not yet available)."""
+class BigNetPlanner:
+    """A trained network's best grasp (see the module docstring)."""
+
+    name = "bignet"
+
+    def __init__(self, checkpoint: str, gripper: str | None = None) -> None:
+        from biggrasp.network.checkpoint import load_model, resolve_checkpoint
+
+        self.checkpoint = resolve_checkpoint(checkpoint)
+        self.network = load_model(self.checkpoint)
+        if gripper is not None and self.network.gripper != gripper:
+            raise ConfigError(f"planner 'bignet': {self.checkpoint} was trained for gripper {self.network.gripper!r}, not {gripper!r}")
+
+    def choose(self, view, scene, model, executor, rng) -> Choice:
+        from biggrasp.grasp_picking import pick_grasps
+        from biggrasp.network.plan import STEP_MAP, network_maps
+
+        if not view.mask.any():
+            return Choice(None, 0)
+        maps = network_maps(self.network, view.depth)
+        ranked = pick_grasps(maps, view.mask, view, self.network.head.decoding.with_updates(max_grasps=1))
+        if len(ranked.pixels) == 0:
+            return Choice(None, 0)
+        u, v = (int(x) for x in ranked.pixels[0])
+        grasp = executor.grasp(model.evaluate(scene, ranked.poses.take(np.arange(1))), 0)
+        depth = max(float(maps[STEP_MAP][v, u]), 0.0) if STEP_MAP in maps else grasp.depth_m
+        return Choice(dataclasses.replace(grasp, object_id=int(view.object_ids[v, u]), pixel=(u, v), quality=float(ranked.quality[0]), depth_m=depth), 1)
+
+
+def make_planner(spec: str, gripper: str | None = None) -> Planner:
+    """The planner a ``--planner`` value names: random, centroid, oracle, or bignet:CKPT (a checkpoint file
+    or training run folder; refused when trained for another gripper than `gripper`)."""
     name, _, argument = spec.partition(":")
     if name == "random" and not argument:
         return RandomPlanner()
@@ -150,6 +184,7 @@ def make_planner(spec: str) -> Planner:
     if name == "oracle" and not argument:
         return OraclePlanner()
     if name == "bignet":
-        raise ConfigError("planner 'bignet' needs a trained BIG-Net checkpoint, and the network is not part of this version yet; "
-                          "use random, centroid or oracle")
-    raise ConfigError(f"unknown planner {spec!r}; choose from random, centroid, oracle, bignet[:CKPT]")
+        if not argument:
+            raise ConfigError("planner 'bignet' needs a trained BIG-Net checkpoint: --planner bignet:PATH (a .safetensors file or a 'biggrasp train' run folder)")
+        return BigNetPlanner(argument, gripper)
+    raise ConfigError(f"unknown planner {spec!r}; choose from random, centroid, oracle, bignet:CKPT")
