@@ -138,12 +138,28 @@ def plan_labels(planner: str, labels, view: RenderedView, scene, decoding, T_wor
     baseline's pixel, with the labels' pose there."""
     if planner == "oracle":
         return decode(dict(labels.maps), labels.mask, view, decoding, T_world_robot, top)
-    from biggrasp.sim.planners import centroid_grasp, random_grasp
+    from biggrasp.sim.planners import centroid_candidates
 
-    grasp = random_grasp(view, labels, np.random.default_rng(seed)) if planner == "random" else centroid_grasp(view, labels, scene)
-    if grasp is None:
+    v, u = np.nonzero(labels.mask)
+    if len(v) == 0:
         return []
-    u, v = grasp.pixel
+    if planner == "random":
+        k = int(np.random.default_rng(seed).integers(len(v)))
+        v, u = v[k], u[k]
+    else:
+        candidates = centroid_candidates(view, scene)
+        if candidates is None:
+            return []
+        cv, cu = candidates
+        labelled = labels.mask[cv, cu]
+        if not labelled.any():
+            return []
+        cv, cu = cv[labelled], cu[labelled]
+        k = int(np.argmax(labels.maps["quality"][cv, cu]))
+        v, u = cv[k], cu[k]
+    index = int(np.count_nonzero(labels.mask.reshape(-1)[: int(v) * labels.mask.shape[1] + int(u)]))  # row-major order of the labelled pixels
+    poses = labels.results.poses
     q = float(labels.maps["quality"][v, u]) if "quality" in labels.maps else float("nan")
-    return _planned(view, T_world_robot, np.array([[u, v]]), grasp.point[None], grasp.approach[None], np.array([q]), np.array([q]),
-                    np.array([grasp.depth_m]))
+    step = float(labels.maps[STEP_MAP][v, u]) if STEP_MAP in labels.maps else 0.0
+    return _planned(view, T_world_robot, np.array([[int(u), int(v)]]), poses.position[index][None], poses.approach[index][None],
+                    np.array([q]), np.array([q]), np.array([step]))

@@ -104,22 +104,32 @@ class CentroidPlanner:
         self.radius_px = float(radius_px)
 
     def choose(self, view, scene, model, executor, rng) -> Choice:
-        oid = top_object(view, scene)
-        if oid == 0:
+        candidates = centroid_candidates(view, scene, self.radius_px)
+        if candidates is None:
             return Choice(None, 0)
-        centre = view.camera.project(np.asarray(scene.centres_of_mass()[oid])[None])[0]
-        v, u = np.nonzero(view.object_ids == oid)
-        distance = np.hypot(u - centre[0], v - centre[1])
-        near = distance <= self.radius_px
-        if not near.any():
-            near = distance == distance.min()
-            near[np.flatnonzero(near)[1:]] = False
+        v, u = candidates
         pixels = np.zeros_like(view.mask)
-        pixels[v[near], u[near]] = True
+        pixels[v, u] = True
         labels = label_pixels(model, view, scene, pixels)
-        quality = labels.maps["quality"][v[near], u[near]]
-        k = int(np.argmax(quality))
-        return Choice(grasp_of(labels, view, executor, int(v[near][k]), int(u[near][k])), int(near.sum()))
+        k = int(np.argmax(labels.maps["quality"][v, u]))
+        return Choice(grasp_of(labels, view, executor, int(v[k]), int(u[k])), len(v))
+
+
+def centroid_candidates(view: RenderedView, scene: Scene, radius_px: float = 10.0) -> tuple[np.ndarray, np.ndarray] | None:
+    """The pixels (v, u) the centroid planner chooses among: the top object's pixels within `radius_px` of
+    its mass centre's image, or its one pixel nearest that image when none is that close; None when no
+    object is in view."""
+    oid = top_object(view, scene)
+    if oid == 0:
+        return None
+    centre = view.camera.project(np.asarray(scene.centres_of_mass()[oid])[None])[0]
+    v, u = np.nonzero(view.object_ids == oid)
+    distance = np.hypot(u - centre[0], v - centre[1])
+    near = distance <= radius_px
+    if not near.any():
+        near = np.zeros_like(near)
+        near[int(np.argmin(distance))] = True
+    return v[near], u[near]
 
 
 class OraclePlanner:
