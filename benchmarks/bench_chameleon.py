@@ -21,6 +21,7 @@ import statistics
 import time
 
 import numpy as np
+from timing import kernel_s, wall_s
 
 
 def main() -> None:
@@ -65,8 +66,8 @@ def main() -> None:
         pick = rng.choice(len(points), size=min(args.reference_grasps, len(points)), replace=False)
         for mode, axes in (("normal", normal), ("vertical", vertical)):
             evaluate_grasps(field, points[:10], axes[:10], spec)  # compile / load the kernel
-            warp_s = statistics.median(_time(lambda: evaluate_grasps(field, points, axes, spec, "cpu")) for _ in range(args.repeats))
-            ref_s = _time(lambda: evaluate_grasps_reference(field, points[pick], axes[pick], spec))
+            warp_s = statistics.median(wall_s(lambda: evaluate_grasps(field, points, axes, spec, "cpu")) for _ in range(args.repeats))
+            ref_s = wall_s(lambda: evaluate_grasps_reference(field, points[pick], axes[pick], spec))
             totals[mode][0] += len(points)
             totals[mode][1] += warp_s
             line = (f"{seed:4d} {len(scene.document.objects):7d} {len(points):7d} {1000 * field_s:8.1f} {1000 * axes_s:7.1f} {mode:>8} "
@@ -74,9 +75,9 @@ def main() -> None:
             if "cuda" in devices:
                 evaluate_grasps(field, points, axes, spec, "cuda")
                 batch = rng.integers(len(points), size=1_000_000)
-                scene_s = statistics.median(_time(lambda: evaluate_grasps(field, points, axes, spec, "cuda")) for _ in range(args.repeats))
-                batch_s = statistics.median(_time(lambda: evaluate_grasps(field, points[batch], axes[batch], spec, "cuda")) for _ in range(args.repeats))
-                launch_s = statistics.median(_kernel_s(lambda: evaluate_grasps(field, points[batch], axes[batch], spec, "cuda")) for _ in range(args.repeats))
+                scene_s = statistics.median(wall_s(lambda: evaluate_grasps(field, points, axes, spec, "cuda")) for _ in range(args.repeats))
+                batch_s = statistics.median(wall_s(lambda: evaluate_grasps(field, points[batch], axes[batch], spec, "cuda")) for _ in range(args.repeats))
+                launch_s = statistics.median(kernel_s(lambda: evaluate_grasps(field, points[batch], axes[batch], spec, "cuda")) for _ in range(args.repeats))
                 line += f" {len(points) / scene_s:13,.0f} {1_000_000 / batch_s:13,.0f} {1_000_000 / launch_s:13,.0f}"
             print(line)
     for mode, (n, s) in totals.items():
@@ -91,21 +92,6 @@ def main() -> None:
         block, _grid = wp.get_suggested_block_size(chameleon_kernel._grasp_kernel, "cuda")
         print(f"cuda kernel: {props['register_count']} registers and {props['local_memory_size']} B local memory per thread; "
               f"at most {65536 // max(props['register_count'], 1)} threads per SM by registers; suggested block size {block}")
-
-
-def _kernel_s(fn) -> float:
-    """Seconds the CUDA kernels launched by `fn` ran (CUDA events; no host work, copies or allocations)."""
-    import warp as wp
-
-    wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
-    fn()
-    return sum(r.elapsed for r in wp.timing_end()) / 1000.0
-
-
-def _time(fn) -> float:
-    t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
 
 
 if __name__ == "__main__":

@@ -23,21 +23,7 @@ import statistics
 import time
 
 import numpy as np
-
-
-def _kernel_s(fn) -> float:
-    """Seconds the CUDA kernels launched by `fn` ran (CUDA events; no host work, copies or allocations)."""
-    import warp as wp
-
-    wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
-    fn()
-    return sum(r.elapsed for r in wp.timing_end()) / 1000.0
-
-
-def _time(fn) -> float:
-    t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
+from timing import kernel_s, wall_s
 
 
 def main() -> None:
@@ -115,9 +101,9 @@ def main() -> None:
             poses = model.poses(points, axes) if name == "jaw" else GraspPoses.from_approach(points, axes)
             poses_s = time.perf_counter() - t0
             kernel(name, field, poses.take(np.arange(min(10, len(poses)))), "cpu")  # compile / load the kernel
-            warp_s = statistics.median(_time(lambda: kernel(name, field, poses, "cpu")) for _ in range(args.repeats))
+            warp_s = statistics.median(wall_s(lambda: kernel(name, field, poses, "cpu")) for _ in range(args.repeats))
             pick = rng.choice(len(poses), size=min(args.reference_grasps, len(poses)), replace=False)
-            ref_s = _time(lambda: reference(name, field, poses.take(pick)))
+            ref_s = wall_s(lambda: reference(name, field, poses.take(pick)))
             totals[name][0] += len(poses)
             totals[name][1] += warp_s
             line = (f"{seed:4d} {name:>14} {len(points):7d} {len(poses):8d} {1000 * field_s:8.1f} {1000 * poses_s:8.1f} {len(poses) / warp_s:17,.0f} "
@@ -125,9 +111,9 @@ def main() -> None:
             if gpu:
                 kernel(name, field, poses, args.device)
                 batch = poses.take(rng.integers(len(poses), size=1_000_000))
-                scene_s = statistics.median(_time(lambda: kernel(name, field, poses, args.device)) for _ in range(args.repeats))
-                batch_s = statistics.median(_time(lambda: kernel(name, field, batch, args.device)) for _ in range(args.repeats))
-                launch_s = statistics.median(_kernel_s(lambda: kernel(name, field, batch, args.device)) for _ in range(args.repeats))
+                scene_s = statistics.median(wall_s(lambda: kernel(name, field, poses, args.device)) for _ in range(args.repeats))
+                batch_s = statistics.median(wall_s(lambda: kernel(name, field, batch, args.device)) for _ in range(args.repeats))
+                launch_s = statistics.median(kernel_s(lambda: kernel(name, field, batch, args.device)) for _ in range(args.repeats))
                 totals[name][2] += 1_000_000
                 totals[name][3] += batch_s
                 totals[name][4] += launch_s
