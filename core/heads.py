@@ -37,7 +37,7 @@ class HeadBranch(Config):
 
     name: str = Field(min_length=1, max_length=64)
     outputs: list[HeadOutput] = Field(min_length=1, max_length=16)
-    attention: bool = Field(False, description="residual blocks with CBAM attention (BIG-Net's direction branch)")
+    attention: bool = Field(False, description="residual blocks with CBAM attention (BIG-Net's quality and step branches, as in the authors' code)")
     blocks: int = Field(3, ge=0, le=32, description="residual blocks of the branch (BIG-Net: 3)")
 
 

@@ -18,11 +18,11 @@ AUTHORS_PARAMETERS = 2_409_161  # the authors' released BIG_Net with its three c
 GRIPPER = "chameleon_dhef"
 
 
-def authors_arrangement(head: NetworkHeadSpec) -> NetworkHeadSpec:
-    """The chameleon head with CBAM where the authors' code has it: quality and step, not direction."""
+def papers_text_arrangement(head: NetworkHeadSpec) -> NetworkHeadSpec:
+    """The chameleon head with CBAM where the paper's text puts it: the direction branch only."""
     data = head.model_dump()
     for branch in data["branches"]:
-        branch["attention"] = branch["name"] in ("quality", "step")
+        branch["attention"] = branch["name"] == "direction"
     return NetworkHeadSpec.model_validate(data)
 
 
@@ -31,15 +31,14 @@ def chameleon_net(registry):
     return bignet(GRIPPER, registry=registry).eval()
 
 
-def test_chameleon_network_has_the_authors_parameter_count_within_2_percent(chameleon_net):
-    n = count_parameters(chameleon_net)
-    assert abs(n - AUTHORS_PARAMETERS) <= 0.02 * AUTHORS_PARAMETERS, n
-    assert n == 2_408_615  # the plugin's head: CBAM in the direction branch only, as the paper's text says
+def test_chameleon_network_has_the_authors_parameter_count(chameleon_net):
+    # the plugin's head follows the authors' code (CBAM in the quality and step branches): their count exactly
+    assert count_parameters(chameleon_net) == AUTHORS_PARAMETERS
 
 
-def test_authors_attention_arrangement_gives_exactly_their_parameter_count(chameleon_net):
-    model = bignet(head=authors_arrangement(chameleon_net.head))
-    assert count_parameters(model) == AUTHORS_PARAMETERS
+def test_the_papers_text_arrangement_is_within_2_percent_of_the_authors_count(chameleon_net):
+    n = count_parameters(bignet(head=papers_text_arrangement(chameleon_net.head)))
+    assert n == 2_408_615 and abs(n - AUTHORS_PARAMETERS) <= 0.02 * AUTHORS_PARAMETERS
 
 
 def test_the_papers_numbers_are_the_layers(chameleon_net):
@@ -50,7 +49,7 @@ def test_the_papers_numbers_are_the_layers(chameleon_net):
     assert set(chameleon_net.branches) == {"quality", "direction", "step"}
     for name, branch in chameleon_net.branches.items():
         assert len(branch.blocks) == 3
-        assert all((b.cbam is not None) == (name == "direction") for b in branch.blocks)  # the head declares attention there
+        assert all((b.cbam is not None) == (name in ("quality", "step")) for b in branch.blocks)  # the head declares attention there
         ups = [m[0] for m in branch.decoder if isinstance(m, Up)]
         assert [(u.in_channels, u.out_channels, u.kernel_size, u.stride) for u in ups] == [
             (32, 32, (3, 3), (2, 2)), (32, 64, (3, 3), (2, 2)), (64, 128, (9, 9), (2, 2))]

@@ -11,9 +11,9 @@ The layout is the authors' released code (paper §IV-B, Fig. 7)::
       -> {map name: (N, C, H, W)}
 
 The head (branches, outputs, activations, scales, losses) is data declared by the gripper plugin
-(`biggrasp.heads.NetworkHeadSpec`), so nothing here names a gripper. With the chameleon's head the network
-has 2,408,615 parameters; the authors' code, which puts CBAM in the quality and step branches and plain
-blocks in the direction branch (the paper's text says the direction branch), has 2,409,161.
+(`biggrasp.heads.NetworkHeadSpec`), so nothing here names a gripper. With the chameleon's head (CBAM in the
+quality and step branches, as in the authors' code; the paper's text names the direction branch) the
+network has 2,409,161 parameters, as the authors' code has.
 """
 
 from __future__ import annotations
