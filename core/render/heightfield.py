@@ -542,6 +542,15 @@ def render_heightfield(geometry: SceneGeometry, lo_xy: np.ndarray, hi_xy: np.nda
     return field.with_walls(*locate_walls(field, geometry))
 
 
+def surface_above(geometry: SceneGeometry, xy: np.ndarray, margin_m: float, cell_m: float) -> tuple[HeightField, np.ndarray, int]:
+    """The surface point above world (x, y) metres, on a height field of `cell_m` covering ±`margin_m`
+    around it: (the field, (1, 3) float64 point, the owner there: object id, 0 table, -1 nothing)."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(2)
+    field = render_heightfield(geometry, xy - margin_m, xy + margin_m, cell_m)
+    z, owner = field.sample(xy[None])
+    return field, np.array([[xy[0], xy[1], float(z[0])]]), int(owner[0])
+
+
 def locate_walls(field: HeightField, geometry: SceneGeometry) -> tuple[np.ndarray, np.ndarray]:
     """`wall_x`, `wall_y` of `field`: for every edge whose heights differ by more than `wall_rise_m`, a
     horizontal ray from the lower sample's centre towards the higher one, `WALL_PROBE_DEPTH_M` below the

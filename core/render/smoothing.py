@@ -17,6 +17,8 @@ from biggrasp.render.view import RenderedView
 
 wp.set_module_options({"fuse_fp": False, "enable_backward": False})
 
+VERTICAL = np.array([0.0, 0.0, 1.0], dtype=np.float32)
+
 # Windows wider than this many pixels each side are sampled every (1 + w // STRIDE_PIXELS) pixels.
 STRIDE_PIXELS = 8
 
@@ -162,3 +164,24 @@ def approach_axes(normal_sums: np.ndarray, max_tilt_rad: float) -> np.ndarray:
         a[over] = np.c_[heading * math.sin(limit), np.full(int(over.sum()), math.cos(limit))]
     a = a / np.linalg.norm(a, axis=1)[:, None]
     return a.astype(np.float32)
+
+
+def approach_rule(view: RenderedView, points: np.ndarray, objects: np.ndarray, rule: str, radius_m: float, max_tilt_rad: float,
+                  device: str = "cpu") -> np.ndarray:
+    """(G, 3) float32 approach axes at world points (G, 3) of the given objects (G,) by a gripper spec's
+    rule: ``"vertical"`` (+z everywhere) or ``"normal"`` (`smoothed_normals` over `radius_m`, tilted at most
+    `max_tilt_rad`, `approach_axes`)."""
+    if rule == "vertical":
+        return np.tile(VERTICAL, (len(points), 1))
+    return approach_axes(smoothed_normals(view, points, objects, radius_m, device), max_tilt_rad)
+
+
+def chosen_axis(approach: np.ndarray | None, owner: int, rule) -> np.ndarray:
+    """(1, 3) float32: the unit axis of a single grasp, `approach` (3,) normalised if given, else +z over the
+    table or nothing (`owner` < 1), else `rule()` (the gripper's rule at that point, (1, 3))."""
+    if approach is not None:
+        axis = np.asarray(approach, dtype=np.float64).reshape(3)
+        return (axis / np.linalg.norm(axis)).astype(np.float32)[None]
+    if owner < 1:
+        return VERTICAL[None]
+    return rule()

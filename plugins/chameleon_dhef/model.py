@@ -13,9 +13,9 @@ from biggrasp.plugins.chameleon_dhef.kernel import evaluate_grasps
 from biggrasp.plugins.chameleon_dhef.result import GraspForces
 from biggrasp.plugins.chameleon_dhef.spec import ChameleonSpec
 from biggrasp.quality import QualityContext, grasp_holds, mass_centre_weight_at, target_weights_n
-from biggrasp.render.heightfield import HeightField, render_heightfield
+from biggrasp.render.heightfield import HeightField, render_heightfield, surface_above
 from biggrasp.render.raycast import MeshBank, SceneGeometry
-from biggrasp.render.smoothing import approach_axes, smoothed_normals
+from biggrasp.render.smoothing import approach_rule, chosen_axis
 from biggrasp.render.view import RenderedView
 
 LABEL_UNITS = {
@@ -53,7 +53,6 @@ EXTRA_UNITS = {
     "lift_m": "m",
 }
 
-VERTICAL = np.array([0.0, 0.0, 1.0], dtype=np.float32)
 
 
 def field_margin_m(spec: ChameleonSpec) -> float:
@@ -112,10 +111,7 @@ class ChameleonContactModel:
 
     def approach(self, view: RenderedView, points: np.ndarray, objects: np.ndarray) -> np.ndarray:
         """(G, 3) approach axes at world points of the given objects: the spec's rule (normal or vertical)."""
-        if self.spec.approach == "vertical":
-            return np.tile(VERTICAL, (len(points), 1))
-        sums = smoothed_normals(view, points, objects, self.spec.approach_radius_m, self.device)
-        return approach_axes(sums, self.spec.max_tilt_rad)
+        return approach_rule(view, points, objects, self.spec.approach, self.spec.approach_radius_m, self.spec.max_tilt_rad, self.device)
 
     def forces(self, scene, points: np.ndarray, approach: np.ndarray, field: HeightField | None = None) -> GraspForces:
         """The kernel's forces of grasps at world points (G, 3) metres along unit approach axes (G, 3), a_z > 0,
@@ -167,17 +163,7 @@ class ChameleonContactModel:
         The approach is `approach` (3,) if given, else the spec's rule at that point (vertical over the
         table or nothing).
         """
-        xy = np.asarray(xy, dtype=np.float64).reshape(2)
-        margin = field_margin_m(self.spec)
-        field = render_heightfield(scene.geometry(self.bank), xy - margin, xy + margin, self.spec.heightfield_cell_m)
-        z, owner = field.sample(xy[None])
-        point = np.array([xy[0], xy[1], float(z[0])])
-        if approach is not None:
-            axis = np.asarray(approach, dtype=np.float64).reshape(3)
-            axis = (axis / np.linalg.norm(axis)).astype(np.float32)[None]
-        elif int(owner[0]) < 1:
-            axis = VERTICAL[None]
-        else:
-            axis = self.approach(view, point[None], owner[:1])
-        poses = GraspPoses.from_approach(point[None], axis)
+        field, point, owner = surface_above(scene.geometry(self.bank), xy, field_margin_m(self.spec), self.spec.heightfield_cell_m)
+        axis = chosen_axis(approach, owner, lambda: self.approach(view, point, np.array([owner])))
+        poses = GraspPoses.from_approach(point, axis)
         return grasp_results(evaluate_grasps(field, poses.position, poses.approach, self.spec, self.device), poses, self.spec)

@@ -11,13 +11,12 @@ from biggrasp.plugins.jaw.kernel import JawGrasps, evaluate_jaws
 from biggrasp.plugins.jaw.rules import yaw_angles
 from biggrasp.plugins.jaw.spec import JawSpec
 from biggrasp.quality import QualityContext, grasp_holds, wrench_resistance
-from biggrasp.render.heightfield import HeightField, render_heightfield
+from biggrasp.render.heightfield import HeightField, render_heightfield, surface_above
 from biggrasp.render.raycast import MeshBank
-from biggrasp.render.smoothing import approach_axes, smoothed_normals
+from biggrasp.render.smoothing import approach_rule, chosen_axis
 from biggrasp.render.view import RenderedView
 from biggrasp.wrench import friction_polygon
 
-VERTICAL = np.array([0.0, 0.0, 1.0], dtype=np.float32)
 EXTRA_UNITS = {"graspable": "1", "failure": "1", "width_m": "m", "depth_m": "m", "centre_m": "m", "antipodal": "1", "offset_m": "m", "yaw_rad": "rad"}
 
 
@@ -114,10 +113,7 @@ class JawContactModel:
         self.bank = MeshBank(device)
 
     def approach(self, view: RenderedView, points: np.ndarray, objects: np.ndarray) -> np.ndarray:
-        if self.spec.approach == "vertical":
-            return np.tile(VERTICAL, (len(points), 1))
-        sums = smoothed_normals(view, points, objects, self.spec.approach_radius_m, self.device)
-        return approach_axes(sums, self.spec.max_tilt_rad)
+        return approach_rule(view, points, objects, self.spec.approach, self.spec.approach_radius_m, self.spec.max_tilt_rad, self.device)
 
     def poses(self, points: np.ndarray, axes: np.ndarray) -> GraspPoses:
         """Every yaw of every point: (P * angles) poses, pixel-major."""
@@ -161,17 +157,8 @@ class JawContactModel:
 
     def grasp_at(self, view: RenderedView, scene, xy: np.ndarray, approach: np.ndarray | None = None) -> GraspResults:
         """The best yaw at the surface point above world (x, y), on a height field local to the gripper."""
-        xy = np.asarray(xy, dtype=np.float64).reshape(2)
-        margin = self.spec.field_margin_m
-        field = render_heightfield(scene.geometry(self.bank), xy - margin, xy + margin, self.spec.heightfield_cell_m)
-        z, owner = field.sample(xy[None])
-        point = np.array([[xy[0], xy[1], float(z[0])]])
-        if approach is not None:
-            axis = (np.asarray(approach, dtype=np.float64) / np.linalg.norm(approach)).astype(np.float32)[None]
-        elif int(owner[0]) < 1:
-            axis = VERTICAL[None]
-        else:
-            axis = self.approach(view, point, owner[:1])
+        field, point, owner = surface_above(scene.geometry(self.bank), xy, self.spec.field_margin_m, self.spec.heightfield_cell_m)
+        axis = chosen_axis(approach, owner, lambda: self.approach(view, point, np.array([owner])))
         uv = view.camera.project(point)
         results, _ = self._best(scene, view, point, axis, uv, field)
         return results

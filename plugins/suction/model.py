@@ -10,13 +10,12 @@ from biggrasp.labelling import label_image
 from biggrasp.plugins.suction.kernel import CupSeals, evaluate_cups
 from biggrasp.plugins.suction.spec import SuctionSpec
 from biggrasp.quality import QualityContext, grasp_holds, wrench_resistance
-from biggrasp.render.heightfield import HeightField, render_heightfield
+from biggrasp.render.heightfield import HeightField, render_heightfield, surface_above
 from biggrasp.render.raycast import MeshBank
-from biggrasp.render.smoothing import approach_axes, smoothed_normals
+from biggrasp.render.smoothing import approach_rule, chosen_axis
 from biggrasp.render.view import RenderedView
 from biggrasp.wrench import friction_polygon
 
-VERTICAL = np.array([0.0, 0.0, 1.0], dtype=np.float32)
 EXTRA_UNITS = {"sealed": "1", "strain": "1", "failure": "1", "centre_m": "m", "vacuum_force_n": "N"}
 
 
@@ -89,10 +88,7 @@ class SuctionContactModel:
 
     def approach(self, view: RenderedView, points: np.ndarray, objects: np.ndarray) -> np.ndarray:
         """(G, 3) approach axes: the seen surface normal smoothed over the cup's radius (or vertical)."""
-        if self.spec.approach == "vertical":
-            return np.tile(VERTICAL, (len(points), 1))
-        sums = smoothed_normals(view, points, objects, self.spec.approach_radius_m, self.device)
-        return approach_axes(sums, self.spec.max_tilt_rad)
+        return approach_rule(view, points, objects, self.spec.approach, self.spec.approach_radius_m, self.spec.max_tilt_rad, self.device)
 
     def evaluate(self, scene, poses: GraspPoses, field: HeightField | None = None) -> GraspResults:
         """Cups at world poses on `scene` (the cup is axisymmetric: the frame's x axis plays no part)."""
@@ -121,15 +117,6 @@ class SuctionContactModel:
 
     def grasp_at(self, view: RenderedView, scene, xy: np.ndarray, approach: np.ndarray | None = None) -> GraspResults:
         """One cup at the surface point above world (x, y), on a height field local to the cup."""
-        xy = np.asarray(xy, dtype=np.float64).reshape(2)
-        margin = self.spec.field_margin_m
-        field = render_heightfield(scene.geometry(self.bank), xy - margin, xy + margin, self.spec.heightfield_cell_m)
-        z, owner = field.sample(xy[None])
-        point = np.array([[xy[0], xy[1], float(z[0])]])
-        if approach is not None:
-            axis = (np.asarray(approach, dtype=np.float64) / np.linalg.norm(approach)).astype(np.float32)[None]
-        elif int(owner[0]) < 1:
-            axis = VERTICAL[None]
-        else:
-            axis = self.approach(view, point, owner[:1])
+        field, point, owner = surface_above(scene.geometry(self.bank), xy, self.spec.field_margin_m, self.spec.heightfield_cell_m)
+        axis = chosen_axis(approach, owner, lambda: self.approach(view, point, np.array([owner])))
         return self.evaluate(scene, GraspPoses.from_approach(point, axis), field)
