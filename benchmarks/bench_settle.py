@@ -55,7 +55,7 @@ def moved(pipeline, scenes, changes) -> tuple[int, int]:
 
     count = total = 0
     for sc in scenes:
-        motion = resimulate(sc, pipeline.config.settle.with_updates(**STRICT, **changes), pipeline.collision_parts, RECHECK_S)
+        motion = resimulate(sc, pipeline.config.settle.with_updates(**STRICT, **changes), pipeline.collision_parts, RECHECK_S, pipeline.body_inertia)
         count += int((motion["displacement_m"] > MOVED_M).sum())
         total += len(sc.models)
     return count, total

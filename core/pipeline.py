@@ -117,6 +117,7 @@ class ScenePipeline:
         self.object_set: ObjectSet = registry.object_set(config.objects.kind).factory(config.objects)
         self.stage_seconds = {"drop": 0.0, "settle": 0.0}
         self._parts: dict[str, tuple] = {}
+        self._inertia: dict[str, tuple] = {}
 
     def camera(self, table_size_m: float | None = None) -> Camera:
         return overhead_camera(self.config.camera, table_size_m or self.config.clutter.table_size_m)
@@ -132,7 +133,7 @@ class ScenePipeline:
             return scene
         from biggrasp.scene.settle import settle_scene
 
-        scene = settle_scene(scene, self.config.settle, self.collision_parts)
+        scene = settle_scene(scene, self.config.settle, self.collision_parts, self.body_inertia)
         self.stage_seconds["settle"] += time.perf_counter() - t1
         return scene
 
@@ -143,6 +144,15 @@ class ScenePipeline:
             parts = collision_parts(self.object_set, model, self.config.settle.decomposition)
             self._parts[model.key] = parts
         return parts
+
+    def body_inertia(self, model: ObjectModel) -> tuple:
+        """`scene.settle.principal_inertia` of `model` (principal moments, axes), memoised."""
+        inertia = self._inertia.get(model.key)
+        if inertia is None:
+            from biggrasp.scene.settle import principal_inertia
+
+            inertia = self._inertia[model.key] = principal_inertia(model)
+        return inertia
 
     def resolve(self, document: SceneDocument) -> Scene:
         return resolve_scene(document, self.registry, self.object_set if document.object_set.get("kind") == self.object_set.kind else None)

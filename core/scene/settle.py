@@ -126,17 +126,22 @@ def principal_inertia(model: ObjectModel) -> tuple[np.ndarray, np.ndarray]:
     return moments, axes
 
 
-class _Body:
-    """One object of the pile in the simulation."""
+Inertia = tuple[np.ndarray, np.ndarray]  # (principal moments (3,), principal axes (3, 3)), as `principal_inertia` gives
 
-    def __init__(self, system_scene, obj: PlacedObject, model: ObjectModel, parts: tuple[np.ndarray, ...], material, config: SettleConfig):
+
+class _Body:
+    """One object of the pile in the simulation; `inertia` is the model's `principal_inertia` (computed here
+    when not given: callers that build many bodies of one model pass it memoised)."""
+
+    def __init__(self, system_scene, obj: PlacedObject, model: ObjectModel, parts: tuple[np.ndarray, ...], material, config: SettleConfig,
+                 inertia: Inertia | None = None):
         sapien = import_sapien()
         physx = sapien.physx
         self.obj, self.model = obj, model
         body = physx.PhysxRigidDynamicComponent()
         for shape in physx_shapes(parts, material, contact_offset_m=config.contact_offset_m, rest_offset_m=config.rest_offset_m):
             body.attach(shape)
-        moments, axes = principal_inertia(model)
+        moments, axes = principal_inertia(model) if inertia is None else inertia
         body.mass = float(model.mass_kg)
         body.cmass_local_pose = sapien.Pose(np.asarray(model.centre_of_mass, dtype=np.float32), _quat_wxyz(axes).astype(np.float32))
         body.inertia = moments.astype(np.float32)
@@ -170,6 +175,55 @@ class _Body:
         T = self.T()
         moved = float(np.linalg.norm(self.centre_of_mass(T) - self.centre_of_mass(self.mark_T)))
         return moved < config.rest_linear_speed_m_s * window_s and _angle(T, self.mark_T) < config.rest_angular_speed_rad_s * window_s
+
+
+class _PileState:
+    """Where the live bodies are, all at once: (N, 3) mass centres and (N, 3, 3) rotations, float64, world
+    frame, from one pose read per body. The element-wise arithmetic is `_matrix`'s and `_Body.centre_of_mass`'s;
+    the rest and off-table tests run on these arrays instead of per-body matrices (they were a fifth of the
+    settle stage's time, mostly Python overhead)."""
+
+    def __init__(self, bodies: list[_Body]) -> None:
+        if not bodies:
+            self.com, self.R = np.zeros((0, 3)), np.zeros((0, 3, 3))
+            return
+        poses = [b.entity.get_pose() for b in bodies]
+        p = np.array([pose.p for pose in poses], dtype=np.float64)
+        q = np.array([pose.q for pose in poses], dtype=np.float64)
+        n = np.sqrt(q[:, 0] * q[:, 0] + q[:, 1] * q[:, 1] + q[:, 2] * q[:, 2] + q[:, 3] * q[:, 3])
+        w, x, y, z = (q[:, k] / n for k in range(4))
+        R = np.empty((len(bodies), 3, 3))
+        R[:, 0, 0] = 1.0 - 2.0 * (y * y + z * z)
+        R[:, 0, 1] = 2.0 * (x * y - w * z)
+        R[:, 0, 2] = 2.0 * (x * z + w * y)
+        R[:, 1, 0] = 2.0 * (x * y + w * z)
+        R[:, 1, 1] = 1.0 - 2.0 * (x * x + z * z)
+        R[:, 1, 2] = 2.0 * (y * z - w * x)
+        R[:, 2, 0] = 2.0 * (x * z - w * y)
+        R[:, 2, 1] = 2.0 * (y * z + w * x)
+        R[:, 2, 2] = 1.0 - 2.0 * (x * x + y * y)
+        c = np.array([b.model.centre_of_mass for b in bodies], dtype=np.float64)
+        self.com = np.matmul(R, c[:, :, None])[:, :, 0] + p
+        self.R = R
+
+    def off_table(self, half: float) -> np.ndarray:
+        """(N,) bool: mass centre off the table square or below its top (`_off_table`)."""
+        com = self.com
+        return (np.abs(com[:, 0]) > half) | (np.abs(com[:, 1]) > half) | (com[:, 2] < OFF_TABLE_BELOW_M)
+
+    def rested(self, mark: "_PileState", config: SettleConfig, window_s: float) -> np.ndarray:
+        """(N,) bool: each body moved and turned less than the rest speeds allow over `window_s` seconds since
+        `mark` (a state of the same bodies), as `_Body.rested`."""
+        moved = np.linalg.norm(self.com - mark.com, axis=1)
+        cos = (np.einsum("nij,nij->n", self.R, mark.R) - 1.0) / 2.0  # trace(R R_mark^T)
+        angle = np.arccos(np.clip(cos, -1.0, 1.0))
+        return (moved < config.rest_linear_speed_m_s * window_s) & (angle < config.rest_angular_speed_rad_s * window_s)
+
+    def subset(self, keep: np.ndarray) -> "_PileState":
+        """The state of the bodies where `keep` (N,) bool is True, in order."""
+        part = object.__new__(_PileState)
+        part.com, part.R = self.com[keep], self.R[keep]
+        return part
 
 
 def _physx_scene(table_size_m: float, config: SettleConfig, material):
@@ -216,7 +270,8 @@ def _overhangs(body: _Body, half: float) -> bool:
     return bool(np.abs(xy).max() > half)
 
 
-def settle_scene(scene: Scene, config: SettleConfig, parts_of: Callable[[ObjectModel], tuple[np.ndarray, ...]]) -> Scene:
+def settle_scene(scene: Scene, config: SettleConfig, parts_of: Callable[[ObjectModel], tuple[np.ndarray, ...]],
+                 inertia_of: Callable[[ObjectModel], Inertia] = principal_inertia) -> Scene:
     """Simulate the dropped pile of `scene` until it is at rest; the settled scene.
 
     Parameters
@@ -225,6 +280,7 @@ def settle_scene(scene: Scene, config: SettleConfig, parts_of: Callable[[ObjectM
     config : physics settings; ``config.engine`` must be ``"physx"``.
     parts_of : model -> its convex collision pieces, (V_i, 3) float64 vertices in metres, object frame
         (`objects.collision.collision_parts`).
+    inertia_of : model -> its `principal_inertia` (a memoised one saves recomputing it for every body).
 
     Returns
     -------
@@ -241,48 +297,57 @@ def settle_scene(scene: Scene, config: SettleConfig, parts_of: Callable[[ObjectM
     half = document.table_size_m / 2.0
     material = physx.PhysxMaterial(config.friction, config.friction, config.restitution)
     world = _physx_scene(document.table_size_m, config, material)
-    bodies = [_Body(world, obj, model, parts_of(model), material, config) for obj, model in zip(document.objects, scene.models)]
+    bodies = [_Body(world, obj, model, parts_of(model), material, config, inertia_of(model)) for obj, model in zip(document.objects, scene.models)]
     live = list(bodies)
     removed: list[RemovedObject] = []
     max_steps = max(1, math.ceil(config.max_duration_s / config.timestep_s - 1e-9))
     window_steps = max(1, math.ceil(config.rest_duration_s / config.timestep_s - 1e-9))
     steps = window_start = 0
     at_rest = False
-    for body in live:
-        body.mark()
+    mark = _PileState(live)  # the live bodies at the start of the rest window
 
-    def remove(body: _Body, reason: str) -> None:
-        world.remove_entity(body.entity)
-        live.remove(body)
-        removed.append(RemovedObject(drop_id=body.obj.id, name=body.obj.name, reason=reason, time_s=steps * config.timestep_s))
+    def remove(gone: list[_Body], reason: str) -> None:
+        """Take `gone` out of the world and of `live` (and `mark`), in `live`'s order."""
+        nonlocal mark
+        if not gone:
+            return
+        drop = {id(b) for b in gone}
+        mark = mark.subset(np.array([id(b) not in drop for b in live], dtype=bool))
+        for body in [b for b in live if id(b) in drop]:
+            world.remove_entity(body.entity)
+            removed.append(RemovedObject(drop_id=body.obj.id, name=body.obj.name, reason=reason, time_s=steps * config.timestep_s))
+        live[:] = [b for b in live if id(b) not in drop]
 
     while steps < max_steps:
         world.step()
         steps += 1
+        window_end = steps - window_start >= window_steps
+        if not (window_end or steps % config.check_every_steps == 0 or steps == max_steps):
+            continue
+        state = _PileState(live)
         if steps % config.check_every_steps == 0 or steps == max_steps:
-            for body in list(live):
-                if _off_table(body.centre_of_mass(), half):
-                    remove(body, "left the table")
-        if steps - window_start < window_steps:
+            off = state.off_table(half)
+            if off.any():
+                remove([b for b, o in zip(live, off) if o], "left the table")
+                state = state.subset(~off)
+        if not window_end:
             continue
         window_s = (steps - window_start) * config.timestep_s
-        if all(b.rested(config, window_s) for b in live):
+        if state.rested(mark, config, window_s).all():
             hanging = [b for b in live if _overhangs(b, half)]
-            for body in hanging:
-                remove(body, "reaches over the table edge at rest")
+            remove(hanging, "reaches over the table edge at rest")
             if not hanging:
                 at_rest = True
                 break
             for body in live:
                 body.body.wake_up()
+            state = _PileState(live)
         window_start = steps
-        for body in live:
-            body.mark()
+        mark = state
     if not at_rest:
-        for body in [b for b in live if _overhangs(b, half)]:
-            remove(body, "reaches over the table edge at the time limit")
+        remove([b for b in live if _overhangs(b, half)], "reaches over the table edge at the time limit")
     window_s = max(steps - window_start, 1) * config.timestep_s
-    moving = sum(not b.rested(config, window_s) for b in live)
+    moving = int((~_PileState(live).rested(mark, config, window_s)).sum())
     # One more step with every body awake, so that PhysX reports every resting contact and its impulse.
     for body in live:
         body.body.wake_up()
@@ -367,7 +432,8 @@ def _layers(live: list[_Body], supports: dict[int, list], poses: dict[int, np.nd
     return layers
 
 
-def resimulate(scene: Scene, config: SettleConfig, parts_of: Callable[[ObjectModel], tuple[np.ndarray, ...]], duration_s: float) -> dict[str, np.ndarray]:
+def resimulate(scene: Scene, config: SettleConfig, parts_of: Callable[[ObjectModel], tuple[np.ndarray, ...]], duration_s: float,
+               inertia_of: Callable[[ObjectModel], Inertia] = principal_inertia) -> dict[str, np.ndarray]:
     """Simulate `scene` as it is for `duration_s` seconds, removing nothing: how far each object moves.
 
     The independent check of a settled pile (run it with settings other than the ones that settled it):
@@ -384,7 +450,7 @@ def resimulate(scene: Scene, config: SettleConfig, parts_of: Callable[[ObjectMod
     half = scene.table_size_m / 2.0
     material = physx.PhysxMaterial(config.friction, config.friction, config.restitution)
     world = _physx_scene(scene.table_size_m, config, material)
-    bodies = [_Body(world, obj, model, parts_of(model), material, config) for obj, model in zip(scene.document.objects, scene.models)]
+    bodies = [_Body(world, obj, model, parts_of(model), material, config, inertia_of(model)) for obj, model in zip(scene.document.objects, scene.models)]
     for _ in range(max(1, math.ceil(duration_s / config.timestep_s - 1e-9))):
         world.step()
     ends = [b.T() for b in bodies]
