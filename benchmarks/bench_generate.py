@@ -1,9 +1,11 @@
 """Dataset generation end to end: scenes/s, the time of each stage and bytes per scene on disk.
 
     python benchmarks/bench_generate.py [--scenes 128] [--workers 2] [--shard-size 16] [--device cpu]
-                                        [--objects 20] [--settle both|physx|none] [--out DIR] [--keep]
+                                        [--objects 20] [--settle both|physx|none] [--grippers chameleon_dhef]
+                                        [--out DIR] [--keep]
 
-Runs the user's command, ``python -m biggrasp.cli generate --config C --out DIR --scenes N --workers W``,
+Runs the user's command, ``python -m biggrasp.cli generate --config C --out DIR --scenes N --workers W
+--grippers G``,
 in a fresh process, on 240 x 240 s1 scenes whose config asks for exactly `--objects` built-in objects
 (s1 asks for 10 to 20; the issue's benchmark is 20), once with settling (PhysX, the default) and once
 without (``--settle none``) unless `--settle` names one. Settling always runs on the CPU workers. For each
@@ -12,7 +14,9 @@ run it prints:
     scenes/s from it; also scenes/s after each worker's first shard (its caches and kernels warm);
   - how long the command ran before the record's first message (start-up, planning) and after the last shard;
   - per scene and worker, the seconds of each stage, from the shard timings the run recorded (``scene``
-    is drop and settle; ``settle`` is its part), and the settle stage's share of the shard time;
+    is drop and settle; ``settle`` is its part): wall time, and the worker's CPU time with each stage's share
+    of it (on a shared machine wall time also counts waits for a core; CPU time is the work itself); and the
+    settle stage's share of the shard time;
   - bytes per scene of the stores (``biggrasp dataset info``) and the projection to the paper's 420 K scenes.
 Object footprints are cached in ``$BIGGRASP_CACHE_DIR`` (default ``~/.cache/biggrasp``) like stable
 poses; `--cold-cache` points it at an empty folder to include building them. Nothing is asserted.
@@ -45,6 +49,7 @@ def main() -> None:
     parser.add_argument("--keep", action="store_true", help="keep the dataset folder")
     parser.add_argument("--cold-cache", action="store_true", help="start from an empty stable-pose and footprint cache")
     parser.add_argument("--settle", choices=("both", "physx", "none"), default="both", help="settle the piles (physx), not (none), or run both")
+    parser.add_argument("--grippers", default="chameleon_dhef", help="comma-separated grippers that label every scene")
     args = parser.parse_args()
     modes = ("physx", "none") if args.settle == "both" else (args.settle,)
     rates = {}
@@ -75,7 +80,7 @@ def run(args, settle: str) -> float:
     command = [
         sys.executable, "-m", "biggrasp.cli", "generate", "--config", str(config_path), "--out", str(out),
         "--scenes", str(args.scenes), "--workers", str(args.workers), "--shard-size", str(args.shard_size), "--device", args.device,
-        "--settle", settle,
+        "--settle", settle, "--grippers", args.grippers,
     ]
     print("command:", " ".join(command[1:]))
     started_ns = time.time_ns()
@@ -109,14 +114,21 @@ def run(args, settle: str) -> float:
         per_scene_warm = sum(s["seconds"] for s in warm) / sum(s["scenes"][1] - s["scenes"][0] for s in warm)
         print(f"warm shards ({len(warm)} of {len(shards)}): {per_scene_warm:.3f} s per scene and worker "
               f"-> {args.workers / per_scene_warm:.2f} scenes/s with {args.workers} workers busy")
-    print("\nper scene and worker, seconds (all shards | warm shards):")
+    print("\nper scene and worker, seconds (wall: all shards | warm shards; CPU of the worker: all shards, share):")
     stages = [("scene", "scene_s"), ("  of it: settle", "settle_s"), ("render", "render_s"), *((f"label {g}", ("label_s", g)) for g in grippers), ("write", "write_s"), ("shard total", "seconds")]
+    cpu_rows = [{**s["cpu"], "scenes": s["scenes"]} for s in shards]
+    cpu_total = sum(r["seconds"] for r in cpu_rows)
     for name, key in stages:
+        def total(rows):
+            return sum(r[key[0]][key[1]] if isinstance(key, tuple) else r[key] for r in rows)
+
         def mean(rows):
             n = sum(r["scenes"][1] - r["scenes"][0] for r in rows)
-            total = sum(r[key[0]][key[1]] if isinstance(key, tuple) else r[key] for r in rows)
-            return total / n if n else float("nan")
-        print(f"  {name:<24} {mean(shards):7.3f} | {mean(warm):7.3f}")
+            return total(rows) / n if n else float("nan")
+        print(f"  {name:<24} {mean(shards):7.3f} | {mean(warm):7.3f}    CPU {mean(cpu_rows):7.3f} {100 * total(cpu_rows) / cpu_total:5.1f} %")
+    cpu_per_scene = cpu_total / scenes
+    print(f"  CPU time per scene and worker {cpu_per_scene:.3f} s -> {args.workers / cpu_per_scene:.2f} scenes/s if each of the "
+          f"{args.workers} workers had a core to itself (derived from CPU time, not measured end to end)")
     setup = [s["setup_s"] for s in shards if s["setup_s"]]
     print(f"  worker set-up, once per worker: {', '.join(f'{x:.2f}' for x in setup)} s")
     settle_s, shard_s = sum(s["settle_s"] for s in shards), sum(s["seconds"] for s in shards)

@@ -104,7 +104,9 @@ def objects_config(spec: str, **changes) -> ObjectSetConfig:
 class ScenePipeline:
     """Generates scenes from seeds (drop, then settle) and renders them.
 
-    `stage_seconds` adds up the wall time of the ``drop`` and ``settle`` stages of every `scene` call.
+    `stage_seconds` adds up the wall time of the ``drop`` and ``settle`` stages of every `scene` call, and
+    `stage_cpu_seconds` this process's CPU time in them (on a shared machine wall time also counts the
+    waits for a core; CPU time is the work).
     """
 
     def __init__(self, config: PipelineConfig, registry: Registry) -> None:
@@ -116,6 +118,7 @@ class ScenePipeline:
         self.generator = definition.create(clutter, self.bank)
         self.object_set: ObjectSet = registry.object_set(config.objects.kind).factory(config.objects)
         self.stage_seconds = {"drop": 0.0, "settle": 0.0}
+        self.stage_cpu_seconds = {"drop": 0.0, "settle": 0.0}
         self._parts: dict[str, tuple] = {}
         self._inertia: dict[str, tuple] = {}
 
@@ -124,17 +127,19 @@ class ScenePipeline:
 
     def scene(self, seed: int) -> Scene:
         """The scene of `seed`: dropped by the generator, then settled unless ``settle.engine`` is 'none'."""
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         document = self.generator.generate(self.object_set, seed).model_copy(update={"camera": self.config.camera})
         scene = Scene(document=document, models=tuple(self.object_set.load(o.source, o.scale) for o in document.objects))
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         self.stage_seconds["drop"] += t1 - t0
+        self.stage_cpu_seconds["drop"] += c1 - c0
         if self.config.settle.engine == "none":
             return scene
         from biggrasp.scene.settle import settle_scene
 
         scene = settle_scene(scene, self.config.settle, self.collision_parts, self.body_inertia)
         self.stage_seconds["settle"] += time.perf_counter() - t1
+        self.stage_cpu_seconds["settle"] += time.process_time() - c1
         return scene
 
     def collision_parts(self, model: ObjectModel) -> tuple:

@@ -190,44 +190,51 @@ class ShardGenerator:
         lacks appended grippers' records is re-created from its stored scene documents and re-rendered
         (the depth must equal the stored depth exactly), and only those grippers' labels are written.
         """
-        t_start = time.perf_counter()
+        t_start, c_start = time.perf_counter(), time.process_time()
         scene_s = render_s = write_s = 0.0
         label_s = {name: 0.0 for name in self.models}
+        cpu = {"scene_s": 0.0, "render_s": 0.0, "label_s": {name: 0.0 for name in self.models}, "write_s": 0.0}
         grasps = {name: 0 for name in self.models}
         base_missing, appended_missing = missing_parts(self.out_dir, self.layout, shard)
         labelled = [*(self.layout.base_grippers if base_missing else []), *appended_missing]
         rows = []
         scenes = self.layout.shard_range(shard)
-        settle_before = self.pipeline.stage_seconds["settle"]
+        settle_before, settle_cpu_before = self.pipeline.stage_seconds["settle"], self.pipeline.stage_cpu_seconds["settle"]
         for i in scenes:
             seed = self.layout.seed_of(i)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             if base_missing:
                 scene = self.pipeline.scene(seed)
             else:
                 stored = self._reader().read_scene(i, grippers=[])
                 scene = self.pipeline.resolve(stored.document)
-            t1 = time.perf_counter()
+            t1, c1 = time.perf_counter(), time.process_time()
             view = self.pipeline.render(scene)
             render_s += time.perf_counter() - t1
+            cpu["render_s"] += time.process_time() - c1
             scene_s += t1 - t0
+            cpu["scene_s"] += c1 - c0
             if not base_missing and not np.array_equal(np.asarray(view.depth, dtype=np.float32), stored.depth):
                 raise DatasetError(f"{self.out_dir}: scene {i} (shard {shard}): re-rendering its stored scene document does not reproduce "
                                    "the stored depth exactly; refusing to add labels that may not match the stored view")
             labels = {}
             for name in labelled:
-                t2 = time.perf_counter()
+                t2, c2 = time.perf_counter(), time.process_time()
                 labels[name] = label_view(self.definitions[name], self.models[name], view, scene).select(self.layout.grippers[name].maps)
                 label_s[name] += time.perf_counter() - t2
+                cpu["label_s"][name] += time.process_time() - c2
                 grasps[name] += int(labels[name].mask.sum())
             rows.append((seed, scene.document, view, labels))
-        t3 = time.perf_counter()
+        t3, c3 = time.perf_counter(), time.process_time()
         if base_missing:
             write_shard(self.out_dir, shard, [(seed, doc, view, {g: labels[g] for g in self.layout.base_grippers}) for seed, doc, view, labels in rows],
                         layout=self.layout)
         for name in appended_missing:
             write_labels(self.out_dir, shard, name, [labels[name] for _, _, _, labels in rows], layout=self.layout)
         write_s = time.perf_counter() - t3
+        cpu["write_s"] = time.process_time() - c3
+        cpu["settle_s"] = self.pipeline.stage_cpu_seconds["settle"] - settle_cpu_before
+        cpu["seconds"] = time.process_time() - c_start
         setup_s, self.setup_s = self.setup_s or 0.0, None
         return {
             "shard": shard,
@@ -239,6 +246,7 @@ class ShardGenerator:
             "render_s": render_s,
             "label_s": label_s,
             "write_s": write_s,
+            "cpu": cpu,
             "grasps": grasps,
             "labelled": labelled,
         }
@@ -261,7 +269,10 @@ def generate_shard(out_dir: str | Path, shard: int, generator: ShardGenerator | 
     """Make and write shard `shard` of the dataset in `out_dir`; returns its timing.
 
     Returns ``{"shard", "scenes": [start, stop], "seconds", "setup_s", "scene_s" (drop and settle), "settle_s", "render_s",
-    "label_s": {gripper: s}, "write_s", "grasps": {gripper: labelled pixels}, "labelled": [grippers labelled]}``
+    "label_s": {gripper: s}, "write_s", "cpu", "grasps": {gripper: labelled pixels}, "labelled": [grippers labelled]}``:
+    wall seconds, and in ``cpu`` this process's CPU seconds of the same stages (``scene_s``, ``settle_s``, ``render_s``,
+    ``label_s``, ``write_s``, ``seconds``; without set-up). On a shared machine the wall times also count waits for a
+    core, the CPU times only the work.
     (grippers that had nothing to do in this shard have 0 s and 0 grasps). Without `generator`, the
     process's own (built on its first shard, then reused) is used.
     """
