@@ -9,7 +9,7 @@ simulated again for 2 s, removing nothing, with perturbed settings: dt 1/500 s i
 friction 0.5 and 0.7 instead of 0.6, always with a 4 mm contact offset instead of 2 mm and a sleep threshold
 of 1e-5 m^2/s^2 (4.5 mm/s, whatever settling used), so that slow motion is not put to sleep; it prints the share of objects whose mass centre moved more than
 5 mm, the same check on the unsettled drops of the same seeds ("before"), how many objects settling
-removed and why, how many scenes came to rest before the 3 s limit, and the settle stage's wall time per
+removed and why, how many scenes came to rest before the 3 s limit, and the settle stage's wall and CPU time per
 scene on one core. Household scenes need the YCB meshes (``$BIGGRASP_MESH_ROOT`` or ../shared/meshes) and
 their convex decompositions (``biggrasp objects prepare --objects household`` fills the cache first).
 
@@ -36,18 +36,19 @@ RECHECK_S = 2.0
 
 
 def scenes_of(config, seeds, registry):
-    """(pipeline, settled scenes, dropped scenes, settle seconds per scene)."""
+    """(pipeline, settled scenes, dropped scenes, settle wall seconds per scene, settle CPU seconds per scene)."""
     from biggrasp.pipeline import ScenePipeline
 
     pipeline = ScenePipeline(config, registry)
     dropped_pipeline = ScenePipeline(config.with_updates(settle={**config.settle.model_dump(), "engine": "none"}), registry)
     for seed in seeds[:1]:  # warm the object caches (stable poses, footprints, collision pieces) outside the timing
         pipeline.scene(seed)
-    pipeline.stage_seconds["settle"] = 0.0
+    pipeline.stage_seconds["settle"] = pipeline.stage_cpu_seconds["settle"] = 0.0
     settled = [pipeline.scene(seed) for seed in seeds]
     settle_s = pipeline.stage_seconds["settle"] / len(seeds)
+    settle_cpu_s = pipeline.stage_cpu_seconds["settle"] / len(seeds)
     dropped = [dropped_pipeline.scene(seed) for seed in seeds]
-    return pipeline, settled, dropped, settle_s
+    return pipeline, settled, dropped, settle_s, settle_cpu_s
 
 
 def moved(pipeline, scenes, changes) -> tuple[int, int]:
@@ -63,7 +64,7 @@ def moved(pipeline, scenes, changes) -> tuple[int, int]:
 
 def report(name: str, config, seeds, registry) -> None:
     t0 = time.perf_counter()
-    pipeline, settled, dropped, settle_s = scenes_of(config, seeds, registry)
+    pipeline, settled, dropped, settle_s, settle_cpu_s = scenes_of(config, seeds, registry)
     dropped_objects = sum(len(sc.models) for sc in dropped)
     kept = sum(len(sc.models) for sc in settled)
     removed = Counter(r.reason for sc in settled for r in sc.document.settle.removed)
@@ -73,7 +74,7 @@ def report(name: str, config, seeds, registry) -> None:
     print(f"  removed by settling: {dropped_objects - kept} ({100 * (dropped_objects - kept) / dropped_objects:.1f} %): "
           + ", ".join(f"{n} {reason}" for reason, n in removed.most_common()))
     print(f"  at rest before the {config.settle.max_duration_s:g} s limit: {at_rest} of {len(settled)} scenes; "
-          f"simulated {simulated:.2f} s per scene; settle wall time {settle_s:.3f} s per scene (one core)")
+          f"simulated {simulated:.2f} s per scene; settle wall time {settle_s:.3f} s, CPU time {settle_cpu_s:.3f} s per scene (one process)")
     for label, changes in PERTURBED.items():
         after, total_after = moved(pipeline, settled, changes)
         before, total_before = moved(pipeline, dropped, changes)
@@ -96,12 +97,12 @@ def sweep(config, seeds, registry) -> None:
     print(f"\nsweep on {len(seeds)} built-in s1 scenes; recheck: {RECHECK_S:g} s with dt 1/500 s and friction 0.5")
     for label, changes in variants.items():
         c = config.with_updates(settle={**config.settle.model_dump(), **changes})
-        pipeline, settled, dropped, settle_s = scenes_of(c, seeds, registry)
+        pipeline, settled, dropped, settle_s, settle_cpu_s = scenes_of(c, seeds, registry)
         n, total = moved(pipeline, settled, {"timestep_s": 1.0 / 500.0, "friction": 0.5})
         kept = sum(len(sc.models) for sc in settled)
         removed = sum(len(sc.models) for sc in dropped) - kept
         rest = sum(sc.document.settle.at_rest for sc in settled)
-        print(f"  {label:<46} settle {settle_s:.3f} s/scene, at rest {rest}/{len(seeds)}, removed {removed}, moved > 5 mm {n}/{total} ({100 * n / total:.1f} %)")
+        print(f"  {label:<46} settle {settle_s:.3f} s/scene (CPU {settle_cpu_s:.3f}), at rest {rest}/{len(seeds)}, removed {removed}, moved > 5 mm {n}/{total} ({100 * n / total:.1f} %)")
 
 
 def main() -> None:
