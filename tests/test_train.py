@@ -18,7 +18,7 @@ import pytest
 import torch
 
 from biggrasp.cli.main import run as cli_run
-from biggrasp.errors import NetworkError
+from biggrasp.errors import ConfigError, NetworkError
 from biggrasp.heads import HeadOutput, NetworkHeadSpec
 from biggrasp.network import BigNetConfig, bignet
 from biggrasp.network.checkpoint import load_model, load_tensors, read_description, save_checkpoint
@@ -246,6 +246,100 @@ def test_cached_scenes_are_the_samples_of_the_dataset(small_dataset):
     plain.set_epoch(2)
     cached.set_epoch(2)
     assert torch.equal(plain[0]["depth"], cached[0]["depth"])
+
+
+# ---------------------------------------------------------------------------------------------- preloading and time limits
+
+
+def test_preloaded_scenes_are_the_datasets_samples(small_dataset):
+    """Bulk-read tensors hold, row for row, what GraspDataset returns per sample: clean training depth, the
+    validation depth with its own per-scene noise, masks, maps (float16 on disk, exact) and scene indices."""
+    from biggrasp.data.torch_dataset import GraspDataset
+    from biggrasp.network.preload import preload_splits
+
+    maps = ["quality", "direction", "step"]
+    clean = GraspDataset(small_dataset, GRIPPER, split="train", noise_sigma_m=0.0, maps=maps)
+    noisy = GraspDataset(small_dataset, GRIPPER, split="test", noise_seed=5, maps=maps)
+    loaded = preload_splits(small_dataset, GRIPPER, maps, {"train": clean.scene_indices, "test": noisy.scene_indices},
+                            torch.device("cpu"), noisy={"test": (noisy.sigma_m, 5)}, threads=2)
+    assert loaded["train"].maps["quality"].dtype == torch.float16 and loaded["train"].depth.dtype == torch.float32
+    for split, dataset in (("train", clean), ("test", noisy)):
+        rows = list(range(len(dataset)))[::-1][:5]
+        batch = loaded[split].batch(rows, torch.device("cpu"))
+        for j, k in enumerate(rows):
+            sample = dataset[k]
+            for key in sample:
+                assert batch[key].dtype == sample[key].dtype, (split, key)
+                assert torch.equal(batch[key][j], sample[key]), (split, key, k)
+    assert loaded["train"].nbytes == len(clean) * 64 * 64 * (4 + 1 + 2 * 5) + 8 * len(clean)
+
+
+def test_step_noise_is_fixed_by_seed_epoch_and_step_and_leaves_holes_at_zero():
+    from biggrasp.network.preload import add_noise, step_noise
+
+    cpu = torch.device("cpu")
+    a = step_noise((4, 1, 64, 64), 0.002, seed=1, epoch=2, step=3, device=cpu)
+    assert torch.equal(a, step_noise((4, 1, 64, 64), 0.002, seed=1, epoch=2, step=3, device=cpu))
+    assert not torch.equal(a, step_noise((4, 1, 64, 64), 0.002, seed=1, epoch=2, step=4, device=cpu))
+    assert not torch.equal(a, step_noise((4, 1, 64, 64), 0.002, seed=1, epoch=3, step=3, device=cpu))
+    assert float(a.std()) == pytest.approx(0.002, rel=0.05) and abs(float(a.mean())) < 1e-4
+    depth = torch.full((4, 1, 64, 64), 0.7)
+    depth[:, :, :8] = 0.0
+    noisy = add_noise(depth, a)
+    assert torch.all(noisy[:, :, :8] == 0) and torch.equal(noisy[:, :, 8:], depth[:, :, 8:] + a[:, :, 8:])
+
+
+def test_preloading_the_device_gives_the_weights_of_reading_per_sample_and_resumes_after_kill_9(small_dataset, tmp_path):
+    (tmp_path / "slim.json").write_text(json.dumps(SLIM))
+    common = ["--data", str(small_dataset), "--gripper", GRIPPER, "--epochs", "3", "--batch", "3", "--lr", "0.002",
+              "--test-fraction", "0.25", "--checkpoint-every", "2", "--network", str(tmp_path / "slim.json"), "--json"]
+    read = tmp_path / "read"
+    assert cli_run(["train", "--out", str(read), "--workers", "0", *common]) == 0
+    whole = tmp_path / "whole"
+    assert cli_run(["train", "--out", str(whole), "--preload", "device", *common]) == 0
+    assert _same_weights(read / "model.safetensors", whole / "model.safetensors")  # the data path does not change the result
+
+    killed = tmp_path / "killed"
+    command = [sys.executable, "-m", "biggrasp.cli", "train", "--out", str(killed), "--preload", "device", *common]
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ONE_THREAD_ENV)
+    deadline = time.monotonic() + 120
+    while not (killed / "checkpoints" / "step-000000004.json").exists():
+        assert proc.poll() is None, "the run ended before it could be killed"
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    result = subprocess.run([*command[:-1], "--preload", "host", "--json"], capture_output=True, text=True, check=True, env=ONE_THREAD_ENV)
+    summary = json.loads(result.stdout)
+    assert summary["resumed_from_step"] >= 4 and summary["preload"]["mode"] == "host"
+    assert _same_weights(whole / "model.safetensors", killed / "model.safetensors")
+    val_read = json.loads((read / "model.json").read_text())["training"]["validations"][-1]
+    val_pre = json.loads((whole / "model.json").read_text())["training"]["validations"][-1]
+    assert val_read["errors"] == val_pre["errors"]  # the same held-out scenes with the same noise
+
+
+def test_a_preload_that_does_not_fit_is_refused_naming_the_bytes(small_dataset, tmp_path, monkeypatch, capsys):
+    import biggrasp.network.preload as preload
+
+    monkeypatch.setattr(preload, "available_bytes", lambda device: 1_000_000)
+    code = cli_run(["train", "--data", str(small_dataset), "--gripper", GRIPPER, "--out", str(tmp_path / "r"), "--preload", "device", "--batch", "2"])
+    message = capsys.readouterr().err
+    assert code == 2 and "--preload device: the 24 scenes need" in message and "1,000,000 bytes" in message and "free" in message
+    with pytest.raises(ConfigError, match="--cache and --preload"):
+        train(_config(small_dataset), tmp_path / "r2", preload="host", cache=True, progress=False)
+    with pytest.raises(ConfigError, match="draws the depth noise per step"):
+        train(_config(small_dataset, noise_draw="per_scene"), tmp_path / "r3", preload="device", progress=False)
+
+
+def test_a_time_limit_stops_with_a_checkpoint_and_the_same_command_finishes_the_run(small_dataset, tmp_path):
+    whole = train(_config(small_dataset, epochs=2), tmp_path / "whole", progress=False, workers=0, preload="device")
+    out = tmp_path / "limited"
+    first = train(_config(small_dataset, epochs=2), out, progress=False, workers=0, preload="device", time_limit_s=1e-6)
+    assert first["stopped_early"] and first["step"] == 1 and Path(first["checkpoint"]).is_file()
+    assert not (out / "model.safetensors").exists() and first["validation"]["step"] == 1
+    second = train(_config(small_dataset, epochs=2), out, progress=False, workers=0, preload="device")
+    assert second["resumed_from_step"] == 1 and not second["stopped_early"] and second["steps"] == whole["steps"]
+    assert _same_weights(tmp_path / "whole" / "model.safetensors", out / "model.safetensors")
 
 
 def test_cli_errors_are_one_line(small_dataset, tmp_path, capsys):

@@ -42,8 +42,11 @@ def train(
     val_scenes: Annotated[int, typer.Option("--val-scenes", help="held-out scenes per validation", min=1)] = 256,
     checkpoint_every: Annotated[int, typer.Option("--checkpoint-every", help="steps between checkpoints (also after each epoch)", min=1)] = 500,
     test_fraction: Annotated[float, typer.Option("--test-fraction", help="share of scenes held out for validation", min=1e-6, max=0.999999)] = 0.1,
-    workers: Annotated[int, typer.Option("--workers", help="data-loader processes (0: read in this process)", min=0, max=256)] = 2,
+    workers: Annotated[int, typer.Option("--workers", help="data-loader processes (0: read in this process); with --preload, reader threads", min=0, max=256)] = 2,
     cache: Annotated[bool, typer.Option("--cache", help="keep the scenes in memory after their first read (datasets that fit in RAM; same result)")] = False,
+    preload: Annotated[str, typer.Option("--preload", help="none: read per sample; device: read every scene once, in bulk, onto the training device and index batches there (keeps a GPU fed); host: the same in RAM. Same result; refused up front when it does not fit")] = "none",
+    time_limit: Annotated[Optional[float], typer.Option("--time-limit", help="stop after the step at which SECONDS have passed, with a checkpoint; the same command resumes", min=1.0)] = None,
+    noise_draw: Annotated[str, typer.Option("--noise-draw", help="per-step: each step's depth noise drawn on the device from (seed, epoch, step); per-scene: per (seed, epoch, scene) as samples are read (no --preload)")] = "per-step",
     network: Annotated[Optional[Path], typer.Option("--network", help="YAML/JSON BigNetConfig: the backbone's channels and kernels (default: the paper's)")] = None,
     compile_: Annotated[Optional[bool], typer.Option("--compile/--no-compile", help="torch.compile the network (default: on CUDA only)")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print the summary as JSON")] = False,
@@ -58,9 +61,10 @@ def train(
     config = TrainConfig.parse({
         "data": str(data.resolve()), "gripper": gripper, "epochs": epochs, "max_steps": max_steps, "batch": batch, "lr": lr, "seed": seed,
         "test_fraction": test_fraction, "val_every": val_every, "val_scenes": val_scenes, "checkpoint_every": checkpoint_every,
-        "network": _network_config(network).model_dump(mode="json"),
+        "network": _network_config(network).model_dump(mode="json"), "noise_draw": _noise_draw(noise_draw),
     })
-    summary = run_training(config, out_dir, device=device, workers=workers, compile=compile_, progress=not as_json, cache=cache, argv=sys.argv, console=err)
+    summary = run_training(config, out_dir, device=device, workers=workers, compile=compile_, progress=not as_json, cache=cache, preload=preload,
+                           time_limit_s=time_limit, argv=sys.argv, console=err)
     if os.environ.get("RANK", "0") != "0":
         return  # under torchrun only rank 0 reports
     if as_json:
@@ -73,10 +77,28 @@ def train(
     errors = ", ".join(f"{k} {v:.4g}" for k, v in (val.get("errors") or {}).items())
     baseline = ", ".join(f"{k} {v:.4g}" for k, v in summary["baseline_errors"].items())
     resumed = f" (resumed at step {summary['resumed_from_step']})" if summary.get("resumed_from_step") else ""
-    out.print(f"{out_dir}: {summary['steps']} steps{resumed}, {summary['images_per_s']:.1f} images/s, data loading {100 * summary['data_wait_share']:.1f} % of the time")
+    if summary.get("stopped_early"):
+        out.print(f"{out_dir}: stopped early at step {summary['step']} of {summary['steps']}{resumed}: the --time-limit of {time_limit:g} s has passed; "
+                  f"checkpoint {summary['checkpoint']}; run the same command again to go on", soft_wrap=True)
+    else:
+        out.print(f"{out_dir}: {summary['steps']} steps{resumed}")
+    out.print(f"  {summary['images_per_s']:.1f} images/s, data loading {100 * summary['data_wait_share']:.1f} % of the time")
+    if summary.get("preload"):
+        p = summary["preload"]
+        out.print(f"  preloaded {p['scenes']} scenes ({p['bytes'] / 1e9:.2f} GB on {p['storage']}) in {p['seconds']:.1f} s, {p['scenes_per_s']:.1f} scenes/s")
     out.print(f"  validation at step {val.get('step')}: loss {val.get('loss', float('nan')):.4g}; {errors}")
     out.print(f"  predicting the training means instead: {baseline}")
-    out.print(f"  model {out_dir / 'model.safetensors'}; record {summary['record']}")
+    if not summary.get("stopped_early"):
+        out.print(f"  model {out_dir / 'model.safetensors'}; record {summary['record']}")
+    else:
+        out.print(f"  record {summary['record']}")
+
+
+def _noise_draw(value: str) -> str:
+    choices = {"per-step": "per_step", "per-scene": "per_scene", "per_step": "per_step", "per_scene": "per_scene"}
+    if value not in choices:
+        raise ConfigError(f"--noise-draw {value!r}: expected per-step or per-scene")
+    return choices[value]
 
 
 def evaluate(

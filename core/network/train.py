@@ -8,10 +8,16 @@ A run lives in one folder ``RUN``::
     RUN/model.safetensors, model.json  the final network (no optimizer state)
     RUN/train-K.mcap                   the record of the K-th invocation (losses, validations, sample maps)
 
-The batches of epoch e are a permutation fixed by ``(seed, e)`` and the depth noise of a scene is fixed by
-``(seed, e, scene)``, so the state after step k depends only on the config: a run killed at any moment and
-started again with the same command resumes from its newest whole checkpoint and ends with the same weights
-as a run that was never interrupted (on the same device and thread count).
+The batches of epoch e are a permutation fixed by ``(seed, e)`` and the depth noise of step k is drawn on the
+training device for the whole global batch by a generator seeded with ``(seed, e, k)`` (``noise_draw =
+"per_step"``; ``"per_scene"`` draws it with NumPy per ``(seed, e, scene)`` as the samples are read), so the
+state after step k depends only on the config: a run killed at any moment and started again with the same
+command resumes from its newest whole checkpoint and ends with the same weights as a run that was never
+interrupted (on the same device and thread count). How the scenes are read (DataLoader processes, a cache,
+or preloaded whole onto the device, `biggrasp.network.preload`) does not change the result.
+
+A time limit stops a run after the step that crosses it, with a checkpoint, so that the same command started
+again goes on from there (for machines that run one command for a bounded time).
 
 On CUDA the step runs in bfloat16 autocast with channels-last tensors and, by default, `torch.compile`d;
 under ``torchrun`` (WORLD_SIZE > 1) each process trains on its share of every batch with
@@ -29,7 +35,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -42,6 +48,7 @@ from biggrasp.network.checkpoint import checkpoint_name, latest_checkpoint, load
 from biggrasp.network.data import constant_prediction, dataset_head, epoch_batches, make_loader, to_device, training_means
 from biggrasp.network.losses import head_loss
 from biggrasp.network.metrics import ErrorMeter
+from biggrasp.network.preload import PRELOAD_MODES, add_noise, step_noise
 from biggrasp.seeds import MAX_SEED
 
 RUN_FILE = "train.json"
@@ -65,6 +72,9 @@ class TrainConfig(Config):
     checkpoint_every: int = Field(500, ge=1, le=10**10, description="steps between checkpoints (also after each epoch)")
     keep_checkpoints: int = Field(2, ge=1, le=1000)
     sample_images: int = Field(2, ge=0, le=64, description="held-out scenes whose predictions are recorded as images at each validation")
+    noise_draw: Literal["per_step", "per_scene"] = Field(
+        "per_step", description="per_step: the training depth noise of a step drawn on the training device, seeded by (seed, epoch, step), "
+        "for any data path; per_scene: drawn with NumPy per (seed, epoch, scene) as each sample is read (DataLoader paths only)")
     network: BigNetConfig = Field(default_factory=BigNetConfig)
 
 
@@ -116,11 +126,16 @@ class _Distributed:
     def main(self) -> bool:
         return self.rank == 0
 
-    def share(self, batch: list[int]) -> list[int]:
-        """This rank's scenes of a global batch; one (repeated) scene each when the batch is smaller than the world."""
+    def positions(self, n: int) -> list[int]:
+        """This rank's positions in a global batch of `n`; one (repeated) position each when the batch is
+        smaller than the world."""
         if self.world == 1:
-            return batch
-        return batch[self.rank::self.world] if len(batch) >= self.world else [batch[self.rank % len(batch)]]
+            return list(range(n))
+        return list(range(self.rank, n, self.world)) if n >= self.world else [self.rank % n]
+
+    def share(self, batch: list[int]) -> list[int]:
+        """This rank's scenes of a global batch (`positions`)."""
+        return [batch[p] for p in self.positions(len(batch))]
 
     def barrier(self) -> None:
         if self.world > 1:
@@ -221,7 +236,7 @@ def _start_or_check_run(run_file: Path, out: Path, config: TrainConfig, train_se
         stored = json.loads(run_file.read_text())
         if stored.get("format") != RUN_FORMAT:
             raise NetworkError(f"{run_file}: a run of format {stored.get('format')!r}; this biggrasp writes {RUN_FORMAT!r}")
-        diffs = _differences(stored["config"], config.model_dump(mode="json"))
+        diffs = _differences({"noise_draw": "per_scene", **stored["config"]}, config.model_dump(mode="json"))
         if diffs:
             raise NetworkError(f"{out}: holds a run of another configuration ({'; '.join(diffs)}); resume it with the same options or choose another --out")
         if stored["train_fingerprint"] != fingerprint:
@@ -247,6 +262,8 @@ def train(
     compile: bool | None = None,
     progress: bool = True,
     cache: bool = False,
+    preload: str = "none",
+    time_limit_s: float | None = None,
     registry=None,
     argv: list[str] | None = None,
     console=None,
@@ -255,14 +272,30 @@ def train(
 
     device : ``cpu``, ``cuda``, ``cuda:N`` or ``auto``. On CUDA: bfloat16 autocast, channels-last, and
         `torch.compile` unless `compile` is False (`compile` True on the CPU compiles there too).
-    workers : DataLoader processes reading the zarr stores (0: this process).
+    workers : DataLoader processes reading the zarr stores (0: this process); with `preload`, the threads
+        that read the shard files.
     cache : keep every scene in memory after its first read (small datasets; reads in this process). The
         samples, and so the result, are the same as without it.
+    preload : ``none`` (read per sample), ``device`` (every training scene and the validation scenes read
+        once, in bulk, into tensors on the training device; batches by indexing there) or ``host`` (the
+        same tensors in this process's memory, batches copied to the device). The result is the same for
+        all three (with ``noise_draw="per_step"``); a preload that does not fit is refused before reading.
+    time_limit_s : stop after the step at which this many seconds have passed since the call began, with a
+        checkpoint (and a validation); the summary then says ``stopped_early`` and the same call resumes.
     """
     from biggrasp.data.torch_dataset import GraspDataset
     from biggrasp.record import Recorder
 
+    t_start = time.perf_counter()
     out = Path(out)
+    if preload not in PRELOAD_MODES:
+        raise ConfigError(f"--preload {preload!r}: expected one of {', '.join(PRELOAD_MODES)}")
+    if preload != "none" and cache:
+        raise ConfigError("--cache and --preload are two ways of keeping the scenes in memory; choose one")
+    if preload != "none" and config.noise_draw != "per_step":
+        raise ConfigError(f"--preload {preload} draws the depth noise per step on the device; this run draws it {config.noise_draw.replace('_', ' ')}")
+    if time_limit_s is not None and not time_limit_s > 0:
+        raise ConfigError(f"--time-limit {time_limit_s}: expected a positive number of seconds")
     if registry is None:
         from biggrasp.plugin_manager import load_registry
 
@@ -273,11 +306,15 @@ def train(
     split = {"test_fraction": config.test_fraction, "split_seed": config.split_seed, "noise_seed": config.seed, "maps": maps}
     train_set = GraspDataset(config.data, config.gripper, split="train", **split)
     val_set = GraspDataset(config.data, config.gripper, split="test", **split)
+    sigma_m = train_set.sigma_m
+    per_step = config.noise_draw == "per_step"
+    if per_step:  # the samples are read clean; the loop adds each step's noise on the device
+        train_set = GraspDataset(config.data, config.gripper, split="train", **{**split, "noise_sigma_m": 0.0})
     if cache:  # the same samples, read once and kept in this process
         from biggrasp.network.data import CachedScenes
 
         clean = {**split, "noise_sigma_m": 0.0}
-        train_set = CachedScenes(GraspDataset(config.data, config.gripper, split="train", **clean), sigma_m=train_set.sigma_m, noise_seed=config.seed)
+        train_set = CachedScenes(GraspDataset(config.data, config.gripper, split="train", **clean), sigma_m=0.0 if per_step else sigma_m, noise_seed=config.seed)
         val_set = CachedScenes(GraspDataset(config.data, config.gripper, split="test", **clean), sigma_m=val_set.sigma_m, noise_seed=config.seed)
         workers = 0
     steps_per_epoch = math.ceil(len(train_set) / config.batch)
@@ -296,6 +333,12 @@ def train(
     cuda = torch_device.type == "cuda"
     amp, channels_last = cuda, cuda
     do_compile = cuda if compile is None else compile
+    n_val = min(config.val_scenes, len(val_set))
+    val_batches = [list(range(i, min(i + config.batch, n_val))) for i in range(0, n_val, config.batch)]
+
+    preloaded, preload_info = None, None
+    if preload != "none":
+        preloaded, preload_info = _preload(config, preload, torch_device, train_set, val_set, n_val, maps, sigma_m, workers)
 
     model = bignet(config.gripper, head=head, spec=spec, config=config.network, seed=config.seed).to(torch_device)
     if channels_last:
@@ -316,21 +359,30 @@ def train(
     if do_compile:
         forward = torch.compile(forward)
 
-    val_batches = [list(range(i, min(i + config.batch, config.val_scenes, len(val_set)))) for i in range(0, min(config.val_scenes, len(val_set)), config.batch)]
     pin = cuda
 
     def val_loader():
+        if preloaded is not None:
+            return (preloaded["test"].batch(b, torch_device) for b in val_batches)
         return make_loader(val_set, val_batches, workers=workers, pin_memory=pin)
 
+    def train_loader(batches: list[list[int]]):
+        """This rank's share of each global batch, on the device, clean (per_step) or noisy (per_scene)."""
+        if preloaded is not None:
+            return (preloaded["train"].batch(dist.share(b), torch_device) for b in batches)
+        return (to_device(b, torch_device) for b in make_loader(train_set, [dist.share(b) for b in batches], workers=workers, pin_memory=pin))
+
     summary: dict[str, Any] = {"out": str(out), "steps": total_steps, "resumed_from_step": step if resumed_from else None,
-                               "parameters": count_parameters(model), "train_scenes": len(train_set), "test_scenes": len(val_set)}
+                               "parameters": count_parameters(model), "train_scenes": len(train_set), "test_scenes": len(val_set),
+                               "preload": preload_info}
     if step >= total_steps and (out / "model.safetensors").is_file():
         summary.update(already_finished=True, validation=history[-1] if history else None)
         dist.close()
         return summary
 
     record = _next_record(out) if dist.main else None
-    runtime = {"device": str(torch_device), "workers": workers, "cache": cache, "compile": do_compile, "bf16_autocast": amp, "channels_last": channels_last, "world_size": dist.world}
+    runtime = {"device": str(torch_device), "workers": workers, "cache": cache, "preload": preload_info, "time_limit_s": time_limit_s,
+               "compile": do_compile, "bf16_autocast": amp, "channels_last": channels_last, "world_size": dist.world}
     rec_cm = Recorder(record, command="train", config={"train": config.model_dump(mode="json"), "runtime": runtime}, seed=config.seed, argv=argv) if dist.main else contextlib.nullcontext()
     with rec_cm as rec:
         baseline = baseline_errors(model, val_loader(), means, units)
@@ -343,6 +395,8 @@ def train(
         images = 0
         t_run = time.perf_counter()
         first_val = True
+        stopped_early = False
+        saved_at = None
 
         def run_validation(epoch: int) -> None:
             nonlocal first_val
@@ -358,6 +412,8 @@ def train(
             first_val = False
 
         def save(epoch: int) -> None:
+            nonlocal saved_at
+            saved_at = step
             if not dist.main:
                 return
             training = {"step": step, "epoch": epoch, "steps_per_epoch": steps_per_epoch, "total_steps": total_steps,
@@ -365,21 +421,38 @@ def train(
             save_checkpoint(checkpoints / checkpoint_name(step), model, optimizer=optimizer, training=training)
             _prune(checkpoints, config.keep_checkpoints)
 
+        def out_of_time() -> bool:
+            """Whether the time limit has passed (under torchrun: on rank 0, so that every rank stops at one step)."""
+            if time_limit_s is None:
+                return False
+            over = time.perf_counter() - t_start >= time_limit_s
+            if dist.world > 1:
+                import torch.distributed as tdist
+
+                flag = torch.tensor([1.0 if over else 0.0], device=torch_device)
+                tdist.broadcast(flag, src=0)
+                over = bool(flag.item() > 0)
+            return over
+
         bar = _progress(console, enabled=progress and dist.main)
         with bar:
             task = bar.add_task("train", total=total_steps, completed=step, loss=float("nan"), rate=0.0)
             model.train()
-            while step < total_steps:
+            while step < total_steps and not stopped_early:
                 epoch = step // steps_per_epoch
                 train_set.set_epoch(epoch)
                 batches = epoch_batches(len(train_set), config.batch, seed=config.seed, epoch=epoch)[step % steps_per_epoch:]
                 batches = batches[: total_steps - step]
                 sizes = [len(b) for b in batches]  # scenes per step over all processes
                 t_wait = time.perf_counter()
-                for k, batch in enumerate(make_loader(train_set, [dist.share(b) for b in batches], workers=workers, pin_memory=pin)):
+                for k, batch in enumerate(train_loader(batches)):
+                    if per_step:
+                        noise = step_noise((sizes[k], *batch["depth"].shape[1:]), sigma_m, seed=config.seed, epoch=epoch, step=step, device=torch_device)
+                        batch["depth"] = add_noise(batch["depth"], noise[dist.positions(sizes[k])])
+                    if channels_last:
+                        batch["depth"] = batch["depth"].contiguous(memory_format=torch.channels_last)
                     t0 = time.perf_counter()
                     wait_s += t0 - t_wait
-                    batch = to_device(batch, torch_device, channels_last=channels_last)
                     with _autocast(torch_device, amp):
                         outputs, raw = forward(batch["depth"], with_raw=True)
                     loss, parts = head_loss(head, outputs, raw, batch)
@@ -400,25 +473,54 @@ def train(
                                      schema_name="biggrasp.TrainStep")
                     bar.update(task, advance=1, loss=loss_value, rate=images / max(compute_s + wait_s, 1e-9))
                     end_of_epoch = step % steps_per_epoch == 0 or step == total_steps
-                    if (config.val_every is None and end_of_epoch) or (config.val_every is not None and step % config.val_every == 0) or step == total_steps:
+                    stopped_early = step < total_steps and out_of_time()
+                    if (config.val_every is None and end_of_epoch) or (config.val_every is not None and step % config.val_every == 0) or step == total_steps \
+                            or stopped_early:
                         if dist.main:
                             run_validation(epoch)
-                    if step % config.checkpoint_every == 0 or end_of_epoch:
+                    if step % config.checkpoint_every == 0 or end_of_epoch or stopped_early:
                         save(epoch)
+                    if stopped_early:
+                        break
+                    t_wait = time.perf_counter()  # the checks and records above are not data waiting
         elapsed = time.perf_counter() - t_run
-        if dist.main:
+        if dist.main and not stopped_early:
             if not history or history[-1]["step"] != step:
                 run_validation(max(step - 1, 0) // steps_per_epoch)
             final_training = {"step": step, "config": config.model_dump(mode="json"), "validations": history[-5:],
                               "train_means": means, "baseline_errors": baseline}
             save_checkpoint(out / "model", model, training=final_training)
-        summary.update(validation=history[-1] if history else None, seconds=elapsed, images=images,
+        summary.update(validation=history[-1] if history else None, seconds=elapsed, images=images, stopped_early=stopped_early, step=step,
                        images_per_s=images / max(elapsed, 1e-9), data_wait_share=wait_s / max(wait_s + compute_s, 1e-9),
-                       data_wait_s=wait_s, compute_s=compute_s, record=str(record) if record else None)
+                       data_wait_s=wait_s, compute_s=compute_s, record=str(record) if record else None,
+                       checkpoint=str(checkpoints / checkpoint_name(saved_at)) + ".safetensors" if stopped_early and saved_at is not None else None)
         if rec is not None:
             rec.log_json("/train/summary", summary, schema_name="biggrasp.TrainSummary")
     dist.close()
     return summary
+
+
+def _preload(config: TrainConfig, mode: str, device: torch.device, train_set, val_set, n_val: int, maps: list[str], sigma_m: float,
+             threads: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The training scenes (clean) and the first `n_val` validation scenes (with their noise) as tensors where
+    `mode` keeps them, after checking they fit; and what it took (scenes, bytes, seconds, scenes/s)."""
+    from biggrasp.data.layout import read_layout
+    from biggrasp.network.preload import check_memory, preload_splits, split_bytes, step_bytes, storage_device
+
+    layout = read_layout(config.data)
+    storage = storage_device(mode, device)
+    scenes = len(train_set) + n_val
+    data_bytes = split_bytes(layout, config.gripper, maps, scenes)
+    width = config.network.encoder_channels[0] / BigNetConfig().encoder_channels[0]
+    check_memory(mode, data_bytes=data_bytes, step_need=step_bytes(layout, config.batch, width), storage=storage, training=device, scenes=scenes)
+    t0 = time.perf_counter()
+    splits = {"train": train_set.scene_indices, "test": val_set.scene_indices[:n_val]}
+    loaded = preload_splits(config.data, config.gripper, maps, splits, storage, noisy={"test": (val_set.sigma_m, config.seed)}, threads=max(threads, 1))
+    if storage.type == "cuda":
+        torch.cuda.synchronize(storage)
+    seconds = time.perf_counter() - t0
+    info = {"mode": mode, "storage": str(storage), "scenes": scenes, "bytes": data_bytes, "seconds": seconds, "scenes_per_s": scenes / max(seconds, 1e-9)}
+    return loaded, info
 
 
 def _progress(console, *, enabled: bool):
