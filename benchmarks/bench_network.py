@@ -18,8 +18,10 @@ Each latency is the median (and minimum) over ``--repeats`` calls after warm-up,
 RTX 2080 Ti). Training images/s: optimizer steps of the paper's loss on 240 x 240 batches of random depth
 and labels (``--train-batch``, default 4 on the CPU and 80 on CUDA; CUDA in bf16 autocast, channels-last,
 compiled), after warm-up. Depth to pose: from the noisy depth of a built-in s1 scene to 5 ranked grasps
-(`biggrasp.network.plan.plan_network`: the network, then the head's decoding on the CPU). With ``--data DIR`` the benchmark also reads that dataset's training scenes through
-the DataLoader with 0, 2 and 8 workers and reports scenes/s (what keeps a GPU fed).
+(`biggrasp.network.plan.plan_network`: the network, then the head's decoding on the CPU). With ``--data DIR`` the benchmark also reads that dataset's scenes through
+the DataLoader with 0, 2 and 8 workers, and through ``train --preload`` (the bulk read into tensors with 1, 2
+and 8 threads, then batches gathered from them with the step's noise), and reports scenes/s of each (what
+keeps a GPU fed; ``--loader-only`` skips the rest).
 """
 
 from __future__ import annotations
@@ -192,23 +194,60 @@ def training_rate(gripper: str, device, batch: int, steps: int) -> dict:
             "precision": "bf16 autocast, channels-last, compiled" if cuda else "fp32 eager"}
 
 
-def loader_rates(data: Path, gripper: str, scenes: int) -> list[dict]:
+def loader_rates(data: Path, gripper: str, scenes: int, batch: int, device) -> list[dict]:
+    """Scenes/s of each way `biggrasp train` can read `data`'s training scenes, on the same scenes:
+    the DataLoader over `GraspDataset` with 0, 2 and 8 worker processes (batches of `batch`), and
+    `--preload`: the bulk read (shard files, only the arrays training uses) into tensors on `device`,
+    then building batches from them (a gather and the step's depth noise on `device`)."""
+    import torch
+
+    from biggrasp.data.layout import read_layout
     from biggrasp.data.torch_dataset import GraspDataset
-    from biggrasp.network.data import make_loader
+    from biggrasp.network.data import dataset_head, epoch_batches, make_loader
+    from biggrasp.network.preload import add_noise, preload_splits, step_noise
     from biggrasp.plugin_manager import load_registry
-    from biggrasp.network.data import dataset_head
 
     head, _, _ = dataset_head(data, gripper, load_registry())
-    ds = GraspDataset(data, gripper, maps=[o.map for o in head.outputs])
+    maps = [o.map for o in head.outputs]
+    ds = GraspDataset(data, gripper, maps=maps)
     n = min(scenes, len(ds))
+    layout = read_layout(data)
+    image = [layout.height, layout.width]
+    batches = [list(range(i, min(i + batch, n))) for i in range(0, n, batch)]
     rows = []
     for workers in (0, 2, 8):
-        batches = [list(range(i, min(i + 16, n))) for i in range(0, n, 16)]
         t0 = time.perf_counter()
         count = sum(len(b["depth"]) for b in make_loader(ds, batches, workers=workers))
         elapsed = time.perf_counter() - t0
-        rows.append({"workers": workers, "scenes": count, "seconds": elapsed, "scenes_per_s": count / elapsed, "image": list(ds[0]["depth"].shape[-2:])})
-        print(f"  loader workers {workers}: {count / elapsed:.1f} scenes/s", file=sys.stderr)
+        rows.append({"path": f"DataLoader, {workers} workers", "scenes": count, "seconds": elapsed, "scenes_per_s": count / elapsed, "image": image})
+        print(f"  loader: DataLoader {workers} workers: {count / elapsed:.1f} scenes/s", file=sys.stderr)
+    clean = GraspDataset(data, gripper, maps=maps, noise_sigma_m=0.0)
+    for threads in (1, 2, 8):
+        t0 = time.perf_counter()
+        loaded = preload_splits(data, gripper, maps, {"train": clean.scene_indices[:n]}, device, threads=threads)["train"]
+        _sync(device)
+        elapsed = time.perf_counter() - t0
+        rows.append({"path": f"--preload read, {threads} threads", "scenes": n, "seconds": elapsed, "scenes_per_s": n / elapsed, "image": image,
+                     "bytes": loaded.nbytes, "device": str(device)})
+        print(f"  loader: preload read {threads} threads: {n / elapsed:.1f} scenes/s", file=sys.stderr)
+    order = epoch_batches(n, batch, seed=0, epoch=0)
+    threads_before = torch.get_num_threads()
+    # 1 torch thread as a DataLoader worker has, and the benchmark's --threads: on a loaded shared CPU the
+    # second thread's waits can make these memory-bound gathers slower, not faster
+    for threads in sorted({1, threads_before}):
+        torch.set_num_threads(threads)
+        t0 = time.perf_counter()
+        count = 0
+        for step, b in enumerate(order * 3):
+            out = loaded.batch(b, device)
+            out["depth"] = add_noise(out["depth"], step_noise(out["depth"].shape, ds.sigma_m, seed=0, epoch=0, step=step, device=device))
+            count += len(b)
+        _sync(device)
+        elapsed = time.perf_counter() - t0
+        rows.append({"path": f"--preload batches of {batch}, {threads} torch thread{'s' if threads > 1 else ''}", "scenes": count, "seconds": elapsed,
+                     "scenes_per_s": count / elapsed, "image": image, "device": str(device)})
+        print(f"  loader: preload batches, {threads} threads: {count / elapsed:.1f} scenes/s", file=sys.stderr)
+    torch.set_num_threads(threads_before)
     return rows
 
 
@@ -222,6 +261,8 @@ def main() -> None:
     parser.add_argument("--train-steps", type=int, default=None)
     parser.add_argument("--data", type=Path, default=None, help="a dataset whose loading speed to measure")
     parser.add_argument("--loader-scenes", type=int, default=256)
+    parser.add_argument("--loader-batch", type=int, default=16, help="scenes per batch of the loader figures (the paper trains with 80)")
+    parser.add_argument("--loader-only", action="store_true", help="with --data: only the loader figures")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
 
@@ -236,7 +277,7 @@ def main() -> None:
     report = {"machine": {"platform": platform.platform(), "processor": platform.processor(), "cpu_count": os.cpu_count(), "torch_threads": args.threads,
                           "torch": torch.__version__, "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None},
               "latency": [], "depth_to_pose": [], "training": [], "loader": []}
-    for device in devices:
+    for device in ([] if args.loader_only else devices):
         report["latency"] += latency_rows(args.gripper, device, args.repeats)
         report["depth_to_pose"] += depth_to_pose(args.gripper, device, max(3, args.repeats // 2))
         cuda = device.type == "cuda"
@@ -245,7 +286,8 @@ def main() -> None:
         report["training"].append(training_rate(args.gripper, device, batch, steps))
         print(f"  {device} training: {report['training'][-1]['images_per_s']:.2f} images/s (batch {batch})", file=sys.stderr)
     if args.data is not None:
-        report["loader"] = loader_rates(args.data, args.gripper, args.loader_scenes)
+        loader_device = torch.device("cuda") if args.device in ("cuda", "all") and torch.cuda.is_available() else torch.device("cpu")
+        report["loader"] = loader_rates(args.data, args.gripper, args.loader_scenes, args.loader_batch, loader_device)
 
     print(f"\nBIG-Net ({args.gripper} head), torch {torch.__version__}, {args.threads} CPU threads; {report['machine']['cuda'] or 'no CUDA'}")
     print(f"{'device':8s} {'size':>5s} {'variant':16s} {'median ms':>10s} {'min ms':>10s} {'x eager':>8s}")
@@ -259,7 +301,7 @@ def main() -> None:
     for r in report["training"]:
         print(f"training {r['device']}: {r['images_per_s']:.2f} images/s at 240 x 240, batch {r['batch']}, {r['precision']}")
     for r in report["loader"]:
-        print(f"loader: {r['workers']} workers, {r['scenes_per_s']:.1f} scenes/s ({r['image'][0]} x {r['image'][1]} px)")
+        print(f"loader: {r['path']:42s} {r['scenes_per_s']:9.1f} scenes/s ({r['scenes']} scenes of {r['image'][0]} x {r['image'][1]} px)")
     if args.json is not None:
         args.json.write_text(json.dumps(report, indent=1))
 
