@@ -38,10 +38,11 @@ from biggrasp.data.layout import LABELS_DIR, SCENES_STORE, DatasetLayout, read_l
 from biggrasp.errors import ConfigError, DatasetError
 
 PRELOAD_MODES = ("none", "host", "device")
-# Bytes per pixel per image that one training step of the paper's network needs beyond the weights: the
-# saved activations of forward and backward. Measured on the CPU in float32 (peak RSS of a batch-4 step at
-# 240 x 240 minus the model; see docs/network.md); bf16 autocast on CUDA needs less, so this bounds it.
-STEP_BYTES_PER_PIXEL = 3_600
+# Bytes per input pixel per image that one training step of the paper's network needs beyond the weights
+# and Adam's state (the activations saved for the backward pass, the gradients of the maps): the peak RSS of
+# a float32 step on the CPU at 240 x 240 grew by 386.7 MiB per image from batch 1 to 4 (7,040 B/px). bf16
+# autocast on CUDA keeps smaller activations, so this bounds it from above.
+STEP_BYTES_PER_PIXEL = 7_040
 _TORCH_DTYPES = {"float16": torch.float16, "float32": torch.float32, "uint8": torch.uint8, "bool": torch.bool, "int32": torch.int32}
 
 
