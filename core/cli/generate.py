@@ -43,6 +43,7 @@ def generate(
     config: Annotated[Optional[Path], typer.Option("--config", help="YAML/JSON PipelineConfig; an explicit --scenario or --objects overrides its part")] = None,
     settle: Annotated[Optional[str], typer.Option("--settle", help="default physx: settle every dropped pile with PhysX until it is at rest; none: keep the drop poses")] = None,
     append_gripper: Annotated[bool, typer.Option("--append-gripper", help="add the --grippers that the existing dataset lacks to its scenes (all else must match); resumable")] = False,
+    time_limit: Annotated[Optional[float], typer.Option("--time-limit", help="start no shard after SECONDS from the command's start, nor one a worker would not finish by then at its last shard's pace; ends with whole shards, exit 0; the same command goes on", min=1.0)] = None,
 ) -> None:
     """Generate a dataset of labelled scenes (zarr, sharded); running it again finishes an interrupted one.
 
@@ -58,6 +59,7 @@ def generate(
     from biggrasp.plugin_manager import load_registry
     from biggrasp.record import Recorder
 
+    deadline = time.time() + time_limit if time_limit is not None else None
     names = parse_grippers(grippers)
     if sets and len(names) != 1:
         raise ConfigError(f"--set applies to one gripper's spec; --grippers names {len(names)} ({', '.join(names)})")
@@ -117,16 +119,22 @@ def generate(
 
                 t0 = time.perf_counter()
                 results = run_generation(out_dir, layout, workers=workers, ray_address=ray_address, progress=shard_done, registry=registry,
-                                         lock=lock, ray_timeout_s=ray_timeout)
+                                         lock=lock, ray_timeout_s=ray_timeout, deadline=deadline)
                 elapsed = time.perf_counter() - t0
             _log_first_scene(rec, out_dir)
             made = sum(r["scenes"][1] - r["scenes"][0] for r in results)
             grasps = {g: sum(r["grasps"][g] for r in results) for g in layout.grippers}
             sizes = bytes_on_disk(out_dir)
             per_scene = sum(sizes.values()) / layout.num_scenes
-            summary = {"scenes": made, "grasps": grasps, "seconds": elapsed, "scenes_per_s": made / elapsed if made else 0.0, "bytes_per_scene": per_scene, "bytes": sizes}
+            left = sum(len(layout.shard_range(k)) for k in missing_shards(out_dir, layout))
+            summary = {"scenes": made, "grasps": grasps, "seconds": elapsed, "scenes_per_s": made / elapsed if made else 0.0, "bytes_per_scene": per_scene, "bytes": sizes,
+                       "scenes_left": left, "stopped_at_time_limit": bool(left and deadline is not None)}
             rec.log_json("/generate/summary", summary, schema_name="biggrasp.GenerateSummary")
             rec.log_event("finished", scenes=made, seconds=elapsed)
+    if not made and left:
+        out.print(f"{out_dir}: the --time-limit of {time_limit:g} s passed before a shard could start; {layout.num_scenes - left} of "
+                  f"{layout.num_scenes} scenes written, {left} left; record {record}", soft_wrap=True)
+        return
     if not made:
         out.print(f"{out_dir}: all {layout.num_scenes} scenes already generated, nothing to do; {per_scene / 1e3:.1f} KB per scene; record {record}", soft_wrap=True)
         return
@@ -136,6 +144,9 @@ def generate(
         f"{made / elapsed:.2f} scenes/s; {per_scene / 1e3:.1f} KB per scene; record {record}",
         soft_wrap=True,
     )
+    if summary["stopped_at_time_limit"]:
+        out.print(f"{out_dir}: stopped at the --time-limit of {time_limit:g} s with whole shards: {layout.num_scenes - left} of {layout.num_scenes} scenes "
+                  f"written, {left} left; 'biggrasp train' uses the written ones as they are, and the same command goes on", soft_wrap=True)
 
 
 def _connect_ray(address: str, timeout_s: float) -> None:

@@ -181,6 +181,7 @@ class ShardGenerator:
             self.models[name] = make_contact_model(definition, definition.spec_model.parse(entry.spec), config.device)
         self._stored = None  # a DatasetReader, opened for the first shard that adds labels to stored scenes
         self.setup_s: float | None = time.perf_counter() - t0  # reported with the first shard only
+        self.last_shard_s = 0.0  # how long this process's previous shard took: the estimate of its next one
 
     def generate(self, shard: int) -> dict[str, Any]:
         """Make, render, label and write what `shard` still lacks; its timing (seconds per stage) and grasp counts.
@@ -229,10 +230,11 @@ class ShardGenerator:
             write_labels(self.out_dir, shard, name, [labels[name] for _, _, _, labels in rows], layout=self.layout)
         write_s = time.perf_counter() - t3
         setup_s, self.setup_s = self.setup_s or 0.0, None
+        self.last_shard_s = time.perf_counter() - t_start
         return {
             "shard": shard,
             "scenes": [scenes.start, scenes.stop],
-            "seconds": time.perf_counter() - t_start,
+            "seconds": self.last_shard_s,
             "setup_s": setup_s,
             "scene_s": scene_s,
             "settle_s": self.pipeline.stage_seconds["settle"] - settle_before,  # part of scene_s
@@ -257,8 +259,11 @@ def _process_generator(out_dir: str) -> ShardGenerator:
     return ShardGenerator(out_dir)
 
 
-def generate_shard(out_dir: str | Path, shard: int, generator: ShardGenerator | None = None) -> dict[str, Any]:
+def generate_shard(out_dir: str | Path, shard: int, generator: ShardGenerator | None = None, deadline: float | None = None) -> dict[str, Any]:
     """Make and write shard `shard` of the dataset in `out_dir`; returns its timing.
+
+    deadline : a `time.time()` by which the shard must be written: it is skipped, nothing written, when this
+        process's previous shard would not fit before it again (``{"shard", "skipped": True}``).
 
     Returns ``{"shard", "scenes": [start, stop], "seconds", "setup_s", "scene_s" (drop and settle), "settle_s", "render_s",
     "label_s": {gripper: s}, "write_s", "grasps": {gripper: labelled pixels}, "labelled": [grippers labelled]}``
@@ -266,6 +271,8 @@ def generate_shard(out_dir: str | Path, shard: int, generator: ShardGenerator | 
     process's own (built on its first shard, then reused) is used.
     """
     generator = generator if generator is not None else _process_generator(str(Path(out_dir).resolve()))
+    if deadline is not None and time.time() + generator.last_shard_s >= deadline:
+        return {"shard": shard, "skipped": True}
     return generator.generate(shard)
 
 
@@ -279,6 +286,7 @@ def run_generation(
     registry=None,
     lock: DatasetLock | None = None,
     ray_timeout_s: float = RAY_TIMEOUT_S,
+    deadline: float | None = None,
 ) -> list[dict[str, Any]]:
     """Generate every shard of `missing_shards(out_dir)`; the timing dict of each, in completion order.
 
@@ -294,6 +302,9 @@ def run_generation(
     lock : the caller's `DatasetLock` on `out_dir`; without it one is held for the run. It is checked after
         every shard: a run whose lock was taken over stops.
     ray_timeout_s : how long to wait for the Ray cluster at `ray_address` to answer.
+    deadline : a `time.time()` after which no shard starts, nor one that its process would not finish by then
+        at the pace of its previous shard; the shards started finish, so the dataset stays whole shards and
+        the call returns about then (the rest stays missing, for the next run).
 
     A finished dataset generates nothing. An exception in a shard is raised as DatasetError naming it. At most
     two shards per worker are queued at a time, so the memory of the run does not grow with the dataset.
@@ -301,10 +312,15 @@ def run_generation(
     out_dir = Path(out_dir).resolve()
     with writer_lock(out_dir, lock, "biggrasp run_generation") as held:
         return _generate(out_dir, layout, workers=workers, ray_address=ray_address, progress=progress, registry=registry, lock=held,
-                         ray_timeout_s=ray_timeout_s)
+                         ray_timeout_s=ray_timeout_s, deadline=deadline)
 
 
-def _generate(out_dir: Path, layout: DatasetLayout, *, workers, ray_address, progress, registry, lock: DatasetLock, ray_timeout_s) -> list[dict[str, Any]]:
+def _in_time(deadline: float | None) -> bool:
+    return deadline is None or time.time() < deadline
+
+
+def _generate(out_dir: Path, layout: DatasetLayout, *, workers, ray_address, progress, registry, lock: DatasetLock, ray_timeout_s,
+              deadline: float | None = None) -> list[dict[str, Any]]:
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise DatasetError(f"workers: expected a positive number of processes, got {workers!r}")
     ray = None
@@ -325,19 +341,23 @@ def _generate(out_dir: Path, layout: DatasetLayout, *, workers, ray_address, pro
         user_report(info)
 
     if ray is not None:
-        return _run_ray(ray, ray_address, out_dir, shards, report, ray_timeout_s)
+        return _run_ray(ray, ray_address, out_dir, shards, report, ray_timeout_s, deadline)
     if workers == 1:
         generator = ShardGenerator(out_dir, registry)
         results = []
         for shard in shards:
+            if not _in_time(deadline):
+                break
             try:
-                info = generate_shard(out_dir, shard, generator)
+                info = generate_shard(out_dir, shard, generator, deadline)
             except Exception as err:  # noqa: BLE001 - any failure is reported with the shard it broke
                 raise _shard_error(out_dir, shard, err) from err
+            if info.get("skipped"):
+                break
             report(info)
             results.append(info)
         return results
-    return _run_pool(out_dir, shards, min(workers, len(shards)), report)
+    return _run_pool(out_dir, shards, min(workers, len(shards)), report, deadline)
 
 
 # Thread pools of the numeric libraries (OpenBLAS, OpenMP, MKL): each local worker is one core's process, and a
@@ -359,7 +379,7 @@ def single_threaded_workers():
             os.environ.pop(name, None)
 
 
-def _run_pool(out_dir: Path, shards: list[int], workers: int, report: Callable[[dict[str, Any]], None]) -> list[dict[str, Any]]:
+def _run_pool(out_dir: Path, shards: list[int], workers: int, report: Callable[[dict[str, Any]], None], deadline: float | None = None) -> list[dict[str, Any]]:
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
@@ -368,7 +388,7 @@ def _run_pool(out_dir: Path, shards: list[int], workers: int, report: Callable[[
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
     with single_threaded_workers():  # the workers start at the first submit and inherit the environment then
         try:
-            return _collect(pool, out_dir, shards, report, workers)
+            return _collect(pool, out_dir, shards, report, workers, deadline)
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
 
@@ -376,9 +396,11 @@ def _run_pool(out_dir: Path, shards: list[int], workers: int, report: Callable[[
 QUEUED_PER_WORKER = 2  # shards handed out ahead per worker: enough to keep it busy, few enough to stay small
 
 
-def _collect(pool, out_dir: Path, shards: list[int], report: Callable[[dict[str, Any]], None], workers: int) -> list[dict[str, Any]]:
+def _collect(pool, out_dir: Path, shards: list[int], report: Callable[[dict[str, Any]], None], workers: int,
+             deadline: float | None = None) -> list[dict[str, Any]]:
     """Hand the shards to `pool`, at most `QUEUED_PER_WORKER` per worker at a time, and report each as it
-    finishes; the first failure is raised naming its shard."""
+    finishes; the first failure is raised naming its shard. After `deadline` no shard is handed out, and the
+    workers skip those handed out that they would not finish by then."""
     from concurrent.futures import FIRST_COMPLETED, wait
 
     results = []
@@ -386,11 +408,11 @@ def _collect(pool, out_dir: Path, shards: list[int], report: Callable[[dict[str,
     pending: dict[Any, int] = {}
 
     def top_up() -> None:
-        while len(pending) < QUEUED_PER_WORKER * workers:
+        while len(pending) < QUEUED_PER_WORKER * workers and _in_time(deadline):
             shard = next(todo, None)
             if shard is None:
                 return
-            pending[pool.submit(generate_shard, str(out_dir), shard)] = shard
+            pending[pool.submit(generate_shard, str(out_dir), shard, None, deadline)] = shard
 
     top_up()
     while pending:
@@ -401,13 +423,16 @@ def _collect(pool, out_dir: Path, shards: list[int], report: Callable[[dict[str,
                 info = future.result()
             except Exception as err:  # noqa: BLE001 - includes a worker that died (BrokenProcessPool)
                 raise _shard_error(out_dir, shard, err) from err
+            if info.get("skipped"):
+                continue
             report(info)
             results.append(info)
         top_up()
     return results
 
 
-def _run_ray(ray, address: str, out_dir: Path, shards: list[int], report: Callable[[dict[str, Any]], None], timeout_s: float) -> list[dict[str, Any]]:
+def _run_ray(ray, address: str, out_dir: Path, shards: list[int], report: Callable[[dict[str, Any]], None], timeout_s: float,
+             deadline: float | None = None) -> list[dict[str, Any]]:
     connect_ray(ray, address, timeout_s)
     task = ray.remote(num_cpus=1)(generate_shard)
     in_flight = QUEUED_PER_WORKER * max(1, int(ray.cluster_resources().get("CPU", 1)))
@@ -416,11 +441,11 @@ def _run_ray(ray, address: str, out_dir: Path, shards: list[int], report: Callab
     results = []
 
     def top_up() -> None:
-        while len(pending) < in_flight:
+        while len(pending) < in_flight and _in_time(deadline):
             shard = next(todo, None)
             if shard is None:
                 return
-            pending[task.remote(str(out_dir), shard)] = shard
+            pending[task.remote(str(out_dir), shard, None, deadline)] = shard
 
     top_up()
     while pending:
@@ -432,6 +457,9 @@ def _run_ray(ray, address: str, out_dir: Path, shards: list[int], report: Callab
             for ref in pending:
                 ray.cancel(ref)
             raise _shard_error(out_dir, shard, err) from err
+        if info.get("skipped"):
+            top_up()
+            continue
         try:
             report(info)
         except BaseException:
