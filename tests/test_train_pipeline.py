@@ -62,3 +62,84 @@ def test_generate_with_a_time_limit_ends_with_whole_shards_that_train_uses_and_g
 
     assert cli_run([*command, "--time-limit", "10"]) == 0  # the same command goes on from the shards written
     assert len(finished_shards(data)) > len(done)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory) -> dict[str, Path]:
+    """16 scenes of 64 x 64 px and a slim network trained on them for 4 steps on the CPU, through the commands."""
+    tmp = tmp_path_factory.mktemp("tiny")
+    data = tmp / "data"
+    assert cli_run(["generate", "--out", str(data), "--scenes", "16", "--grippers", GRIPPER, "--config", str(_pipeline_config(tmp)),
+                    "--workers", "1", "--shard-size", "8", "--seed", "3"]) == 0
+    (tmp / "slim.json").write_text(json.dumps(SLIM))
+    run = tmp / "run"
+    assert cli_run(["train", "--data", str(data), "--gripper", GRIPPER, "--out", str(run), "--max-steps", "4", "--batch", "4", "--lr", "0.002",
+                    "--test-fraction", "0.25", "--network", str(tmp / "slim.json"), "--preload", "device", "--json"]) == 0
+    assert cli_run(["scene", "--out", str(tmp / "scene.json"), "--config", str(_pipeline_config(tmp)), "--seed", "40"]) == 0
+    return {"data": data, "run": run, "scene": tmp / "scene.json", "dir": tmp}
+
+
+def test_export_writes_a_float16_model_with_its_card_and_loses_nothing_measurable(tiny_run, tmp_path, capsys):
+    from biggrasp.network.checkpoint import load_model, load_tensors
+
+    capsys.readouterr()
+    assert cli_run(["export-model", str(tiny_run["run"]), "--out", str(tmp_path / "f16"), "--data", str(tiny_run["data"]),
+                    "--card-md", str(tmp_path / "card.md"), "--json"]) == 0
+    card = json.loads(capsys.readouterr().out)
+    assert cli_run(["export-model", str(tiny_run["run"]), "--out", str(tmp_path / "f32"), "--dtype", "float32", "--json"]) == 0
+    capsys.readouterr()
+    f16, f32 = tmp_path / "f16" / f"{GRIPPER}.safetensors", tmp_path / "f32" / f"{GRIPPER}.safetensors"
+    half, full = load_tensors(f16), load_tensors(f32)
+    floats = [k for k in full if full[k].is_floating_point()]
+    assert {half[k].dtype for k in floats} == {torch.float16} and all(not half[k].is_floating_point() for k in full if k not in floats)
+    assert 2 * sum(half[k].nbytes for k in floats) == sum(full[k].nbytes for k in floats)  # the weights take half the bytes
+    assert card["files"]["weights_bytes"] == f16.stat().st_size and card["files"]["dtype"] == "float16"
+    # the card: data size and seeds, the run's steps and config, validations, and the commands that rebuild it
+    assert card["data"]["num_scenes"] == 16 and card["data"]["base_seed"] == 3 and card["data"]["image"] == [64, 64]
+    assert card["training"]["step"] == 4 and card["training"]["config"]["seed"] == 0 and card["training"]["train_scenes"] + card["training"]["test_scenes"] == 16
+    assert card["metrics"]["validations"][-1]["step"] == 4
+    from biggrasp.record.reader import RunRecord
+
+    recorded = {kind: [RunRecord(p).info()["argv"] for p in sorted(folder.glob(f"{kind}-*.mcap"))]
+                for kind, folder in (("generate", tiny_run["data"]), ("train", tiny_run["run"]))}
+    assert card["commands"]["generate"] == recorded["generate"] and len(recorded["generate"]) == 1  # as the records hold them
+    assert card["commands"]["train"] == recorded["train"] and len(recorded["train"]) == 1 and card["commands"]["export"]
+    (evaluation,) = card["metrics"]["evaluations"]
+    assert evaluation["split"] == "test" and evaluation["scenes"] == card["training"]["test_scenes"]
+    for key, value in evaluation["errors"].items():  # float16 weights: the eq. 25 errors of float32 within 0.5 %
+        assert value == pytest.approx(evaluation["errors_float32"][key], rel=5e-3), key
+    compared = card["float16_vs_float32"]
+    assert compared["pixels"] > 0 and max(compared["max_abs_foreground"].values()) < 0.05
+    assert "# Model card: BIG-Net for `chameleon_dhef`" in (tmp_path / "card.md").read_text()
+    # the float32 export holds exactly the run's weights
+    run_tensors, exported = load_tensors(tiny_run["run"] / "model.safetensors"), load_tensors(f32)
+    assert run_tensors.keys() == exported.keys() and all(torch.equal(run_tensors[k], exported[k]) for k in run_tensors)
+    assert load_model(f16).gripper == GRIPPER
+
+
+def test_plan_and_pick_use_the_shipped_model_by_default_and_say_when_there_is_none(tiny_run, tmp_path, monkeypatch, capsys):
+    from biggrasp.errors import ConfigError
+    from biggrasp.models import default_checkpoint, shipped_models
+    from biggrasp.sim.planners import make_planner
+
+    models = tmp_path / "models"
+    monkeypatch.setenv("BIGGRASP_MODELS_DIR", str(models))
+    assert default_checkpoint(GRIPPER) is None
+    assert cli_run(["plan", "--scene", str(tiny_run["scene"]), "--gripper", GRIPPER, "--json"]) == 2
+    assert f"no trained model of gripper '{GRIPPER}' in {models} (none is shipped" in capsys.readouterr().err
+    with pytest.raises(ConfigError, match="needs a trained BIG-Net checkpoint.*no trained model of gripper"):
+        make_planner("bignet", GRIPPER)
+
+    assert cli_run(["export-model", str(tiny_run["run"]), "--json"]) == 0  # default --out: the models folder
+    capsys.readouterr()
+    assert shipped_models() == {GRIPPER: models / f"{GRIPPER}.safetensors"}
+    assert cli_run(["plan", "--scene", str(tiny_run["scene"]), "--gripper", GRIPPER, "--json", "--top", "3"]) == 0
+    by_default = json.loads(capsys.readouterr().out)
+    assert cli_run(["plan", "--scene", str(tiny_run["scene"]), "--checkpoint", str(models / f"{GRIPPER}.safetensors"), "--json", "--top", "3"]) == 0
+    assert json.loads(capsys.readouterr().out) == by_default
+    assert cli_run(["plan", "--scene", str(tiny_run["scene"]), "--checkpoint", str(tiny_run["run"]), "--json", "--top", "3"]) == 0  # --checkpoint overrides
+    assert json.loads(capsys.readouterr().out)["gripper"] == GRIPPER
+    planner = make_planner("bignet", GRIPPER)
+    assert planner.checkpoint == models / f"{GRIPPER}.safetensors"
+    with pytest.raises(ConfigError, match="no trained model of gripper 'jaw'.*shipped: chameleon_dhef"):
+        make_planner("bignet", "jaw")

@@ -472,7 +472,7 @@ def _register_subcommands() -> None:
     from biggrasp.cli.compare import compare
     from biggrasp.cli.dataset import dataset_app
     from biggrasp.cli.generate import generate
-    from biggrasp.cli.network import evaluate, plan, train
+    from biggrasp.cli.network import evaluate, export_model, plan, train
     from biggrasp.cli.objects import objects_app
     from biggrasp.cli.pick import pick
     from biggrasp.cli.replay import replay
@@ -484,6 +484,7 @@ def _register_subcommands() -> None:
     app.command()(train)
     app.command()(evaluate)
     app.command()(plan)
+    app.command(name="export-model")(export_model)
     app.add_typer(dataset_app, name="dataset")
     app.add_typer(objects_app, name="objects")
 

@@ -142,10 +142,48 @@ def evaluate(
     out.print(f"record {result['record']}")
 
 
+def export_model(
+    checkpoint: Annotated[Path, typer.Argument(help="a 'biggrasp train' run folder, or NAME.safetensors with NAME.json beside it")],
+    out_dir: Annotated[Optional[Path], typer.Option("--out", help="folder for <gripper>.safetensors, .json and .card.json (default: the package's shipped models, used by plan and pick when no checkpoint is given)")] = None,
+    dtype: Annotated[str, typer.Option("--dtype", help="float16 (half the file; the card compares it with float32) or float32")] = "float16",
+    data: Annotated[Optional[list[Path]], typer.Option("--data", help="dataset(s) to measure for the card (eq. 25 per scenario; the run's own: its held-out scenes); repeatable")] = None,
+    scenes: Annotated[int, typer.Option("--scenes", help="at most this many scenes per --data", min=1)] = 64,
+    batch: Annotated[int, typer.Option("--batch", help="scenes per forward pass", min=1, max=4096)] = 8,
+    device: Annotated[str, typer.Option("--device", help="cpu, cuda, cuda:N or auto")] = "cpu",
+    card_md: Annotated[Optional[Path], typer.Option("--card-md", help="also write the model card as Markdown here (for docs/)")] = None,
+    notes: Annotated[Optional[str], typer.Option("--notes", help="free text for the card")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="print the card as JSON")] = False,
+) -> None:
+    """Write a trained network as a shipped model (safetensors, float16 by default) with its model card."""
+    from biggrasp.models import models_dir
+    from biggrasp.network.export import card_markdown
+    from biggrasp.network.export import export_model as run_export
+
+    check_output_file(card_md, "--card-md")
+    target = out_dir if out_dir is not None else models_dir()
+    card = run_export(checkpoint, target, dtype=dtype, data=data or [], scenes=scenes, batch=batch, device=device, notes=notes, argv=sys.argv)
+    if card_md is not None:
+        card_md.parent.mkdir(parents=True, exist_ok=True)
+        card_md.write_text(card_markdown(card))
+    if as_json:
+        print(json.dumps(card))
+        return
+    files = card["files"]
+    out.print(f"{target / files['weights']}: {card['gripper']}, {files['dtype']}, {files['weights_bytes']:,} bytes; card {target / (card['gripper'] + '.card.json')}", soft_wrap=True)
+    for e in card["metrics"]["evaluations"]:
+        errors = ", ".join(f"{k} {v:.4g}" for k, v in e["errors"].items())
+        full = ", ".join(f"{k} {v:.4g}" for k, v in (e.get("errors_float32") or {}).items())
+        out.print(f"  {e['data']} ({e['scenario'] or 'custom'}, {e['split']}, {e['scenes']} scenes): {errors}" + (f"; float32 weights: {full}" if full else ""), soft_wrap=True)
+    if card.get("float16_vs_float32"):
+        f = card["float16_vs_float32"]
+        out.print("  float16 against float32, largest |difference| over foreground pixels: "
+                  + ", ".join(f"{k} {v:.3g}" for k, v in f["max_abs_foreground"].items()), soft_wrap=True)
+
+
 def plan(
     scene: Annotated[Optional[Path], typer.Option("--scene", help="scene document (.json): rendered with its camera, noisy depth as the input")] = None,
     depth: Annotated[Optional[Path], typer.Option("--depth", help="(H, W) float depth image (.npy), metres, 0 where no return; camera from --config")] = None,
-    checkpoint: Annotated[Optional[Path], typer.Option("--checkpoint", help="the network (NAME.safetensors or a run folder); planner network")] = None,
+    checkpoint: Annotated[Optional[Path], typer.Option("--checkpoint", help="the network (NAME.safetensors or a run folder); planner network (default: the shipped model of --gripper)")] = None,
     planner: Annotated[str, typer.Option("--planner", help="network, oracle (the simulator's labels), random or centroid (the paper's baselines); the last three need --scene")] = "network",
     gripper: Annotated[Optional[str], typer.Option("--gripper", help="the gripper (default: the checkpoint's)")] = None,
     top: Annotated[int, typer.Option("--top", help="at most this many grasps, best first", min=1, max=10000)] = 5,
@@ -166,7 +204,9 @@ def plan(
     if planner in LABEL_PLANNERS and scene is None:
         raise ConfigError(f"--planner {planner} needs --scene (the simulator labels the scene)")
     if planner == "network" and checkpoint is None:
-        raise ConfigError("--planner network needs --checkpoint")
+        from biggrasp.models import require_default_checkpoint
+
+        checkpoint = require_default_checkpoint(gripper, "--planner network needs --checkpoint")  # else the shipped model of --gripper
     model = None
     if checkpoint is not None:
         from biggrasp.network.checkpoint import load_model

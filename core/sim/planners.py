@@ -195,6 +195,9 @@ def make_planner(spec: str, gripper: str | None = None) -> Planner:
         return OraclePlanner()
     if name == "bignet":
         if not argument:
-            raise ConfigError("planner 'bignet' needs a trained BIG-Net checkpoint: --planner bignet:PATH (a .safetensors file or a 'biggrasp train' run folder)")
+            from biggrasp.models import require_default_checkpoint
+
+            needs = "planner 'bignet' needs a trained BIG-Net checkpoint (--planner bignet:PATH, a .safetensors file or a 'biggrasp train' run folder)"
+            argument = str(require_default_checkpoint(gripper, needs))  # else the shipped model of the gripper
         return BigNetPlanner(argument, gripper)
     raise ConfigError(f"unknown planner {spec!r}; choose from random, centroid, oracle, bignet:CKPT")
