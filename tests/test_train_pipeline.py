@@ -143,3 +143,40 @@ def test_plan_and_pick_use_the_shipped_model_by_default_and_say_when_there_is_no
     assert planner.checkpoint == models / f"{GRIPPER}.safetensors"
     with pytest.raises(ConfigError, match="no trained model of gripper 'jaw'.*shipped: chameleon_dhef"):
         make_planner("bignet", "jaw")
+
+
+@pytest.mark.slow
+def test_the_gpu_pipeline_script_runs_every_stage_on_the_cpu_with_tiny_numbers(tmp_path):
+    """scripts/gpu_pipeline.sh all, as on the GPU machine but on the CPU: 64 px scenes for a 30 s limit, a
+    narrow network stopped by its time limit and resumed by the stage run again, evaluation, export."""
+    import subprocess
+    import sys
+
+    repo = Path(__file__).resolve().parents[1]
+    (tmp_path / "slim.json").write_text(json.dumps(SLIM))
+    (tmp_path / "out").mkdir()
+    env = {**os.environ, "BIGGRASP": f"{sys.executable} -m biggrasp.cli", "WORK": str(tmp_path / "work"), "OUT": str(tmp_path / "out"),
+           "DEVICE": "cpu", "WORKERS": "2", "SCENES": "400", "SHARD": "8", "GEN_LIMIT": "30", "EPOCHS": "30", "BATCH": "8", "TRAIN_LIMIT": "12",
+           "VAL_EVERY": "1000", "S2_SCENES": "0", "S3_SCENES": "0", "SETTLE": "none", "CONFIG": str(_pipeline_config(tmp_path)),
+           "NETWORK": str(tmp_path / "slim.json"), "EXPORT_DIR": str(tmp_path / "models"), "OMP_NUM_THREADS": "1",
+           "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}"}
+    script = str(repo / "scripts" / "gpu_pipeline.sh")
+    for stage in ("generate", "train"):
+        result = subprocess.run([script, stage], capture_output=True, text=True, env=env, timeout=300)
+        assert result.returncode == 0, result.stderr[-2000:]
+    first = json.loads((tmp_path / "out" / "train.json.out").read_text())
+    assert first["stopped_early"], "the first train stage should stop at its 12 s limit"
+    for _ in range(20):  # the train stage again until the run is done, as on the machine
+        result = subprocess.run([script, "train"], capture_output=True, text=True, env=env, timeout=300)
+        assert result.returncode == 0, result.stderr[-2000:]
+        if "train: finished" in result.stdout:
+            break
+    else:
+        pytest.fail("the run did not finish in 20 train stages")
+    for stage in ("evaluate", "export"):
+        result = subprocess.run([script, stage], capture_output=True, text=True, env=env, timeout=300)
+        assert result.returncode == 0, result.stderr[-2000:]
+    kept = {p.name for p in (tmp_path / "out").iterdir()}
+    assert {"chameleon_dhef.safetensors", "chameleon_dhef.json", "chameleon_dhef.card.json", "model-card.md", "evaluate-s1.json", "fig8-s1.png"} <= kept
+    card = json.loads((tmp_path / "out" / "chameleon_dhef.card.json").read_text())
+    assert card["training"]["step"] == card["training"]["total_steps"] and card["data"]["finished_scenes"] >= 8
