@@ -389,3 +389,96 @@ def test_torchrun_trains_with_two_processes_and_one_writer(small_dataset, tmp_pa
     assert summary["steps"] == json.loads((out / "train.json").read_text())["total_steps"]
     assert summary["images"] == 2 * summary["train_scenes"]  # two epochs of every training scene, split between the ranks
     assert sorted(p.name for p in out.glob("train-*.mcap")) == ["train-0.mcap"] and (out / "model.safetensors").is_file()
+
+
+_DDP_STEP = """
+import sys, torch
+import torch.distributed as dist
+from torch.nn.parallel import DistributedDataParallel
+from biggrasp.network import BigNetConfig, bignet
+from biggrasp.network.distributed import distribute_batchnorm, global_count
+from biggrasp.network.losses import head_loss
+torch.set_num_threads(1)
+dist.init_process_group("gloo")
+rank, world = dist.get_rank(), dist.get_world_size()
+batch = {k: v.double() if v.is_floating_point() else v for k, v in torch.load(sys.argv[1]).items()}
+rows = list(range(rank, len(batch["depth"]), world))  # this rank's share, as biggrasp train takes it
+share = {k: v[rows] for k, v in batch.items()}
+model = distribute_batchnorm(bignet("chameleon_dhef", config=BigNetConfig(encoder_channels=(16, 8, 8)), seed=0).double()).train()
+ddp = DistributedDataParallel(model)
+outputs, raw = ddp(share["depth"], with_raw=True)
+loss, _ = head_loss(model.head, outputs, raw, share, count=global_count(share["mask"]))
+(loss * world).backward()
+if rank == 0:
+    grads = {n: p.grad for n, p in model.named_parameters()}
+    torch.save({"grads": grads, "buffers": dict(model.named_buffers())}, sys.argv[2])
+dist.destroy_process_group()
+"""
+
+
+@pytest.mark.slow
+def test_two_gloo_processes_compute_the_gradient_of_one_process_on_the_global_batch(small_dataset, tmp_path):
+    """One training step split over 2 processes (DistributedBatchNorm2d, the loss over the global batch's
+    foreground pixels, DDP's average) gives the gradients and BatchNorm statistics of 1 process on all 8 scenes.
+
+    In float64: in float32 the direction head's L2 normalisation of the untrained network's small raw vectors
+    magnifies rounding (the summation orders of the two runs differ) to about 1 % in some gradients; in float64
+    the two agree to about 1e-12, which shows the computation is the same."""
+    from biggrasp.data.torch_dataset import GraspDataset
+    from biggrasp.network.preload import add_noise, step_noise
+
+    data = GraspDataset(small_dataset, GRIPPER, noise_sigma_m=0.0, maps=["quality", "direction", "step"])
+    samples = [data[k] for k in range(8)]
+    batch = {k: torch.stack([s[k] for s in samples]) for k in samples[0]}
+    batch["depth"] = add_noise(batch["depth"], step_noise(batch["depth"].shape, 0.002, seed=0, epoch=0, step=0, device=torch.device("cpu")))
+    torch.save(batch, tmp_path / "batch.pt")
+    (tmp_path / "step.py").write_text(_DDP_STEP)
+    torchrun = Path(sys.executable).with_name("torchrun")
+    result = subprocess.run([str(torchrun), "--nproc-per-node", "2", str(tmp_path / "step.py"), str(tmp_path / "batch.pt"), str(tmp_path / "two.pt")],
+                            capture_output=True, text=True, env=ONE_THREAD_ENV, timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    two = torch.load(tmp_path / "two.pt")
+
+    model = bignet(GRIPPER, config=BigNetConfig(encoder_channels=(16, 8, 8)), seed=0).double().train()
+    batch = {k: v.double() if v.is_floating_point() else v for k, v in batch.items()}
+    outputs, raw = model(batch["depth"], with_raw=True)
+    loss, _ = head_loss(model.head, outputs, raw, batch)
+    loss.backward()
+    largest = max(float(p.grad.abs().max()) for p in model.parameters())
+    for name, p in model.named_parameters():
+        assert torch.allclose(two["grads"][name], p.grad, rtol=1e-9, atol=1e-12 * largest), (name, float((two["grads"][name] - p.grad).abs().max()), largest)
+    for name, buffer in model.named_buffers():  # running statistics from the global batch
+        assert torch.allclose(two["buffers"][name].to(buffer.dtype), buffer, rtol=1e-9, atol=1e-12), name
+
+
+@pytest.mark.slow
+def test_two_torchrun_processes_take_the_steps_of_one_process_on_the_same_global_batch(small_dataset, tmp_path):
+    """`biggrasp train` through torchrun, gloo on the CPU: 2 processes of 4 scenes per step end where 1 process of 8
+    ends (float32: within rounding, magnified as the float64 gradient test explains)."""
+    from biggrasp.record.reader import RunRecord
+
+    (tmp_path / "slim.json").write_text(json.dumps(SLIM))
+    torchrun = Path(sys.executable).with_name("torchrun")
+    args = ["train", "--data", str(small_dataset), "--gripper", GRIPPER, "--epochs", "1", "--batch", "8", "--lr", "0.002", "--test-fraction", "0.25",
+            "--network", str(tmp_path / "slim.json"), "--preload", "device", "--workers", "1", "--val-scenes", "4", "--json"]
+    one, two = tmp_path / "one", tmp_path / "two"
+    single = subprocess.run([sys.executable, "-m", "biggrasp.cli", *args, "--out", str(one)], capture_output=True, text=True, env=ONE_THREAD_ENV, timeout=600)
+    assert single.returncode == 0, single.stderr[-2000:]
+    double = subprocess.run([str(torchrun), "--nproc-per-node", "2", "-m", "biggrasp.cli", *args, "--out", str(two)],
+                            capture_output=True, text=True, env=ONE_THREAD_ENV, timeout=600)
+    assert double.returncode == 0, double.stderr[-2000:]
+    a, b = load_tensors(one / "model.safetensors"), load_tensors(two / "model.safetensors")
+    assert a.keys() == b.keys()
+    steps = json.loads((one / "train.json").read_text())["total_steps"]
+    assert steps == 3  # 18 training scenes: batches of 8, 8 and 2
+    # float32: the two runs sum in other orders, and on this untrained network Adam and the direction head's L2
+    # normalisation magnify that rounding into weights that differ by up to a third of a step's update in a few
+    # direction-branch tensors after 3 steps (the float64 gradient test above shows the computation is the same).
+    # What must agree here: the step counters, every step's loss, and the validation at the end.
+    for key in a:
+        if not a[key].is_floating_point():
+            assert torch.equal(a[key], b[key]), key
+    val = [json.loads((run / "model.json").read_text())["training"]["validations"][-1]["errors"] for run in (one, two)]
+    assert val[1] == pytest.approx(val[0], rel=5e-2)  # eps_d measured 1.6 % apart here
+    losses = [[m.data["loss"] for m in RunRecord(run / "train-0.mcap").messages(["/train/step"])] for run in (one, two)]
+    assert len(losses[0]) == len(losses[1]) == 3 and losses[1] == pytest.approx(losses[0], rel=1e-5)

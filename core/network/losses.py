@@ -25,8 +25,12 @@ def as_nchw(target: torch.Tensor, channels: int) -> torch.Tensor:
     raise NetworkError(f"a label of shape {tuple(target.shape)} does not fit an output of {channels} channel(s)")
 
 
-def output_loss(output: HeadOutput, pred: torch.Tensor, raw: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """One output's loss, a scalar float32 tensor.
+def output_loss(output: HeadOutput, pred: torch.Tensor, raw: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
+                count: torch.Tensor | None = None) -> torch.Tensor:
+    """One output's loss, a scalar float32 tensor (float64 for a float64 prediction).
+
+    `count` replaces the number of mask pixels as the divisor (the whole global batch's, when a step is
+    split over several processes: `biggrasp.network.distributed.global_count`).
 
     * ``masked_mse`` (eqs. 22-24): the sum over channels of the squared error of ``pred / scale`` against
       ``target / scale``, averaged over mask pixels. For the chameleon this is the authors' loss: the
@@ -35,27 +39,29 @@ def output_loss(output: HeadOutput, pred: torch.Tensor, raw: torch.Tensor, targe
     * ``masked_bce``: binary cross-entropy of the raw logits against a target in [0, 1] (a flag).
     * ``masked_cosine``: 1 - cos(pred, target) per pixel, for unit vectors.
     """
-    m = mask.unsqueeze(1).to(torch.float32)  # (N, 1, H, W)
-    count = m.sum().clamp_min(1.0)
-    target = as_nchw(target, output.channels).to(torch.float32)
+    dtype = torch.float64 if pred.dtype == torch.float64 else torch.float32  # half precision (autocast) in float32
+    m = mask.unsqueeze(1).to(dtype)  # (N, 1, H, W)
+    count = (m.sum() if count is None else count).clamp_min(1.0)
+    target = as_nchw(target, output.channels).to(dtype)
     if output.loss == "masked_mse":
-        err = (pred.to(torch.float32) - target) / output.scale
+        err = (pred.to(dtype) - target) / output.scale
         return (err.square() * m).sum() / count
     if output.loss == "masked_bce":
-        per_pixel = F.binary_cross_entropy_with_logits(raw.to(torch.float32), target / output.scale, reduction="none")
+        per_pixel = F.binary_cross_entropy_with_logits(raw.to(dtype), target / output.scale, reduction="none")
         return (per_pixel * m).sum() / (count * output.channels)
     if output.loss == "masked_cosine":
-        cos = F.cosine_similarity(pred.to(torch.float32), target, dim=1, eps=1e-6).unsqueeze(1)
+        cos = F.cosine_similarity(pred.to(dtype), target, dim=1, eps=1e-6).unsqueeze(1)
         return ((1.0 - cos) * m).sum() / count
     raise NetworkError(f"unknown loss {output.loss!r} of output {output.map!r}")  # pragma: no cover - Literal
 
 
 def head_loss(head: NetworkHeadSpec, outputs: Mapping[str, torch.Tensor], raw: Mapping[str, torch.Tensor],
-              batch: Mapping[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-    """(total, {map: loss}): eq. 21, the sum of each output's loss times its ``loss_weight``."""
+              batch: Mapping[str, torch.Tensor], count: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """(total, {map: loss}): eq. 21, the sum of each output's loss times its ``loss_weight`` (`count`: see
+    `output_loss`)."""
     missing = [o.map for o in head.outputs if o.map not in batch]
     if missing:
         raise NetworkError(f"the batch has no label {', '.join(map(repr, missing))} that the head predicts")
-    parts = {o.map: output_loss(o, outputs[o.map], raw[o.map], batch[o.map], batch["mask"]) for o in head.outputs}
+    parts = {o.map: output_loss(o, outputs[o.map], raw[o.map], batch[o.map], batch["mask"], count) for o in head.outputs}
     total = sum(o.loss_weight * parts[o.map] for o in head.outputs)
     return total, parts

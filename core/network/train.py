@@ -21,7 +21,9 @@ again goes on from there (for machines that run one command for a bounded time).
 
 On CUDA the step runs in bfloat16 autocast with channels-last tensors and, by default, `torch.compile`d;
 under ``torchrun`` (WORLD_SIZE > 1) each process trains on its share of every batch with
-DistributedDataParallel and only rank 0 validates, writes checkpoints and the record.
+DistributedDataParallel and only rank 0 validates, writes checkpoints and the record. BatchNorm statistics are
+taken over every process and the loss is divided by the global batch's foreground pixels
+(`biggrasp.network.distributed`), so that N processes take the step one process takes on the same global batch.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ from biggrasp.errors import ConfigError, NetworkError
 from biggrasp.network.bignet import BigNet, BigNetConfig, bignet, count_parameters
 from biggrasp.network.checkpoint import checkpoint_name, latest_checkpoint, load_training_state, save_checkpoint
 from biggrasp.network.data import constant_prediction, dataset_head, epoch_batches, make_loader, to_device, training_means
+from biggrasp.network.distributed import global_count, global_mean
 from biggrasp.network.losses import head_loss
 from biggrasp.network.metrics import ErrorMeter
 from biggrasp.network.preload import PRELOAD_MODES, add_noise, step_noise
@@ -343,6 +346,10 @@ def train(
     model = bignet(config.gripper, head=head, spec=spec, config=config.network, seed=config.seed).to(torch_device)
     if channels_last:
         model = model.to(memory_format=torch.channels_last)
+    if dist.world > 1:
+        from biggrasp.network.distributed import distribute_batchnorm
+
+        distribute_batchnorm(model)  # batch statistics over every process: the step of one process on the global batch
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     checkpoints = out / "checkpoints"
     step, resumed_from = 0, None
@@ -455,11 +462,16 @@ def train(
                     wait_s += t0 - t_wait
                     with _autocast(torch_device, amp):
                         outputs, raw = forward(batch["depth"], with_raw=True)
-                    loss, parts = head_loss(head, outputs, raw, batch)
+                    if dist.world > 1:  # every share divided by the global batch's pixels; DDP averages, so times the world
+                        loss, parts = head_loss(head, outputs, raw, batch, count=global_count(batch["mask"]))
+                        parts = {k: global_mean(v) * dist.world for k, v in parts.items()}
+                        loss = loss * dist.world
+                    else:
+                        loss, parts = head_loss(head, outputs, raw, batch)
                     optimizer.zero_grad(set_to_none=True)
                     loss.backward()
                     optimizer.step()
-                    loss_value = float(loss.detach())  # waits for the step to finish
+                    loss_value = float(global_mean(loss) if dist.world > 1 else loss.detach())  # waits for the step to finish
                     t_wait = time.perf_counter()
                     compute_s += t_wait - t0
                     step += 1
