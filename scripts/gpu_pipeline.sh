@@ -33,7 +33,7 @@
 #   EVAL_CONFIG   a PipelineConfig for s2 and s3 instead of their scenarios
 #   NETWORK       a BigNetConfig file (the dry run's narrow network; default: the paper's)
 #   SETTLE        physx or none                        (physx)
-#   EXPORT_DIR    where export writes the model        (the package's core/models)
+#   EXPORT_DIR    where export writes the model        (core/models of this checkout: the shipped models)
 set -euo pipefail
 
 stage="${1:-}"
@@ -140,11 +140,9 @@ do_export() {
     local data=(--data "$S1")
     [[ -f "$S2/dataset.json" ]] && data+=(--data "$S2")
     [[ -f "$S3/dataset.json" ]] && data+=(--data "$S3")
-    local out=()
-    [[ -n "${EXPORT_DIR:-}" ]] && out=(--out "$EXPORT_DIR")
-    log "export: $RUN as the shipped $GRIPPER model (float16), measured on ${data[*]}"
-    "${BG[@]}" export-model "$RUN" "${out[@]}" "${data[@]}" --scenes 64 --device "$DEVICE" --card-md "$WORK/model-card.md" --json >"$WORK/card.json.out"
-    local dir="${EXPORT_DIR:-$(python3 -c 'import biggrasp.models as m; print(m.models_dir())')}"
+    local dir="${EXPORT_DIR:-$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)/core/models}"
+    log "export: $RUN as the shipped $GRIPPER model (float16) in $dir, measured on ${data[*]}"
+    "${BG[@]}" export-model "$RUN" --out "$dir" "${data[@]}" --scenes 64 --device "$DEVICE" --card-md "$WORK/model-card.md" --json >"$WORK/card.json.out"
     keep "$dir/$GRIPPER.safetensors" "$dir/$GRIPPER.json" "$dir/$GRIPPER.card.json" "$WORK/model-card.md"
     log "export: $(ls -l "$dir/$GRIPPER.safetensors")"
 }
