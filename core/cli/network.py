@@ -42,8 +42,11 @@ def train(
     val_scenes: Annotated[int, typer.Option("--val-scenes", help="held-out scenes per validation", min=1)] = 256,
     checkpoint_every: Annotated[int, typer.Option("--checkpoint-every", help="steps between checkpoints (also after each epoch)", min=1)] = 500,
     test_fraction: Annotated[float, typer.Option("--test-fraction", help="share of scenes held out for validation", min=1e-6, max=0.999999)] = 0.1,
-    workers: Annotated[int, typer.Option("--workers", help="data-loader processes (0: read in this process)", min=0, max=256)] = 2,
+    workers: Annotated[int, typer.Option("--workers", help="data-loader processes (0: read in this process); with --preload, reader threads", min=0, max=256)] = 2,
     cache: Annotated[bool, typer.Option("--cache", help="keep the scenes in memory after their first read (datasets that fit in RAM; same result)")] = False,
+    preload: Annotated[str, typer.Option("--preload", help="none: read per sample; device: read every scene once, in bulk, onto the training device and index batches there (keeps a GPU fed); host: the same in RAM. Same result; refused up front when it does not fit")] = "none",
+    time_limit: Annotated[Optional[float], typer.Option("--time-limit", help="stop after the step at which SECONDS have passed, with a checkpoint; the same command resumes", min=1.0)] = None,
+    noise_draw: Annotated[str, typer.Option("--noise-draw", help="per-step: each step's depth noise drawn on the device from (seed, epoch, step); per-scene: per (seed, epoch, scene) as samples are read (no --preload)")] = "per-step",
     network: Annotated[Optional[Path], typer.Option("--network", help="YAML/JSON BigNetConfig: the backbone's channels and kernels (default: the paper's)")] = None,
     compile_: Annotated[Optional[bool], typer.Option("--compile/--no-compile", help="torch.compile the network (default: on CUDA only)")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print the summary as JSON")] = False,
@@ -58,9 +61,10 @@ def train(
     config = TrainConfig.parse({
         "data": str(data.resolve()), "gripper": gripper, "epochs": epochs, "max_steps": max_steps, "batch": batch, "lr": lr, "seed": seed,
         "test_fraction": test_fraction, "val_every": val_every, "val_scenes": val_scenes, "checkpoint_every": checkpoint_every,
-        "network": _network_config(network).model_dump(mode="json"),
+        "network": _network_config(network).model_dump(mode="json"), "noise_draw": _noise_draw(noise_draw),
     })
-    summary = run_training(config, out_dir, device=device, workers=workers, compile=compile_, progress=not as_json, cache=cache, argv=sys.argv, console=err)
+    summary = run_training(config, out_dir, device=device, workers=workers, compile=compile_, progress=not as_json, cache=cache, preload=preload,
+                           time_limit_s=time_limit, argv=sys.argv, console=err)
     if os.environ.get("RANK", "0") != "0":
         return  # under torchrun only rank 0 reports
     if as_json:
@@ -73,10 +77,28 @@ def train(
     errors = ", ".join(f"{k} {v:.4g}" for k, v in (val.get("errors") or {}).items())
     baseline = ", ".join(f"{k} {v:.4g}" for k, v in summary["baseline_errors"].items())
     resumed = f" (resumed at step {summary['resumed_from_step']})" if summary.get("resumed_from_step") else ""
-    out.print(f"{out_dir}: {summary['steps']} steps{resumed}, {summary['images_per_s']:.1f} images/s, data loading {100 * summary['data_wait_share']:.1f} % of the time")
+    if summary.get("stopped_early"):
+        out.print(f"{out_dir}: stopped early at step {summary['step']} of {summary['steps']}{resumed}: the --time-limit of {time_limit:g} s has passed; "
+                  f"checkpoint {summary['checkpoint']}; run the same command again to go on", soft_wrap=True)
+    else:
+        out.print(f"{out_dir}: {summary['steps']} steps{resumed}")
+    out.print(f"  {summary['images_per_s']:.1f} images/s, data loading {100 * summary['data_wait_share']:.1f} % of the time")
+    if summary.get("preload"):
+        p = summary["preload"]
+        out.print(f"  preloaded {p['scenes']} scenes ({p['bytes'] / 1e9:.2f} GB on {p['storage']}) in {p['seconds']:.1f} s, {p['scenes_per_s']:.1f} scenes/s")
     out.print(f"  validation at step {val.get('step')}: loss {val.get('loss', float('nan')):.4g}; {errors}")
     out.print(f"  predicting the training means instead: {baseline}")
-    out.print(f"  model {out_dir / 'model.safetensors'}; record {summary['record']}")
+    if not summary.get("stopped_early"):
+        out.print(f"  model {out_dir / 'model.safetensors'}; record {summary['record']}")
+    else:
+        out.print(f"  record {summary['record']}")
+
+
+def _noise_draw(value: str) -> str:
+    choices = {"per-step": "per_step", "per-scene": "per_scene", "per_step": "per_step", "per_scene": "per_scene"}
+    if value not in choices:
+        raise ConfigError(f"--noise-draw {value!r}: expected per-step or per-scene")
+    return choices[value]
 
 
 def evaluate(
@@ -120,10 +142,48 @@ def evaluate(
     out.print(f"record {result['record']}")
 
 
+def export_model(
+    checkpoint: Annotated[Path, typer.Argument(help="a 'biggrasp train' run folder, or NAME.safetensors with NAME.json beside it")],
+    out_dir: Annotated[Optional[Path], typer.Option("--out", help="folder for <gripper>.safetensors, .json and .card.json (default: the package's shipped models, used by plan and pick when no checkpoint is given)")] = None,
+    dtype: Annotated[str, typer.Option("--dtype", help="float16 (half the file; the card compares it with float32) or float32")] = "float16",
+    data: Annotated[Optional[list[Path]], typer.Option("--data", help="dataset(s) to measure for the card (eq. 25 per scenario; the run's own: its held-out scenes); repeatable")] = None,
+    scenes: Annotated[int, typer.Option("--scenes", help="at most this many scenes per --data", min=1)] = 64,
+    batch: Annotated[int, typer.Option("--batch", help="scenes per forward pass", min=1, max=4096)] = 8,
+    device: Annotated[str, typer.Option("--device", help="cpu, cuda, cuda:N or auto")] = "cpu",
+    card_md: Annotated[Optional[Path], typer.Option("--card-md", help="also write the model card as Markdown here (for docs/)")] = None,
+    notes: Annotated[Optional[str], typer.Option("--notes", help="free text for the card")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="print the card as JSON")] = False,
+) -> None:
+    """Write a trained network as a shipped model (safetensors, float16 by default) with its model card."""
+    from biggrasp.models import models_dir
+    from biggrasp.network.export import card_markdown
+    from biggrasp.network.export import export_model as run_export
+
+    check_output_file(card_md, "--card-md")
+    target = out_dir if out_dir is not None else models_dir()
+    card = run_export(checkpoint, target, dtype=dtype, data=data or [], scenes=scenes, batch=batch, device=device, notes=notes, argv=sys.argv)
+    if card_md is not None:
+        card_md.parent.mkdir(parents=True, exist_ok=True)
+        card_md.write_text(card_markdown(card))
+    if as_json:
+        print(json.dumps(card))
+        return
+    files = card["files"]
+    out.print(f"{target / files['weights']}: {card['gripper']}, {files['dtype']}, {files['weights_bytes']:,} bytes; card {target / (card['gripper'] + '.card.json')}", soft_wrap=True)
+    for e in card["metrics"]["evaluations"]:
+        errors = ", ".join(f"{k} {v:.4g}" for k, v in e["errors"].items())
+        full = ", ".join(f"{k} {v:.4g}" for k, v in (e.get("errors_float32") or {}).items())
+        out.print(f"  {e['data']} ({e['scenario'] or 'custom'}, {e['split']}, {e['scenes']} scenes): {errors}" + (f"; float32 weights: {full}" if full else ""), soft_wrap=True)
+    if card.get("float16_vs_float32"):
+        f = card["float16_vs_float32"]
+        out.print("  float16 against float32, largest |difference| over foreground pixels: "
+                  + ", ".join(f"{k} {v:.3g}" for k, v in f["max_abs_foreground"].items()), soft_wrap=True)
+
+
 def plan(
     scene: Annotated[Optional[Path], typer.Option("--scene", help="scene document (.json): rendered with its camera, noisy depth as the input")] = None,
     depth: Annotated[Optional[Path], typer.Option("--depth", help="(H, W) float depth image (.npy), metres, 0 where no return; camera from --config")] = None,
-    checkpoint: Annotated[Optional[Path], typer.Option("--checkpoint", help="the network (NAME.safetensors or a run folder); planner network")] = None,
+    checkpoint: Annotated[Optional[Path], typer.Option("--checkpoint", help="the network (NAME.safetensors or a run folder); planner network (default: the shipped model of --gripper)")] = None,
     planner: Annotated[str, typer.Option("--planner", help="network, oracle (the simulator's labels), random or centroid (the paper's baselines); the last three need --scene")] = "network",
     gripper: Annotated[Optional[str], typer.Option("--gripper", help="the gripper (default: the checkpoint's)")] = None,
     top: Annotated[int, typer.Option("--top", help="at most this many grasps, best first", min=1, max=10000)] = 5,
@@ -144,7 +204,9 @@ def plan(
     if planner in LABEL_PLANNERS and scene is None:
         raise ConfigError(f"--planner {planner} needs --scene (the simulator labels the scene)")
     if planner == "network" and checkpoint is None:
-        raise ConfigError("--planner network needs --checkpoint")
+        from biggrasp.models import require_default_checkpoint
+
+        checkpoint = require_default_checkpoint(gripper, "--planner network needs --checkpoint")  # else the shipped model of --gripper
     model = None
     if checkpoint is not None:
         from biggrasp.network.checkpoint import load_model
