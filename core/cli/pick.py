@@ -71,6 +71,7 @@ def run_cell(config, workers: int, recorder, status=None, label: str = "") -> tu
         for k, attempt in enumerate(record["attempts"]):
             clock = log_attempt(recorder, attempt, camera, start_ns=clock + 1, labels={**labels, "attempt": k}) + 1
             attempt.pop("depth", None)
+            attempt.pop("samples", None)  # recorded; pick.json keeps the stage ends (states) only
         recorder.flush()
         rounds.append(record)
         if status is not None:

@@ -84,8 +84,8 @@ def replay(
     record: Annotated[Path, typer.Argument(help="run record (.mcap) written by a biggrasp command")],
     as_json: Annotated[bool, typer.Option("--json", help="print the summary and the timeline as JSON")] = False,
     rows: Annotated[int, typer.Option("--rows", help="timeline rows to print (0: all)", min=0, max=10_000_000)] = 200,
-    export: Annotated[Optional[Path], typer.Option("--export", help="folder for a PNG per recorded image and map, a contact sheet and index.json")] = None,
-    resimulate: Annotated[bool, typer.Option("--resimulate", help="re-run a scene, render, label or demo record from the record alone and report per step whether every output is identical (exit 1 when one differs)")] = False,
+    export: Annotated[Optional[Path], typer.Option("--export", help="folder for a PNG per recorded image and map, a contact sheet, a GIF per pick attempt and index.json")] = None,
+    resimulate: Annotated[bool, typer.Option("--resimulate", help="re-run a scene, render, label, demo or pick record from the record alone and report per step (per pick attempt) whether every output is identical (exit 1 when one differs)")] = False,
 ) -> None:
     """Replay a run record: what the run was (command, config, versions, seed, duration, status) and its timeline.
 
@@ -122,7 +122,7 @@ def replay(
         if checks is not None:
             document["resimulate"] = {"identical": not differ, "steps": [c.as_json() for c in checks]}
         if exported is not None:
-            document["export"] = {"folder": str(export), "pictures": len(exported.files),
+            document["export"] = {"folder": str(export), "pictures": len(exported.files), "animations": [str(a) for a in exported.animations],
                                   "contact_sheet": str(exported.sheet) if exported.sheet else None, "notes": exported.notes}
         print(json.dumps(document))
         if differ:
@@ -141,7 +141,8 @@ def replay(
         table.add_row("-" if row.t_s is None else f"{row.t_s:.3f}", Text(row.topic), Text(row.text))
     out.print(table)
     if exported is not None:
-        out.print(f"{len(exported.files)} pictures in {export}" + (f", contact sheet {exported.sheet}" if exported.sheet else "") + f", index {exported.index}",
+        out.print(f"{len(exported.files)} pictures in {export}" + (f", contact sheet {exported.sheet}" if exported.sheet else "")
+                  + (f", {len(exported.animations)} pick animations" if exported.animations else "") + f", index {exported.index}",
                   highlight=False, soft_wrap=True)
         for note in exported.notes:
             out.print(f"note: {note}", highlight=False, soft_wrap=True)

@@ -1,11 +1,13 @@
-"""Pictures of a run record: one PNG per recorded image or map channel, a contact sheet and an index.
+"""Pictures of a run record: one PNG per recorded image or map channel, a contact sheet, an animation per
+recorded pick attempt and an index.
 
 Every image is written at its recorded resolution (one PNG pixel per image pixel) with a stated colour scale:
 depth in ``viridis_r`` over its own range of hits, masks in black and white, object ids in the segmentation
 colours, label map channels over the display range and in the colour map their gripper's `MapSpec` declares
 when that gripper is installed here (the spec recorded with the run, else the gripper's defaults), otherwise
-over the channel's own min..max. ``index.json`` lists every file with its step, topic and colour scale.
-matplotlib is imported only here.
+over the channel's own min..max. A pick record (``pick``, ``compare --pick``) also gets one GIF per attempt
+(`biggrasp.record.animate`). ``index.json`` lists every file with its step, topic and colour scale, and every
+animation with its round, attempt, frames and outcome. matplotlib is imported only here.
 """
 
 from __future__ import annotations
@@ -56,11 +58,14 @@ class ExportResult:
         The contact sheet (None when the record holds no image).
     index : Path
         ``index.json``.
+    animations : list of Path
+        One GIF per recorded pick attempt, in record order.
     notes : list of str
         What was not drawn and why (no pick attempts, maps without a picture, a gripper not installed).
     """
 
     files: list[Path] = field(default_factory=list)
+    animations: list[Path] = field(default_factory=list)
     sheet: Path | None = None
     index: Path | None = None
     notes: list[str] = field(default_factory=list)
@@ -273,9 +278,9 @@ def export_pictures(
     if rows:
         title = f"{replay.path.name}: {replay.summary.command or 'unknown command'}"
         result.sheet = _sheet(rows, steps, out / "contact_sheet.png", title)
-    pick_topics = [t.topic for t in replay.summary.topics if t.topic.startswith(PICK_TOPIC_PREFIX)]
-    if pick_topics:
-        notes.add(f"this record holds pick topics ({', '.join(pick_topics)}); this version of replay draws no pick animation")
+    animations: list[dict[str, Any]] = []
+    if any(t.topic.startswith(PICK_TOPIC_PREFIX) for t in replay.summary.topics):
+        animations = _animations(replay, out, result, notes)
     else:
         notes.add("no pick attempts in this record: no animation")
     if not rows:
@@ -283,8 +288,31 @@ def export_pictures(
     result.notes = sorted(notes)
     result.index = out / "index.json"
     result.index.write_text(json.dumps({"record": str(replay.path), "pictures": entries, "contact_sheet": result.sheet.name if result.sheet else None,
-                                        "notes": result.notes}, indent=1))
+                                        "animations": animations, "notes": result.notes}, indent=1))
     return result
+
+
+def _animations(replay: Replay, out: Path, result: ExportResult, notes: set[str]) -> list[dict[str, Any]]:
+    """A GIF per recorded attempt (`biggrasp.record.animate.animate_attempt`); their index entries."""
+    from biggrasp.record.animate import animate_attempt
+    from biggrasp.record.pick_replay import pick_rounds
+
+    entries = []
+    for pile in pick_rounds(replay):
+        for attempt in pile.attempts:
+            if not attempt.frames:
+                notes.add(f"round {pile.round} attempt {attempt.attempt} of {pile.gripper} / {pile.planner}: no recorded poses, no animation")
+                continue
+            name = _safe(f"pick_{pile.gripper}_{pile.planner}_round_{pile.round:04d}_attempt_{attempt.attempt:02d}") + ".gif"
+            drawn = animate_attempt(pile, attempt, out / name)
+            result.animations.append(drawn.path)
+            if not drawn.arm:
+                notes.add("the record holds no robot link poses (written before pose samples were recorded): animations show the objects only")
+            entries.append({"file": name, "gripper": pile.gripper, "planner": pile.planner, "round": pile.round, "seed": pile.seed,
+                            "attempt": attempt.attempt, "frames": drawn.frames, "reason": (attempt.outcome or {}).get("reason")})
+    if not entries:
+        notes.add("the record's pick topics hold no complete attempt: no animation")
+    return entries
 
 
 def installed_specs(config: Mapping[str, Any]) -> Callable[[str], Mapping[str, Any] | None]:

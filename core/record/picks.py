@@ -1,11 +1,14 @@
 """The topics of a picking run (``biggrasp pick``, ``biggrasp compare --pick``) and how an attempt is logged.
 
 Per round: ``/pick/round`` (JSON: seed, objects, how it ended), the pile's document and meshes
-(``/scene/document``, ``/scene/meshes``). Per attempt, at the simulated time of each stage: the depth view
-the grasp was chosen in (``/camera/depth`` with ``/camera/calibration`` and ``/tf`` world -> camera),
-the chosen grasp and the TCP reached (``/pick/tf``: world -> ``grasp`` and world -> ``tcp``), the arm's
-joint angles (``/pick/joint_states``, JSON), every object's pose (``/pick/tf``: world -> ``object_<id>``),
-and the outcome (``/pick/attempt``, JSON: reason, detail, grasp, grip, force limit, weight, timings).
+(``/scene/document``, ``/scene/meshes``). Per attempt, at the simulated time of each stage end and of
+each pose sample (every ``PickConfig.sample_s``): the depth view the grasp was chosen in (``/camera/depth``
+with ``/camera/calibration`` and ``/tf`` world -> camera), the chosen grasp and the TCP reached
+(``/pick/tf``: world -> ``grasp`` and world -> ``tcp``), the arm's joint angles (``/pick/joint_states``,
+JSON: ``stage``, ``time_s`` and for a sample ``sample``, its index), every object's pose and, for a
+sample, every robot link's (``/pick/tf``: world -> ``object_<id>``, world -> ``iiwa_link_0`` ...
+``tool_tcp``; logged right after the joint state of the same instant), and the outcome (``/pick/attempt``,
+JSON: reason, detail, grasp, grip, force limit, weight, timings).
 ``/pick/summary`` (JSON) closes the run with the rates.
 """
 
@@ -40,6 +43,36 @@ def grasp_frame(grasp: dict) -> np.ndarray:
     return T
 
 
+def stage_of(time_s: float, states: list[dict], tolerance_s: float = 1e-6) -> str:
+    """The stage a moment of an attempt belongs to: that of the first stage end at or after `time_s`."""
+    for state in states:
+        if state["time_s"] >= time_s - tolerance_s:
+            return state["stage"]
+    return states[-1]["stage"] if states else ""
+
+
+def _pose_messages(attempt: dict, start_ns: int) -> list[tuple[int, dict, list]]:
+    """(log time, joint-state payload, transforms) of every stage end and pose sample, in time order (a
+    stage end before a sample of the same instant), so that each ``/pick/tf`` of poses follows its joint
+    state in the file."""
+    states = attempt.get("states") or []
+    rows = []
+    for k, state in enumerate(states):
+        frames = [(WORLD_FRAME, f"object_{oid}", np.asarray(T)) for oid, T in state["objects"].items()]
+        rows.append((_stamp(start_ns, state["time_s"]), 0, k, {"stage": state["stage"], "time_s": state["time_s"], "position_rad": state["q"]}, frames))
+    for k, sample in enumerate(attempt.get("samples") or []):
+        frames = [(WORLD_FRAME, name, np.asarray(T)) for name, T in sample["links"].items()]
+        frames += [(WORLD_FRAME, f"object_{oid}", np.asarray(T)) for oid, T in sample["objects"].items()]
+        data = {"stage": stage_of(sample["time_s"], states), "sample": k, "time_s": sample["time_s"], "position_rad": sample["q"]}
+        rows.append((_stamp(start_ns, sample["time_s"]), 1, k, data, frames))
+    rows.sort(key=lambda r: r[:3])
+    return [(stamp, data, frames) for stamp, _, _, data, frames in rows]
+
+
+def _stamp(start_ns: int, time_s: float) -> int:
+    return start_ns + int(round(time_s * 1e9))
+
+
 def log_attempt(recorder: Recorder, attempt: dict, camera, *, start_ns: int, labels: dict) -> int:
     """Log one attempt record (`biggrasp.sim.benchmark.run_round`'s) from `start_ns`; the time its last
     message got. `labels` (gripper, planner, round, attempt) go into every JSON message."""
@@ -49,14 +82,12 @@ def log_attempt(recorder: Recorder, attempt: dict, camera, *, start_ns: int, lab
     if attempt.get("grasp") is not None:
         recorder.log_transforms(PICK_TF, [(WORLD_FRAME, GRASP_FRAME, grasp_frame(attempt["grasp"]))], time_ns=start_ns)
     last = start_ns
-    for state in attempt.get("states", []):
-        stamp = start_ns + int(round(state["time_s"] * 1e9))
-        recorder.log_json(JOINT_STATES, {**labels, "stage": state["stage"], "name": list(JOINT_NAMES), "position_rad": state["q"]},
-                          time_ns=stamp, schema_name="biggrasp.JointStates")
-        recorder.log_transforms(PICK_TF, [(WORLD_FRAME, f"object_{oid}", np.asarray(T)) for oid, T in state["objects"].items()], time_ns=stamp)
+    for stamp, data, frames in _pose_messages(attempt, start_ns):
+        recorder.log_json(JOINT_STATES, {**labels, **data, "name": list(JOINT_NAMES)}, time_ns=stamp, schema_name="biggrasp.JointStates")
+        recorder.log_transforms(PICK_TF, frames, time_ns=stamp)
         last = max(last, stamp)
     if attempt.get("reached_tcp_T") is not None:
         recorder.log_transforms(PICK_TF, [(WORLD_FRAME, TCP_FRAME, np.asarray(attempt["reached_tcp_T"]))], time_ns=last)
-    record = {k: v for k, v in attempt.items() if k not in ("depth", "states")}
+    record = {k: v for k, v in attempt.items() if k not in ("depth", "states", "samples")}
     recorder.log_json(ATTEMPT, {**labels, **record}, time_ns=last, schema_name="biggrasp.PickAttempt")
     return last

@@ -5,7 +5,8 @@ Each recorded scene step is rebuilt from the record: the scene from its recorded
 the view rendered again with the recorded camera, the noisy depth drawn again with the recorded noise seed, and
 every recorded gripper's labels computed again with the recorded spec, metric and device. Every output is
 compared with the recorded one bit for bit (NaN equal to NaN); on the same machine and package versions they
-must all be identical. Pick attempts are not re-run here.
+must all be identical. Records of ``pick`` and ``compare --pick`` are re-run attempt by attempt by
+`biggrasp.record.resimulate_pick.resimulate_picks`, which `resimulate` hands them to.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from biggrasp.record.replay import EventStep, LabelStep, Replay, SceneStep, chan
 
 __all__ = ["Comparison", "StepCheck", "RESIMULATED_COMMANDS", "resimulate"]
 
-RESIMULATED_COMMANDS = ("scene", "render", "label", "demo")
+RESIMULATED_COMMANDS = ("scene", "render", "label", "demo", "pick", "compare --pick")
 """Commands whose records `resimulate` re-runs."""
 
 
@@ -44,9 +45,9 @@ class StepCheck:
     Attributes
     ----------
     step : int
-        Index of the step in `Replay.steps`.
+        Index of the step in `Replay.steps` (pick records: the check's number, one per round and attempt).
     what : str
-        ``scene seed 3`` or ``labels jaw (seed 3)``.
+        ``scene seed 3``, ``labels jaw (seed 3)`` or ``jaw / centroid round 0 (seed 3) attempt 1``.
     comparisons : list of Comparison
     """
 
@@ -118,7 +119,8 @@ def _gripper_specs(summary, registry) -> dict[str, Any]:
 
 
 def resimulate(replay: Replay, registry=None) -> list[StepCheck]:
-    """Re-compute every recorded scene step of `replay` and its label steps, and compare.
+    """Re-compute every recorded scene step of `replay` and its label steps, and compare (a pick record: every
+    recorded attempt, `biggrasp.record.resimulate_pick.resimulate_picks`).
 
     Raises
     ------
@@ -135,6 +137,10 @@ def resimulate(replay: Replay, registry=None) -> list[StepCheck]:
     from biggrasp.scene.scene import resolve_scene
 
     summary = replay.summary
+    from biggrasp.record.resimulate_pick import PICK_COMMANDS, resimulate_picks
+
+    if summary.command in PICK_COMMANDS:
+        return resimulate_picks(replay, registry)
     if summary.command not in RESIMULATED_COMMANDS:
         raise RecordError(
             f"{replay.path}: a {summary.command or 'record without run info'} record; --resimulate re-runs records of "

@@ -2,7 +2,8 @@
 
 JSON topics are described by the renderer `EVENT_TEXT` holds for their topic; a topic without one (any new
 JSON topic) is shown by name with its top-level fields, so new topics appear without code changes. A command
-that adds a topic whose fields read badly that way adds one line to `EVENT_TEXT`.
+that adds a topic whose fields read badly that way adds one line to `EVENT_TEXT`. Consecutive messages of the
+`FOLDED_TOPICS` (a pick attempt's joint states and poses, dozens per attempt) make one row.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import numpy as np
 
 from biggrasp.record.replay import EventStep, ImageStep, LabelStep, MessageStep, Replay, SceneStep, Step
 
-__all__ = ["EVENT_TEXT", "TimelineRow", "describe", "fields_text", "timeline"]
+__all__ = ["EVENT_TEXT", "FOLDED_TOPICS", "TimelineRow", "describe", "fields_text", "timeline"]
 
 MAX_FIELDS = 8
 """Fields shown per row for a topic without a renderer."""
@@ -140,6 +141,25 @@ def _grasp_result(d: Mapping[str, Any]) -> str:
             f"against weight {_number(d.get('weight_n'))} N, quality {_number(d.get('quality'))}, holds {d.get('holds')}")
 
 
+def _pick_attempt(d: Mapping[str, Any]) -> str:
+    return (f"{d.get('gripper')} / {d.get('planner')} round {d.get('round')} attempt {d.get('attempt')}: {d.get('reason')}"
+            + (f" - {d.get('detail')}" if d.get("detail") else ""))
+
+
+def _pick_round(d: Mapping[str, Any]) -> str:
+    return (f"{d.get('gripper')} / {d.get('planner')} round {d.get('round')} (seed {d.get('seed')}): {d.get('objects')} objects; "
+            f"{d.get('successes')} successes, {d.get('removed')} removed, ended: {d.get('end')}")
+
+
+def _pick_summary(d: Mapping[str, Any]) -> str:
+    def pct(value: Any) -> str:
+        return f"{100 * value:.1f} %" if isinstance(value, (int, float)) else "-"
+
+    reasons = ", ".join(f"{n} {r}" for r, n in (d.get("reasons") or {}).items())
+    return (f"{d.get('gripper')} / {d.get('planner')}: grasp success {pct(d.get('grasp_success_rate'))} of {d.get('attempts')} attempts, "
+            f"declutter {pct(d.get('declutter_rate'))} of {d.get('objects')} objects" + (f"; {reasons}" if reasons else ""))
+
+
 EVENT_TEXT: Mapping[str, Callable[[Mapping[str, Any]], str]] = MappingProxyType(
     {
         "/run/info": _run_info,
@@ -151,6 +171,9 @@ EVENT_TEXT: Mapping[str, Callable[[Mapping[str, Any]], str]] = MappingProxyType(
         "/demo/scene_summary": _scene_summary,
         "/compare/report": _compare_report,
         "/grasp/result": _grasp_result,
+        "/pick/attempt": _pick_attempt,
+        "/pick/round": _pick_round,
+        "/pick/summary": _pick_summary,
     }
 )
 """Topic -> the words of one of its JSON messages. Topics not named here are shown by `fields_text`."""
@@ -217,10 +240,44 @@ def describe(step: Step) -> tuple[str, str, str, dict[str, Any]]:
     raise TypeError(f"not a replay step: {type(step).__name__}")
 
 
+FOLDED_TOPICS = frozenset({"/pick/joint_states", "/pick/tf"})
+"""Topics whose consecutive messages make one timeline row (`fold`)."""
+
+
+def fold(steps: list[Step]) -> tuple[str, str, str, dict[str, Any]]:
+    """(topic, kind, text, data) of consecutive steps of `FOLDED_TOPICS`: how many messages of each topic, the
+    stages their joint states name and the time they span."""
+    counts: dict[str, int] = {}
+    stages: list[str] = []
+    for step in steps:
+        counts[step.topic] = counts.get(step.topic, 0) + 1
+        if isinstance(step, EventStep):
+            stage = step.data.get("stage")
+            if isinstance(stage, str) and stage not in stages:
+                stages.append(stage)
+    span_s = (steps[-1].time_ns - steps[0].time_ns) / 1e9
+    text = ", ".join(f"{n} {topic}" for topic, n in counts.items()) + f" over {_number(span_s)} s"
+    if stages:
+        text += f" (stages {', '.join(stages)})"
+    return ", ".join(counts), "poses", text, {"messages": counts, "stages": stages, "span_s": span_s}
+
+
 def timeline(replay: Replay) -> Iterator[TimelineRow]:
-    """The rows of every step of the record, in order (a truncated record: as far as it goes)."""
+    """The rows of every step of the record, in order (a truncated record: as far as it goes); consecutive
+    steps of `FOLDED_TOPICS` are one row of kind ``poses``."""
     start = replay.summary.start_ns
+
+    def row(time_ns: int, topic: str, kind: str, text: str, data: dict[str, Any]) -> TimelineRow:
+        return TimelineRow(t_s=(time_ns - start) / 1e9 if start is not None else None, topic=topic, kind=kind, text=text, data=data)
+
+    folded: list[Step] = []
     for step in replay.steps():
-        topic, kind, text, data = describe(step)
-        t_s = (step.time_ns - start) / 1e9 if start is not None else None
-        yield TimelineRow(t_s=t_s, topic=topic, kind=kind, text=text, data=data)
+        if isinstance(step, (EventStep, MessageStep)) and step.topic in FOLDED_TOPICS:
+            folded.append(step)
+            continue
+        if folded:
+            yield row(folded[0].time_ns, *fold(folded))
+            folded = []
+        yield row(step.time_ns, *describe(step))
+    if folded:
+        yield row(folded[0].time_ns, *fold(folded))

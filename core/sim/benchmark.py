@@ -53,6 +53,7 @@ class PickBenchmarkConfig(Config):
     max_attempts: int | None = Field(None, ge=1, le=1000, description="attempts per round at most (default: twice the objects)")
     device: str = Field("cpu", description="Warp device of rendering and labels")
     spec: dict = Field(default_factory=dict, description="gripper spec overrides (SI units)")
+    sample_s: float | None = Field(0.1, gt=0.0, le=10.0, description="the arm and the pile are sampled this often per attempt for the record, simulated seconds (`PickConfig.sample_s`; None: stage ends only)")
 
     def pipeline_config(self):
         """The scene pipeline of the piles: scenario s1's table and camera, N objects, the layout's stacking."""
@@ -103,9 +104,10 @@ def make_executor(definition, spec):
 
 def run_round(config: PickBenchmarkConfig, index: int) -> dict:
     """Round `index` of `config` in this process: a JSON-ready record (attempts with their depth views as
-    float32 arrays under ``depth``)."""
+    float32 arrays under ``depth`` and their pose samples under ``samples``)."""
     from biggrasp.labelling import make_contact_model
     from biggrasp.pipeline import ScenePipeline
+    from biggrasp.sim.pick import PickConfig
     from biggrasp.sim.planners import make_planner
     from biggrasp.sim.rounds import declutter_round
 
@@ -117,10 +119,12 @@ def run_round(config: PickBenchmarkConfig, index: int) -> dict:
     scene_s = time.perf_counter() - t0
     model = make_contact_model(definition, spec, config.device)
     executor = make_executor(definition, spec)
-    result = declutter_round(pipeline, scene, model, executor, make_planner(config.planner, config.gripper), seed, max_attempts=config.max_attempts)
+    result = declutter_round(pipeline, scene, model, executor, make_planner(config.planner, config.gripper), seed,
+                             PickConfig(sample_s=config.sample_s), max_attempts=config.max_attempts)
     from biggrasp.sim.pick import _json_ready
 
-    attempts = [{"labelled": a.labelled, "depth": a.depth, **_json_ready({**a.result.summary(), "states": a.result.states})} for a in result.attempts]
+    attempts = [{"labelled": a.labelled, "depth": a.depth, **_json_ready({**a.result.summary(), "states": a.result.states, "samples": a.result.samples})}
+                for a in result.attempts]
     return {
         "round": index,
         "seed": seed,

@@ -34,7 +34,7 @@ from biggrasp.robots.iiwa14 import RobotPlacement, ToolConfig
 from biggrasp.robots.kinematics import ArmKinematics, IKConfig
 from biggrasp.robots.motion import COLLISION, UNREACHABLE, MotionConfig, MotionFailure, plan_approach, plan_lift, tool_pose
 from biggrasp.scene.scene import Scene
-from biggrasp.scene.settle import TABLE_THICKNESS_M
+from biggrasp.scene.settle import TABLE_THICKNESS_M, _matrix
 from biggrasp.sim.executor import reached_pose
 from biggrasp.sim.world import SimConfig, SimWorld
 
@@ -62,6 +62,8 @@ class PickConfig(Config):
     lift_tolerance_m: float = Field(0.02, ge=0.0, le=0.1, description="success needs the mass centre risen by at least lift_height_m minus this, metres")
     settle_after_s: float = Field(0.2, ge=0.0, le=5.0, description="simulated time the pile is given after an attempt, seconds")
     collision_margin_m: float = Field(0.002, ge=0.0, le=0.05, description="planned motions keep this far from the scene, metres")
+    # 0.1 s: an attempt of about 6 s gives about 60 samples, a 10 frames per second replay animation.
+    sample_s: float | None = Field(0.1, gt=0.0, le=10.0, description="the arm's links and the objects are sampled this often during an attempt, simulated seconds (None: no samples); for its record and replay")
 
 
 @dataclass
@@ -87,6 +89,9 @@ class PickResult:
     states : the arm and the pile at the end of each stage: dicts with ``stage``, ``time_s`` (simulated,
         from the attempt's start), ``q`` (7 joint angles, radians) and ``objects`` (id -> (4, 4) pose as
         nested lists, world frame).
+    samples : the arm and the pile every `PickConfig.sample_s` of simulated time, at the attempt's start and
+        at its end: dicts with ``time_s``, ``q``, ``links`` (robot link name -> (4, 4) world pose as
+        PhysX has it, nested lists) and ``objects`` (as in `states`). Empty when sampling is off.
     """
 
     success: bool
@@ -104,6 +109,7 @@ class PickResult:
     timings: dict = field(default_factory=dict)
     grasp: Grasp | None = None
     states: list = field(default_factory=list)
+    samples: list = field(default_factory=list)
 
     def summary(self) -> dict:
         """JSON-ready summary."""
@@ -166,8 +172,42 @@ class PickSimulation:
         return {"stage": stage, "time_s": world.time_s - start_sim, "q": [float(v) for v in world.q()],
                 "objects": {int(oid): b.T().tolist() for oid, b in world.bodies.items()}}
 
+    def _sample(self, time_s: float) -> dict:
+        world = self.world
+        return {"time_s": time_s, "q": [float(v) for v in world.q()],
+                "links": {link.name: _matrix(link.entity_pose).tolist() for link in world.robot.links},
+                "objects": {int(oid): b.T().tolist() for oid, b in world.bodies.items()}}
+
     def pick(self, grasp: Grasp) -> PickResult:
-        """Attempt `grasp` on the pile as it is now; the world is left ready for the next attempt."""
+        """Attempt `grasp` on the pile as it is now; the world is left ready for the next attempt.
+
+        With `PickConfig.sample_s` set, the result's ``samples`` hold the arm and the pile at the start,
+        before every physics step that falls on a multiple of ``sample_s`` and at the end (reading poses
+        does not change the simulation).
+        """
+        if self.config.sample_s is None:
+            return self._attempt(grasp)
+        world = self.world
+        every = max(1, int(round(self.config.sample_s / world.timestep_s)))
+        samples = [self._sample(0.0)]
+        start_sim = world.time_s
+        steps = [0]
+
+        def sample() -> None:
+            if steps[0] and steps[0] % every == 0:
+                samples.append(self._sample(steps[0] * world.timestep_s))
+            steps[0] += 1
+
+        world.before_step.append(sample)
+        try:
+            result = self._attempt(grasp)
+        finally:
+            world.before_step.remove(sample)
+        samples.append(self._sample(world.time_s - start_sim))
+        result.samples = samples
+        return result
+
+    def _attempt(self, grasp: Grasp) -> PickResult:
         cfg = self.config
         world = self.world
         executor = self.executor

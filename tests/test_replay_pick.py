@@ -1,0 +1,249 @@
+"""biggrasp replay of pick records: the attempts as typed objects, their pose samples, one animation per
+attempt, the folded timeline, and re-running every recorded attempt from the record alone."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from biggrasp.record.pick_replay import pick_rounds
+from biggrasp.record.replay import open_replay
+
+PICK = ["--gripper", "chameleon_dhef", "--planner", "centroid", "--objects", "builtin", "--layout", "isolated",
+        "--rounds", "1", "--objects-per-round", "3", "--seed", "3"]
+
+
+@pytest.fixture(scope="module")
+def server():
+    from cli_server import CliServer
+
+    s = CliServer()
+    yield s
+    s.stop()
+
+
+def ok(server, *argv) -> dict:
+    reply = server.run([str(a) for a in argv])
+    assert reply is not None and reply["code"] == 0, reply and reply["stderr"][-2000:]
+    return reply
+
+
+@pytest.fixture(scope="module")
+def picked(tmp_path_factory, server) -> Path:
+    """A short real pick run: one pile of 3 built-in objects, the chameleon with the centroid planner."""
+    out = tmp_path_factory.mktemp("pick") / "run"
+    ok(server, "pick", *PICK, "--out", out)
+    return out
+
+
+def _gif_frames(path: Path) -> list[np.ndarray]:
+    from PIL import Image, ImageSequence
+
+    with Image.open(path) as image:
+        return [np.asarray(frame.convert("RGB")) for frame in ImageSequence.Iterator(image)]
+
+
+def _rewrite(source: Path, target: Path, change) -> None:
+    """Copy a record message by message with the mcap writer, `change(topic, payload dict)` editing JSON
+    payloads (returns the new dict, or None to keep it)."""
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer
+
+    with open(source, "rb") as f:
+        reader = make_reader(f)
+        library = reader.get_header().library
+        items = list(reader.iter_messages())
+    with open(target, "wb") as f:
+        writer = Writer(f, compression=CompressionType.ZSTD)
+        writer.start(library=library)
+        schemas, channels = {}, {}
+        for schema, channel, message in items:
+            if schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = writer.register_channel(channel.topic, channel.message_encoding, schemas[schema.id], channel.metadata)
+            data = message.data
+            if channel.message_encoding == "json":
+                edited = change(channel.topic, json.loads(data))
+                if edited is not None:
+                    data = json.dumps(edited).encode()
+            writer.add_message(channels[channel.id], message.log_time, data, message.publish_time)
+        writer.finish()
+
+
+# ---------------------------------------------------------------------------------------------- the record
+
+
+def test_every_attempt_reads_back_with_its_view_grasp_poses_and_outcome(picked):
+    saved = json.loads((picked / "pick.json").read_text())["rounds"]
+    piles = list(pick_rounds(open_replay(picked / "pick.mcap")))
+    assert [p.round for p in piles] == [0] and piles[0].seed == 3 and piles[0].gripper == "chameleon_dhef"
+    pile = piles[0]
+    assert sorted(pile.objects) == sorted(o["id"] for o in pile.document["objects"]) and len(pile.objects) == 3
+    recorded = saved[0]["attempts"]
+    assert [a.outcome["reason"] for a in pile.attempts] == [a["reason"] for a in recorded]
+    for attempt, saved_attempt in zip(pile.attempts, recorded):
+        assert attempt.depth.shape == (240, 240) and attempt.depth.dtype == np.float32
+        np.testing.assert_allclose(attempt.grasp_T[:3, 3], saved_attempt["grasp"]["point_m"], atol=1e-12)
+        assert [s.stage for s in attempt.states] == [s["stage"] for s in saved_attempt["states"]]
+        for state, saved_state in zip(attempt.states, saved_attempt["states"]):  # joint angles exactly as simulated (JSON)
+            assert state.time_s == saved_state["time_s"] and state.q.tolist() == saved_state["q"]
+            assert sorted(state.objects) == sorted(int(k) for k in saved_state["objects"])
+
+
+def test_pose_samples_fall_every_sample_interval_from_the_home_posture(picked):
+    from biggrasp.sim.pick import PickConfig
+    from biggrasp.sim.world import SimConfig
+
+    config = PickConfig()
+    dt = SimConfig().physics.timestep_s
+    every = round(config.sample_s / dt)
+    pile = next(pick_rounds(open_replay(picked / "pick.mcap")))
+    for attempt in pile.attempts:
+        steps = round(attempt.outcome["sim_time_s"] / dt)
+        samples = attempt.samples
+        # at the start, before every step k > 0 with k % every == 0, and at the end
+        assert len(samples) == 2 + (steps - 1) // every
+        times = [s.time_s for s in samples]
+        assert times[:-1] == pytest.approx([k * every * dt for k in range(len(samples) - 1)], abs=1e-12)
+        assert times[-1] == pytest.approx(attempt.outcome["sim_time_s"], abs=1e-9)
+        first = samples[0]
+        assert first.stage == "start" and samples[-1].stage == "end"
+        assert {f"iiwa_link_{k}" for k in range(8)} | {"iiwa_link_flange", "tool_tcp"} <= set(first.links)
+        # the arm starts at its home posture: the TCP at PickConfig.home_tcp_m, tool pointing down
+        np.testing.assert_allclose(first.links["tool_tcp"][:3, 3], config.home_tcp_m, atol=1e-3)
+        assert first.links["tool_tcp"][2, 2] == pytest.approx(-1.0, abs=1e-3)
+        np.testing.assert_allclose(first.links["iiwa_link_0"][:3, 3], config.placement.base_T()[:3, 3], atol=1e-6)
+        if attempt.outcome["success"]:  # the lifted object rises by the lift height while held
+            oid = attempt.outcome["removed_id"]
+            held = [s for s in samples if s.stage == "hold" and oid in s.objects]
+            assert held and held[-1].objects[oid][2, 3] - first.objects[oid][2, 3] == pytest.approx(0.1, abs=0.02)
+            assert oid not in samples[-1].objects  # removed from the pile at the end
+
+
+def test_timeline_folds_poses_and_names_every_attempt(server, picked):
+    reply = ok(server, "replay", picked / "pick.mcap", "--json", "--rows", "0")
+    rows = json.loads(reply["stdout"])["timeline"]
+    pile = next(pick_rounds(open_replay(picked / "pick.mcap")))
+    attempts = [r for r in rows if r["topic"] == "/pick/attempt"]
+    assert [r["text"].split(": ", 1)[1].split(" - ")[0] for r in attempts] == [a.outcome["reason"] for a in pile.attempts]
+    assert attempts[0]["text"].startswith("chameleon_dhef / centroid round 0 attempt 0: ")
+    poses = [r for r in rows if r["kind"] == "poses"]
+    counted = sum(r["data"]["messages"].get("/pick/joint_states", 0) for r in poses)
+    assert counted == sum(len(a.states) + len(a.samples) for a in pile.attempts)
+    assert len(rows) < 10 * len(pile.attempts)  # dozens of pose messages per attempt make a few rows
+    assert any(r["topic"] == "/pick/round" and "ended:" in r["text"] for r in rows)
+
+
+# ---------------------------------------------------------------------------------------------- animation
+
+
+def test_export_draws_one_gif_per_attempt_with_a_frame_per_pose_sample(server, picked, tmp_path):
+    out = tmp_path / "export"
+    ok(server, "replay", picked / "pick.mcap", "--export", out)
+    pile = next(pick_rounds(open_replay(picked / "pick.mcap")))
+    index = json.loads((out / "index.json").read_text())
+    entries = index["animations"]
+    assert [(e["round"], e["attempt"], e["reason"]) for e in entries] == [(0, a.attempt, a.outcome["reason"]) for a in pile.attempts]
+    for entry, attempt in zip(entries, pile.attempts):
+        frames = _gif_frames(out / entry["file"])
+        assert len(frames) == entry["frames"] == len(attempt.samples)
+        assert frames[0].shape == (320, 640, 3)
+        assert all(not np.array_equal(a, b) for a, b in zip(frames, frames[1:]))  # every frame is a new moment
+        # the arm moves: the views (without the caption's rows) change between the start and the middle
+        body = slice(40, 290)
+        changed = np.any(frames[0][body] != frames[len(frames) // 2][body], axis=-1).sum()
+        assert changed > 200
+    assert not any("animation" in n for n in index["notes"])
+
+
+def test_animation_of_a_record_without_pose_samples_shows_the_stage_ends(tmp_path):
+    """Records written before pose samples were recorded still animate (objects only, one frame per stage end)."""
+    from biggrasp.cli.pick import run_cell
+    from biggrasp.record import Recorder
+    from biggrasp.record.export import export_pictures
+    from biggrasp.sim.benchmark import PickBenchmarkConfig
+
+    config = PickBenchmarkConfig(gripper="suction", planner="centroid", objects="builtin", layout="isolated", rounds=1, objects_per_round=1,
+                                 seed=3, max_attempts=1, sample_s=None)
+    path = tmp_path / "old.mcap"
+    with Recorder(path, command="pick", config=config.model_dump(mode="json"), seed=3, argv=["biggrasp", "pick"]) as rec:
+        rounds, _ = run_cell(config, 1, rec)
+    attempt = next(pick_rounds(open_replay(path))).attempts[0]
+    assert attempt.samples == [] and len(attempt.states) == len(rounds[0]["attempts"][0]["states"]) >= 2
+    result = export_pictures(open_replay(path), tmp_path / "export")
+    assert len(result.animations) == 1 and len(_gif_frames(result.animations[0])) == len(attempt.states)
+    assert any("no robot link poses" in n for n in result.notes)
+
+
+# ---------------------------------------------------------------------------------------------- re-simulation
+
+
+def test_resimulate_reruns_every_attempt_identically(server, picked):
+    reply = ok(server, "replay", picked / "pick.mcap", "--resimulate", "--json")
+    result = json.loads(reply["stdout"])["resimulate"]
+    pile = next(pick_rounds(open_replay(picked / "pick.mcap")))
+    assert result["identical"], [s for s in result["steps"] if not s["identical"]]
+    assert [s["what"] for s in result["steps"]] == ["chameleon_dhef / centroid round 0 (seed 3): pile"] + [
+        f"chameleon_dhef / centroid round 0 (seed 3) attempt {a.attempt}" for a in pile.attempts]
+    names = [o["name"] for o in result["steps"][1]["outputs"]]
+    assert names == ["planner's view (depth)", "planner's grasp", "labelled pixels", "outcome (success)", "reason", "lifted object",
+                     "outcome details", "arm and objects at stage ends", "pose samples"]
+    assert [o["name"] for o in result["steps"][0]["outputs"]] == ["pile from config and seed", "how the round ended"]
+
+
+def test_resimulate_reports_a_tampered_record_as_different(server, picked, tmp_path):
+    source = picked / "pick.mcap"
+    pile = next(pick_rounds(open_replay(source)))
+    first = pile.attempts[0].outcome
+
+    def outcome_changed(topic, data):  # the first attempt's recorded reason and lifted object changed
+        if topic == "/pick/attempt" and data["attempt"] == 0:
+            return {**data, "reason": "slipped" if first["reason"] != "slipped" else "success", "removed_id": first["removed_id"] + 7}
+        return None
+
+    changed = tmp_path / "outcome.mcap"
+    _rewrite(source, changed, outcome_changed)
+    reply = server.run(["replay", str(changed), "--resimulate", "--json"])
+    assert reply["code"] == 1, reply["stderr"][-2000:]
+    steps = json.loads(reply["stdout"])["resimulate"]["steps"]
+    differ = {(s["what"], o["name"]) for s in steps for o in s["outputs"] if not o["identical"]}
+    assert differ == {("chameleon_dhef / centroid round 0 (seed 3) attempt 0", "reason"),
+                      ("chameleon_dhef / centroid round 0 (seed 3) attempt 0", "lifted object")}
+
+    def grasp_broken(topic, data):  # an approach axis of zeros cannot be attempted
+        if topic == "/pick/attempt" and data["attempt"] == 0:
+            return {**data, "grasp": {**data["grasp"], "approach": [0.0, 0.0, 0.0]}}
+        return None
+
+    broken = tmp_path / "grasp.mcap"
+    _rewrite(source, broken, grasp_broken)
+    reply = server.run(["replay", str(broken), "--resimulate"])
+    assert reply["code"] == 1 and "Traceback" not in reply["stderr"] and "re-run steps differ" in reply["stderr"]
+    from biggrasp.record.resimulate import resimulate
+
+    checks = resimulate(open_replay(broken))
+    by_what = {c.what: c for c in checks}
+    attempt0 = by_what["chameleon_dhef / centroid round 0 (seed 3) attempt 0"]
+    assert [c.name for c in attempt0.comparisons if not c.identical] == ["planner's grasp", "attempt"]
+    assert "cannot be attempted" in attempt0.comparisons[-1].detail
+    later = [c for c in checks if c.what.endswith(("attempt 1", "attempt 2"))]
+    assert len(later) == len(pile.attempts) - 1 and all(c.comparisons[0].detail.startswith("not re-run") for c in later)
+
+    def pile_moved(topic, data):  # the recorded pile's first object moved 5 mm along x
+        if topic == "/scene/document":
+            objects = [dict(o) for o in data["objects"]]
+            pose = [list(row) for row in objects[0]["pose"]]
+            pose[0][3] += 0.005
+            objects[0]["pose"] = pose
+            return {**data, "objects": objects}
+        return None
+
+    moved = tmp_path / "pile.mcap"
+    _rewrite(source, moved, pile_moved)
+    checks = resimulate(open_replay(moved))
+    assert not checks[0].comparisons[0].identical and checks[0].comparisons[0].name == "pile from config and seed"
+    assert not all(c.identical for c in checks[1:])  # the views of the moved pile differ from the recorded ones
