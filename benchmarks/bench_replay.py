@@ -1,6 +1,7 @@
 """Run records: how fast replay reads them, and what recording costs the commands that write them.
 
-    python benchmarks/bench_replay.py [--demo-scenes 2] [--copies 100] [--rounds 2] [--skip-overhead] [--skip-read]
+    python benchmarks/bench_replay.py [--demo-scenes 2] [--copies 100] [--rounds 2] [--pick-rounds 3]
+        [--commands demo,generate,pick] [--skip-overhead] [--skip-read]
 
 Read throughput. A real ``biggrasp demo`` record (240 x 240 s1 scenes on the built-in objects, every installed
 gripper, `--demo-scenes` scenes) is made first; its steps are then recorded again `--copies` times over into
@@ -15,13 +16,16 @@ in MB of file per second of wall time:
 Outside readers. The demo record cut at 42 evenly spaced offsets: how many messages `RunRecord` and the
 ``mcap`` library's readers return from each cut file, and what they raise (docs/mcap.md quotes this).
 
-Recording overhead. Runs ``demo`` and ``generate`` in this process through the CLI entry point, each
+Recording overhead. Runs ``demo``, ``generate`` and ``pick`` in this process through the CLI entry point, each
 once with the real `Recorder` and once with a stand-in that accepts the same calls and writes nothing,
 alternating `--rounds` times; it prints the median wall times, the overhead ratio ``with / without - 1``, and
 the seconds spent recording in the recorded runs (inside `Recorder` calls and the `log_scene`, `log_view`,
 `log_labels` helpers that build the messages; their share of the run is the part of the overhead that does
 not depend on machine noise). ``generate`` records JSON per shard and scene 0's view, so
-its overhead is small; ``demo`` records every image and map. Nothing is asserted.
+its overhead is small; ``demo`` records every image and map; ``pick`` (the chameleon with the centroid planner
+on `--pick-rounds` stacked piles of 5 built-in objects, one worker) records every attempt's view, grasp, stage
+ends and pose samples; its runs without recording also take no pose samples (``sample_s`` None), and the time
+spent sampling counts as recording. Nothing is asserted.
 """
 
 from __future__ import annotations
@@ -132,11 +136,13 @@ def outside_readers(source: Path, tmp: Path, cuts: int = 42) -> None:
 
 
 def timed(label: str, size: int, work) -> float:
-    t0 = time.perf_counter()
+    """MB of file per wall second; the CPU seconds of every thread of this process are printed beside it (on a
+    shared machine they say what the work costs when the wall time says how busy the machine was)."""
+    t0, c0 = time.perf_counter(), time.process_time()
     count = work()
-    seconds = time.perf_counter() - t0
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     rate = size / 1e6 / seconds
-    print(f"  {label:44s} {seconds:7.2f} s  {rate:8.1f} MB/s  ({count} items)")
+    print(f"  {label:44s} {seconds:7.2f} s  {rate:8.1f} MB/s  (CPU {cpu:6.2f} s, {size / 1e6 / cpu:6.1f} MB per CPU second; {count} items)")
     return rate
 
 
@@ -158,13 +164,35 @@ def read_throughput(args, tmp: Path) -> None:
         dst.write(src.read(size - 1024))
     print("read throughput (MB of file per second):")
     rates = {
+        "mcap": timed("mcap make_reader + decode (RunRecord before)", size, lambda: mcap_reader_messages(big)),
         "messages": timed("RunRecord.messages() (decode all)", size, lambda: sum(1 for _ in RunRecord(big).messages())),
         "steps": timed("Replay.steps() (typed, arrays)", size, lambda: sum(1 for _ in open_replay(big).steps())),
         "timeline": timed("timeline() (what 'replay' prints)", size, lambda: sum(1 for _ in timeline(open_replay(big)))),
         "cut": timed("cut 1 KiB short: RunRecord.messages()", size - 1024, lambda: sum(1 for _ in RunRecord(cut).messages())),
     }
     print(f"read: {rates['messages']:.1f} MB/s messages, {rates['steps']:.1f} MB/s steps, {rates['timeline']:.1f} MB/s timeline, "
-          f"{rates['cut']:.1f} MB/s cut file (target >= 200 MB/s)")
+          f"{rates['cut']:.1f} MB/s cut file (target >= 200 MB/s); the mcap library's indexed reader with the same decoders "
+          f"{rates['mcap']:.1f} MB/s: RunRecord {rates['messages'] / rates['mcap']:.2f} x")
+
+
+def mcap_reader_messages(path: Path) -> int:
+    """Every message of a complete record through the mcap library's indexed reader (CRCs checked, log-time
+    order) and the decoders RunRecord uses: how RunRecord read a complete file before `biggrasp.record.indexed`."""
+    from mcap.reader import make_reader
+
+    from biggrasp.record import RunRecord
+
+    factories = RunRecord(path)._decoders()
+    decoders = {}
+    count = 0
+    with open(path, "rb") as f:
+        for schema, channel, message in make_reader(f, validate_crcs=True).iter_messages(log_time_order=True):
+            decode = decoders.get(channel.id)
+            if decode is None:
+                decode = decoders[channel.id] = next(d for d in (fa.decoder_for(channel.message_encoding, schema) for fa in factories) if d is not None)
+            decode(message.data)
+            count += 1
+    return count
 
 
 class _NoRecorder:
@@ -236,7 +264,17 @@ def overhead(args, tmp: Path) -> None:
         "demo": lambda out: ["demo", "--out", str(out), "--scenes", str(args.overhead_scenes), "--settle", "none"],
         "generate": lambda out: ["generate", "--out", str(out), "--scenes", str(args.generate_scenes), "--grippers", "chameleon_dhef",
                                  "--workers", "1", "--shard-size", "4", "--settle", "none", "--config", str(config)],
+        "pick": lambda out: ["pick", "--gripper", "chameleon_dhef", "--planner", "centroid", "--objects", "builtin", "--layout", "stacked",
+                             "--rounds", str(args.pick_rounds), "--objects-per-round", "5", "--seed", "0", "--workers", "1", "--out", str(out)],
     }
+    commands = {name: argv for name, argv in commands.items() if name in args.commands.split(",")}
+    import biggrasp.sim.benchmark as pick_benchmark
+    from biggrasp.sim.pick import PickSimulation
+
+    real_round, real_sample = pick_benchmark.run_round, PickSimulation._sample
+
+    def unsampled_round(config, index):  # the runs without recording take no pose samples either
+        return real_round(config.model_copy(update={"sample_s": None}), index)
     real = record_package.Recorder
     helpers = {name: getattr(topics, name) for name in TOPIC_HELPERS}
     print("recording overhead (same command with the real Recorder and with a stand-in that writes nothing, alternating;"
@@ -253,6 +291,8 @@ def overhead(args, tmp: Path) -> None:
                     record_package.Recorder = _timed_recorder(spent, depth) if mode == "with" else _NoRecorder
                     for helper, function in helpers.items():
                         setattr(topics, helper, _timer(spent, depth)(function))
+                    pick_benchmark.run_round = real_round if mode == "with" else unsampled_round
+                    PickSimulation._sample = _timer(spent, depth)(real_sample)
                     out = tmp / f"{name}-{mode}-{r}"
                     t0 = time.perf_counter()
                     code = _quiet_run(argv(out))
@@ -271,6 +311,7 @@ def overhead(args, tmp: Path) -> None:
         record_package.Recorder = real
         for helper, function in helpers.items():
             setattr(topics, helper, function)
+        pick_benchmark.run_round, PickSimulation._sample = real_round, real_sample
 
 
 def main() -> None:
@@ -279,6 +320,8 @@ def main() -> None:
     parser.add_argument("--copies", type=int, default=100, help="copies of the demo's steps in the large record")
     parser.add_argument("--overhead-scenes", type=int, default=2, help="demo scenes per overhead run")
     parser.add_argument("--generate-scenes", type=int, default=8, help="generate scenes per overhead run")
+    parser.add_argument("--pick-rounds", type=int, default=3, help="piles per pick overhead run")
+    parser.add_argument("--commands", default="demo,generate,pick", help="commands whose recording overhead is measured")
     parser.add_argument("--rounds", type=int, default=2, help="runs with and without recording, each")
     parser.add_argument("--skip-read", action="store_true")
     parser.add_argument("--skip-overhead", action="store_true")

@@ -8,6 +8,8 @@ quaternions ``(x, y, z, w)`` with ``w >= 0``.
 
 from __future__ import annotations
 
+import math
+
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -208,7 +210,9 @@ def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
 
 def quaternion_to_matrix(q: Sequence[float]) -> np.ndarray:
     """Unit quaternion ``(x, y, z, w)`` to a (3, 3) float64 rotation matrix (normalised first)."""
-    x, y, z, w = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
+    x, y, z, w = (float(v) for v in q)
+    norm = math.sqrt(x * x + y * y + z * z + w * w)  # four numbers: plain floats, not a NumPy reduction per pose
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],

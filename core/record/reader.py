@@ -1,7 +1,8 @@
 """`RunRecord`: read a run record written by `Recorder`, whole or cut short by a crash.
 
-A complete file (valid footer and summary) is read through the mcap library's indexed reader, messages
-in log-time order. A truncated file has no footer: its records are streamed from the start and reading
+A complete file (valid footer and summary) is read through its chunk index (`biggrasp.record.indexed`:
+chunks decompressed ahead in threads), messages in log-time order as the mcap library's indexed reader
+returns them. A truncated file has no footer: its records are streamed from the start and reading
 stops cleanly at the end of the last whole record, so every message of every complete chunk comes back,
 in file order, and nothing raises.
 """
@@ -24,12 +25,12 @@ from mcap.decoder import DecoderFactory
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Channel, Chunk, Message, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.records import Channel, Message, Schema
 from mcap.summary import Summary
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 
 from biggrasp.errors import RecordError
+from biggrasp.record.indexed import ChunkError, indexed_messages, stream_messages, supported
 
 __all__ = ["DamagedRecordError", "RunRecord", "TopicInfo", "RecordMessage", "image_to_array"]
 
@@ -90,29 +91,7 @@ class _JsonDecoderFactory(DecoderFactory):
     def decoder_for(self, message_encoding: str, schema: Schema | None) -> Callable[[bytes], Any] | None:
         if message_encoding != "json":
             return None
-        return lambda data: json.loads(data)
-
-
-class _PrefixStream(io.RawIOBase):
-    """The first ``limit`` bytes of a binary file, so a stream reader ends exactly at a record boundary."""
-
-    def __init__(self, file: IO[bytes], limit: int) -> None:
-        super().__init__()
-        self._file = file
-        self._left = limit
-        file.seek(0)
-
-    def readable(self) -> bool:
-        return True
-
-    def readinto(self, buffer: Any) -> int:
-        wanted = min(len(buffer), self._left)
-        if wanted <= 0:
-            return 0
-        data = self._file.read(wanted)
-        buffer[: len(data)] = data
-        self._left -= len(data)
-        return len(data)
+        return lambda data: json.loads(data if isinstance(data, (bytes, str)) else bytes(data))
 
 
 def _has_valid_footer(file: IO[bytes], size: int) -> bool:
@@ -204,32 +183,18 @@ class RunRecord:
 
     # -- raw iteration ---------------------------------------------------------------------------
 
-    def _stream(self, file: IO[bytes]) -> Iterator[tuple[Schema | None, Channel, Message]]:
-        """Messages in file order, stopping quietly at the first record or chunk that does not parse."""
-        schemas: dict[int, Schema] = {}
-        channels: dict[int, Channel] = {}
-        stream = io.BufferedReader(_PrefixStream(file, self._prefix_length))
-        records = StreamReader(stream, emit_chunks=True).records
-        while True:
-            try:
-                record = next(records)
-                inner = breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) else [record]
-            except StopIteration:
-                return
-            except _TAIL_ERRORS:
-                return
-            for item in inner:
-                if isinstance(item, Schema):
-                    schemas[item.id] = item
-                elif isinstance(item, Channel):
-                    channels[item.id] = item
-                elif isinstance(item, Message) and item.channel_id in channels:
-                    channel = channels[item.channel_id]
-                    yield schemas.get(channel.schema_id), channel, item
-
     def _raw(
         self, file: IO[bytes], topics: list[str] | None
     ) -> Iterator[tuple[Schema | None, Channel, Message]]:
+        if self._summary is not None and supported(self._summary):
+            count = 0
+            try:
+                for item in indexed_messages(file, self._summary, topics):
+                    yield item
+                    count += 1
+            except ChunkError as err:
+                raise DamagedRecordError(f"{self._path}: damaged after {count} messages ({err})") from None
+            return
         if self._summary is not None:
             count = 0
             try:
@@ -239,9 +204,7 @@ class RunRecord:
             except _TAIL_ERRORS as err:
                 raise DamagedRecordError(f"{self._path}: damaged after {count} messages ({type(err).__name__}: {err})") from None
             return
-        for schema, channel, message in self._stream(file):
-            if topics is None or channel.topic in topics:
-                yield schema, channel, message
+        yield from stream_messages(file, len(MAGIC), self._prefix_length, topics)
 
     # -- public -----------------------------------------------------------------------------------
 
@@ -343,12 +306,16 @@ def image_to_array(msg: Any) -> np.ndarray:
         raise RecordError(f"image encoding {msg.encoding!r} is not supported (known: {', '.join(_IMAGE_LAYOUTS)})")
     dtype, channels = np.dtype(layout[0]), layout[1]
     height, width, step = int(msg.height), int(msg.width), int(msg.step)
+    data = msg.data  # a protobuf bytes field: fetched once
     row_bytes = width * channels * dtype.itemsize
-    if step < row_bytes or len(msg.data) < step * height:
+    if step < row_bytes or len(data) < step * height:
         raise RecordError(
-            f"{msg.encoding} image of {width}x{height}: step {step} and {len(msg.data)} data bytes do not fit "
+            f"{msg.encoding} image of {width}x{height}: step {step} and {len(data)} data bytes do not fit "
             f"(need step >= {row_bytes} and step * height bytes)"
         )
-    rows = np.frombuffer(msg.data, dtype=np.uint8, count=step * height).reshape(height, step)[:, :row_bytes]
-    pixels = np.ascontiguousarray(rows).view(dtype).astype(dtype.newbyteorder("="))
+    if step == row_bytes:  # tightly packed rows (as biggrasp writes them): one copy
+        pixels = np.frombuffer(data, dtype=dtype, count=height * width * channels).astype(dtype.newbyteorder("="))
+    else:
+        rows = np.frombuffer(data, dtype=np.uint8, count=step * height).reshape(height, step)[:, :row_bytes]
+        pixels = np.ascontiguousarray(rows).view(dtype).astype(dtype.newbyteorder("="))
     return pixels.reshape((height, width, channels) if channels > 1 else (height, width))

@@ -181,7 +181,14 @@ EVENT_TEXT: Mapping[str, Callable[[Mapping[str, Any]], str]] = MappingProxyType(
 
 def _image_info(array: np.ndarray) -> dict[str, Any]:
     info: dict[str, Any] = {"shape": list(array.shape), "dtype": str(array.dtype)}
-    values = array[np.isfinite(array)] if array.dtype.kind == "f" else array
+    values = array
+    if array.dtype.kind == "f":
+        lo, hi = (float(array.min()), float(array.max())) if array.size else (0.0, 0.0)
+        if not (np.isfinite(lo) and np.isfinite(hi)):  # NaN or inf somewhere: the range of the finite values
+            values = array[np.isfinite(array)]
+        elif array.size:
+            info["min"], info["max"] = lo, hi
+            return info
     if values.size:
         info["min"], info["max"] = float(values.min()), float(values.max())
     return info

@@ -1,0 +1,239 @@
+"""Messages of an MCAP record with chunks decompressed ahead in threads: a complete record in log-time order
+through its chunk index (`indexed_messages`), a record cut short in file order (`stream_messages`).
+
+The mcap library's indexed reader puts every chunk and every message through a Python-level priority queue
+and decompresses one chunk at a time. Here chunks are taken in the index's order (message start time, then
+file offset), read with ``os.pread`` and decompressed (zstd releases the GIL) and CRC-checked by a small
+thread pool a few chunks ahead of the caller, and messages are merged with a heap of plain tuples, emitted
+once no later chunk can hold an earlier message. The order is the mcap reader's: log time, then chunk
+offset, then position in the chunk. A record cut short (no footer, so no index) is walked record by record
+up to a given length, its chunks decompressed ahead the same way, and its messages come in file order.
+"""
+
+from __future__ import annotations
+
+import heapq
+import io
+import os
+import struct
+import zlib
+from collections.abc import Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import IO, Any
+
+import zstandard
+from mcap.opcode import Opcode
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.records import Channel, Message, Schema
+from mcap.summary import Summary
+
+__all__ = ["ChunkError", "READ_AHEAD", "indexed_messages", "stream_messages", "supported"]
+
+READ_AHEAD = 4
+"""Chunks decompressed ahead of the one being read (memory: about this many uncompressed chunks)."""
+_CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, record length, message start, message end, uncompressed size, crc
+_RECORD = struct.Struct("<BQ")
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_U32 = struct.Struct("<I")
+_U64 = struct.Struct("<Q")
+
+
+class ChunkError(ValueError):
+    """A chunk that does not parse, decompress or match its CRC."""
+
+
+def supported(summary: Summary) -> bool:
+    """Whether every chunk is zstd-compressed or stored (the compressions read here)."""
+    return all(c.compression in ("zstd", "") for c in summary.chunk_indexes)
+
+
+def _read_chunk(fd: int, offset: int, chunk_length: int, validate_crc: bool) -> bytes:
+    """The uncompressed records of the chunk record of `chunk_length` bytes (opcode and length included) at
+    `offset`."""
+    raw = os.pread(fd, chunk_length, offset)
+    if len(raw) != chunk_length or len(raw) < _CHUNK_HEAD.size:
+        raise ChunkError(f"chunk at {offset}: {len(raw)} of {chunk_length} bytes")
+    opcode, length, _, _, size, crc = _CHUNK_HEAD.unpack_from(raw, 0)
+    if opcode != Opcode.CHUNK or length + 9 != chunk_length:
+        raise ChunkError(f"no chunk record at {offset} (opcode {opcode:#x}, length {length})")
+    at = _CHUNK_HEAD.size
+    (name_length,) = _U32.unpack_from(raw, at)
+    compression = raw[at + 4 : at + 4 + name_length].decode("utf-8")
+    at += 4 + name_length
+    (records_length,) = _U64.unpack_from(raw, at)
+    records = memoryview(raw)[at + 8 : at + 8 + records_length]
+    if len(records) != records_length:
+        raise ChunkError(f"chunk at {offset}: its records run past its end")
+    if compression == "zstd":
+        data = zstandard.ZstdDecompressor().decompress(records, max_output_size=size)
+    elif compression == "":
+        data = bytes(records)
+    else:
+        raise ChunkError(f"chunk at {offset}: compression {compression!r} is not read here")
+    if len(data) != size:
+        raise ChunkError(f"chunk at {offset}: {len(data)} bytes uncompressed, its header says {size}")
+    if validate_crc and crc != 0 and zlib.crc32(data) != crc:
+        raise ChunkError(f"chunk at {offset}: CRC mismatch (the chunk was changed after it was written)")
+    return data
+
+
+def _messages_of(data: bytes, wanted: set[int] | None) -> Iterator[tuple[int, int, int, int, int, memoryview]]:
+    """(log time, position in the chunk, channel id, sequence, publish time, data) of every message record
+    (of the `wanted` channel ids, default all); data is a view into the chunk, not a copy."""
+    view = memoryview(data)
+    at, end, position = 0, len(data), 0
+    while at < end:
+        opcode, length = _RECORD.unpack_from(data, at)
+        body = at + _RECORD.size
+        if body + length > end:
+            raise ChunkError(f"a record of {length} bytes runs past its chunk's end")
+        if opcode == Opcode.MESSAGE:
+            channel, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(data, body)
+            if wanted is None or channel in wanted:
+                yield log_time, position, channel, sequence, publish_time, view[body + _MESSAGE_HEAD.size : body + length]
+        at = body + length
+        position += 1
+
+
+def indexed_messages(file: IO[bytes], summary: Summary, topics: list[str] | None, *, validate_crc: bool = True,
+                     workers: int | None = None) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    """Every message (of `topics`, default all) of a complete record in log-time order.
+
+    A message's ``data`` is a ``memoryview`` into its uncompressed chunk (protobuf parses it as it is;
+    ``bytes(data)`` makes a copy), which keeps that chunk in memory while it is referenced.
+
+    Raises
+    ------
+    ChunkError
+        A chunk is damaged; the messages that come before it in log time have been yielded.
+    """
+    channels = summary.channels
+    wanted = None if topics is None else {cid for cid, c in channels.items() if c.topic in topics}
+    order = sorted((c for c in summary.chunk_indexes if wanted is None or wanted & set(c.message_index_offsets)),
+                   key=lambda c: (c.message_start_time, c.chunk_start_offset))
+    if not order:
+        return
+    fd = file.fileno()
+    workers = workers if workers is not None else min(4, os.cpu_count() or 1)
+    pool = ThreadPoolExecutor(max_workers=workers) if workers > 1 and len(order) > 1 else None
+    pending: list[Future] = []
+    heap: list[tuple] = []
+
+    def submit(k: int) -> None:
+        if pool is not None and k < len(order):
+            pending.append(pool.submit(_read_chunk, fd, order[k].chunk_start_offset, order[k].chunk_length, validate_crc))
+
+    def emit(item: tuple) -> tuple[Schema | None, Channel, Message]:
+        log_time, _, _, channel_id, sequence, publish_time, data = item
+        channel = channels[channel_id]
+        schema = summary.schemas.get(channel.schema_id) if channel.schema_id else None
+        return schema, channel, Message(channel_id=channel_id, sequence=sequence, log_time=log_time, publish_time=publish_time, data=data)
+
+    try:
+        for k in range(min(READ_AHEAD, len(order))):
+            submit(k)
+        for k, index in enumerate(order):
+            try:
+                data = pending.pop(0).result() if pool is not None else _read_chunk(fd, index.chunk_start_offset, index.chunk_length, validate_crc)
+                submit(k + READ_AHEAD)
+                for log_time, position, channel_id, sequence, publish_time, payload in _messages_of(data, wanted):
+                    heapq.heappush(heap, (log_time, index.chunk_start_offset, position, channel_id, sequence, publish_time, payload))
+            except (ChunkError, zstandard.ZstdError, struct.error, UnicodeDecodeError) as err:
+                while heap:  # what came before the damage, then the damage
+                    yield emit(heapq.heappop(heap))
+                raise ChunkError(str(err)) from None
+            following = order[k + 1].message_start_time if k + 1 < len(order) else None
+            while heap and (following is None or heap[0][0] < following):
+                yield emit(heapq.heappop(heap))
+    finally:
+        if pool is not None:
+            for future in pending:
+                future.cancel()
+            pool.shutdown(wait=True)
+
+
+def _top_level(fd: int, start: int, end: int) -> Iterator[tuple[int, int, int]]:
+    """(opcode, offset, length with its 9-byte head) of every whole top-level record in [start, end)."""
+    at = start
+    while at + _RECORD.size <= end:
+        opcode, length = _RECORD.unpack(os.pread(fd, _RECORD.size, at))
+        if at + _RECORD.size + length > end:
+            return
+        yield opcode, at, _RECORD.size + length
+        at += _RECORD.size + length
+
+
+def stream_messages(file: IO[bytes], start: int, end: int, topics: list[str] | None, *, validate_crc: bool = True,
+                    workers: int | None = None) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    """Every message (of `topics`, default all) of the whole records between byte `start` (after the magic)
+    and `end`, in file order; stops quietly at the first record or chunk that does not parse (the end of a
+    record cut short). Data as `indexed_messages` gives it."""
+    fd = file.fileno()
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    workers = workers if workers is not None else min(4, os.cpu_count() or 1)
+    pool = ThreadPoolExecutor(max_workers=workers) if workers > 1 else None
+    queue: list[tuple[int, Any]] = []  # (opcode, future or raw record) in file order
+    walk = _top_level(fd, start, end)
+
+    def fill() -> None:
+        chunks = sum(1 for opcode, _ in queue if opcode == Opcode.CHUNK)
+        while chunks < READ_AHEAD:
+            found = next(walk, None)
+            if found is None:
+                return
+            opcode, offset, length = found
+            if opcode == Opcode.CHUNK:
+                queue.append((opcode, pool.submit(_read_chunk, fd, offset, length, validate_crc) if pool is not None else (offset, length)))
+                chunks += 1
+            elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE):
+                queue.append((opcode, os.pread(fd, length, offset)))
+
+    def records(data: bytes) -> Iterator[tuple[Schema | None, Channel, Message]]:
+        for opcode, body in _records_of(data):
+            if opcode == Opcode.SCHEMA:
+                schema = Schema.read(ReadDataStream(io.BytesIO(body)))
+                schemas[schema.id] = schema
+            elif opcode == Opcode.CHANNEL:
+                channel = Channel.read(ReadDataStream(io.BytesIO(body)))
+                channels[channel.id] = channel
+            elif opcode == Opcode.MESSAGE:
+                channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(body, 0)
+                channel = channels.get(channel_id)
+                if channel is not None and (topics is None or channel.topic in topics):
+                    yield (schemas.get(channel.schema_id), channel,
+                           Message(channel_id=channel_id, sequence=sequence, log_time=log_time, publish_time=publish_time, data=body[_MESSAGE_HEAD.size :]))
+
+    try:
+        fill()
+        while queue:
+            opcode, item = queue.pop(0)
+            try:
+                if opcode == Opcode.CHUNK:
+                    data = item.result() if pool is not None else _read_chunk(fd, *item, validate_crc)
+                else:
+                    data = item
+                fill()
+                yield from records(data)
+            except (ChunkError, zstandard.ZstdError, struct.error, UnicodeDecodeError, McapError, ValueError):
+                return
+    finally:
+        if pool is not None:
+            for _, item in queue:
+                if isinstance(item, Future):
+                    item.cancel()
+            pool.shutdown(wait=True)
+
+
+def _records_of(data: bytes) -> Iterator[tuple[int, memoryview]]:
+    """(opcode, body) of every record in `data` (a chunk's records, or one top-level record)."""
+    view = memoryview(data)
+    at, end = 0, len(data)
+    while at < end:
+        opcode, length = _RECORD.unpack_from(data, at)
+        body = at + _RECORD.size
+        if body + length > end:
+            raise ChunkError(f"a record of {length} bytes runs past its end")
+        yield opcode, view[body : body + length]
+        at = body + length
