@@ -284,6 +284,7 @@ def overhead(args, tmp: Path) -> None:
             if _quiet_run(argv(tmp / f"{name}-warmup")) != 0:
                 raise SystemExit(f"{name} warm-up run failed")
             times = {"with": [], "without": []}
+            cpu = {"with": [], "without": []}
             inside = []
             for r in range(args.rounds):
                 for mode in ("with", "without") if r % 2 == 0 else ("without", "with"):
@@ -294,19 +295,22 @@ def overhead(args, tmp: Path) -> None:
                     pick_benchmark.run_round = real_round if mode == "with" else unsampled_round
                     PickSimulation._sample = _timer(spent, depth)(real_sample)
                     out = tmp / f"{name}-{mode}-{r}"
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.process_time()
                     code = _quiet_run(argv(out))
-                    seconds = time.perf_counter() - t0
+                    seconds, cpu_s = time.perf_counter() - t0, time.process_time() - c0
                     if code != 0:
                         raise SystemExit(f"{name} ({mode} recording) failed with status {code}")
                     times[mode].append(seconds)
+                    cpu[mode].append(cpu_s)
                     if mode == "with":
                         inside.append(spent[0])
-                    print(f"  {name:8s} round {r} {mode:7s} recording: {seconds:7.2f} s" + (f" ({spent[0]:.3f} s recording)" if mode == "with" else ""))
+                    print(f"  {name:8s} round {r} {mode:7s} recording: {seconds:7.2f} s (CPU {cpu_s:7.2f} s)" + (f" ({spent[0]:.3f} s recording)" if mode == "with" else ""))
             w, wo = statistics.median(times["with"]), statistics.median(times["without"])
+            cw, cwo = statistics.median(cpu["with"]), statistics.median(cpu["without"])
             share = statistics.median(i / t for i, t in zip(inside, times["with"]))
             print(f"{name}: median {w:.2f} s with recording, {wo:.2f} s without: overhead {100 * (w / wo - 1):+.1f} % "
-                  f"(target <= 5 %); time inside recording calls {statistics.median(inside):.3f} s = {100 * share:.2f} % of the recorded run")
+                  f"(target <= 5 %); CPU {cw:.2f} s with, {cwo:.2f} s without: {100 * (cw / cwo - 1):+.1f} %; "
+                  f"time inside recording calls {statistics.median(inside):.3f} s = {100 * share:.2f} % of the recorded run")
     finally:
         record_package.Recorder = real
         for helper, function in helpers.items():

@@ -247,3 +247,37 @@ def test_resimulate_reports_a_tampered_record_as_different(server, picked, tmp_p
     checks = resimulate(open_replay(moved))
     assert not checks[0].comparisons[0].identical and checks[0].comparisons[0].name == "pile from config and seed"
     assert not all(c.identical for c in checks[1:])  # the views of the moved pile differ from the recorded ones
+
+
+def test_pose_transforms_agree_with_frame_transforms_and_refuse_non_unit_quaternions(tmp_path):
+    from scipy.spatial.transform import Rotation
+
+    from biggrasp.errors import RecordError
+    from biggrasp.record import Recorder, RunRecord
+    from biggrasp.record.foxglove import frame_transforms, pose_transforms, transform_to_matrix
+
+    rng = np.random.default_rng(4)
+    quats = Rotation.random(6, random_state=5).as_quat()  # x y z w
+    positions = rng.uniform(-1, 1, (6, 3))
+    names = [f"f{k}" for k in range(6)]
+    fast = pose_transforms("world", names, np.hstack([positions, quats]), time_ns=1_500_000_001)
+    Ts = []
+    for p, q in zip(positions, quats):
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = Rotation.from_quat(q).as_matrix(), p
+        Ts.append(T)
+    slow = frame_transforms([("world", n, T) for n, T in zip(names, Ts)], time_ns=1_500_000_001)
+    for a, b, T in zip(fast.transforms, slow.transforms, Ts):
+        assert (a.child_frame_id, a.parent_frame_id, a.timestamp.seconds, a.timestamp.nanos) == (b.child_frame_id, "world", 1, 500_000_001)
+        np.testing.assert_allclose(transform_to_matrix(a), T, atol=1e-12)
+        np.testing.assert_allclose(transform_to_matrix(b), T, atol=1e-12)
+    bad = np.hstack([positions, 1.01 * quats])
+    with pytest.raises(RecordError, match=r"poses\[0\] \(world -> f0\): expected a unit quaternion"):
+        pose_transforms("world", names, bad, time_ns=0)
+    with pytest.raises(RecordError, match="poses"):
+        pose_transforms("world", names, np.zeros((5, 7)), time_ns=0)
+    path = tmp_path / "poses.mcap"  # through the recorder and back
+    with Recorder(path, command="test", config={}, seed=0, argv=["test"]) as rec:
+        rec.log_poses("/pick/tf", "world", names, np.hstack([positions, quats]), time_ns=7)
+    (message,) = list(RunRecord(path).messages(["/pick/tf"]))
+    np.testing.assert_allclose(transform_to_matrix(message.data.transforms[3]), Ts[3], atol=1e-12)

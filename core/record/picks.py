@@ -14,6 +14,8 @@ JSON: reason, detail, grasp, grip, force limit, weight, timings).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from biggrasp.record.recorder import Recorder
@@ -51,20 +53,21 @@ def stage_of(time_s: float, states: list[dict], tolerance_s: float = 1e-6) -> st
     return states[-1]["stage"] if states else ""
 
 
-def _pose_messages(attempt: dict, start_ns: int) -> list[tuple[int, dict, list]]:
-    """(log time, joint-state payload, transforms) of every stage end and pose sample, in time order (a
-    stage end before a sample of the same instant), so that each ``/pick/tf`` of poses follows its joint
-    state in the file."""
+def _pose_messages(attempt: dict, start_ns: int) -> list[tuple[int, dict, Any]]:
+    """(log time, joint-state payload, how to log its poses) of every stage end and pose sample, in time
+    order (a stage end before a sample of the same instant), so that each ``/pick/tf`` of poses follows its
+    joint state in the file. Stage ends carry (parent, child, (4, 4)) triples; samples (children, (F, 7))."""
     states = attempt.get("states") or []
     rows = []
     for k, state in enumerate(states):
         frames = [(WORLD_FRAME, f"object_{oid}", np.asarray(T)) for oid, T in state["objects"].items()]
         rows.append((_stamp(start_ns, state["time_s"]), 0, k, {"stage": state["stage"], "time_s": state["time_s"], "position_rad": state["q"]}, frames))
     for k, sample in enumerate(attempt.get("samples") or []):
-        frames = [(WORLD_FRAME, name, np.asarray(T)) for name, T in sample["links"].items()]
-        frames += [(WORLD_FRAME, f"object_{oid}", np.asarray(T)) for oid, T in sample["objects"].items()]
-        data = {"stage": stage_of(sample["time_s"], states), "sample": k, "time_s": sample["time_s"], "position_rad": sample["q"]}
-        rows.append((_stamp(start_ns, sample["time_s"]), 1, k, data, frames))
+        children = list(sample["link_names"]) + [f"object_{oid}" for oid in sample["object_ids"]]
+        poses = np.concatenate([np.asarray(sample["links"], dtype=np.float64).reshape(-1, 7), np.asarray(sample["objects"], dtype=np.float64).reshape(-1, 7)])
+        data = {"stage": stage_of(sample["time_s"], states), "sample": k, "time_s": sample["time_s"],
+                "position_rad": [float(v) for v in sample["q"]]}
+        rows.append((_stamp(start_ns, sample["time_s"]), 1, k, data, (children, poses)))
     rows.sort(key=lambda r: r[:3])
     return [(stamp, data, frames) for stamp, _, _, data, frames in rows]
 
@@ -84,7 +87,10 @@ def log_attempt(recorder: Recorder, attempt: dict, camera, *, start_ns: int, lab
     last = start_ns
     for stamp, data, frames in _pose_messages(attempt, start_ns):
         recorder.log_json(JOINT_STATES, {**labels, **data, "name": list(JOINT_NAMES)}, time_ns=stamp, schema_name="biggrasp.JointStates")
-        recorder.log_transforms(PICK_TF, frames, time_ns=stamp)
+        if isinstance(frames, tuple):  # a sample: PhysX's positions and quaternions as they are
+            recorder.log_poses(PICK_TF, WORLD_FRAME, frames[0], frames[1], time_ns=stamp)
+        else:
+            recorder.log_transforms(PICK_TF, frames, time_ns=stamp)
         last = max(last, stamp)
     if attempt.get("reached_tcp_T") is not None:
         recorder.log_transforms(PICK_TF, [(WORLD_FRAME, TCP_FRAME, np.asarray(attempt["reached_tcp_T"]))], time_ns=last)

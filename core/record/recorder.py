@@ -391,6 +391,16 @@ class Recorder:
         stamp = _check_time(time_ns)
         self._log_protobuf(topic, foxglove.frame_transforms(transforms, time_ns=stamp), stamp)
 
+    def log_poses(
+        self, topic: str, parent: str, children: Sequence[str], poses: np.ndarray, *, time_ns: int | None = None
+    ) -> None:
+        """F frames in `parent` given as ``poses`` (F, 7) float: ``x, y, z`` (metres) and the unit quaternion
+        ``qx, qy, qz, qw`` -> ``foxglove.FrameTransforms`` (`foxglove.pose_transforms`; for many frames at
+        once, e.g. a simulator's bodies, without going through rotation matrices)."""
+        self._check_open(f"log on {topic!r}")
+        stamp = _check_time(time_ns)
+        self._log_protobuf(topic, foxglove.pose_transforms(parent, children, poses, time_ns=stamp), stamp)
+
     def log_meshes(
         self, topic: str, entities: Sequence[MeshEntity], *, frame_id: str, time_ns: int | None = None
     ) -> None:

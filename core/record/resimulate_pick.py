@@ -180,7 +180,7 @@ def _rerun_round(pile: PickRound, cell: _Cell, checks: list[StepCheck]) -> None:
         check.comparisons.append(compare_json("outcome details", {f: outcome.get(f) for f in OUTCOME_FIELDS}, {f: computed.get(f) for f in OUTCOME_FIELDS}))
         check.comparisons.append(_poses("arm and objects at stage ends", attempt.states, _json_ready(result.states)))
         if attempt.samples:
-            check.comparisons.append(_samples(attempt, _json_ready(result.samples)))
+            check.comparisons.append(_samples(attempt, result.samples))
     limit = 2 * len(document.objects) if config.max_attempts is None else config.max_attempts
     end = _round_end(successes, limit, sim, cell.pipeline, planner, model, executor, rng)
     pile_check.comparisons.append(compare_json("how the round ended", pile.data.get("end"), end))
@@ -203,19 +203,24 @@ def _round_end(successes: list[bool], limit: int, sim, pipeline, planner, model,
 
 
 def _samples(attempt: PickAttempt, computed: list[dict]) -> Comparison:
-    """The recorded pose samples (times, joint angles, robot links, objects) against re-computed ones."""
+    """The recorded pose samples (times, joint angles, robot links, objects) against re-computed ones, the
+    poses through the same transform message as the record's."""
+    from biggrasp.record.foxglove import pose_transforms, transform_to_matrix
+
     name = "pose samples"
     if len(computed) != len(attempt.samples):
         return Comparison(name, False, f"{len(computed)} samples, recorded {len(attempt.samples)}")
     for k, (mine, theirs) in enumerate(zip(computed, attempt.samples)):
         if mine["time_s"] != theirs.time_s or not compare_arrays("q", theirs.q, np.asarray(mine["q"], dtype=np.float64)).identical:
             return Comparison(name, False, f"sample {k} (t = {theirs.time_s} s): time or joint angles differ")
-        frames = {**{n: T for n, T in mine["links"].items()}, **{f"object_{oid}": T for oid, T in mine["objects"].items()}}
+        children = list(mine["link_names"]) + [f"object_{oid}" for oid in mine["object_ids"]]
+        poses = np.concatenate([np.asarray(mine["links"]).reshape(-1, 7), np.asarray(mine["objects"]).reshape(-1, 7)])
+        frames = {t.child_frame_id: transform_to_matrix(t) for t in pose_transforms("world", children, poses, time_ns=0).transforms}
         recorded = {**theirs.links, **{f"object_{oid}": T for oid, T in theirs.objects.items()}}
         if sorted(frames) != sorted(recorded):
             return Comparison(name, False, f"sample {k}: frames {sorted(frames)}, recorded {sorted(recorded)}")
         for frame, T in frames.items():
-            if not compare_arrays(frame, recorded[frame], _roundtrip(T)).identical:
+            if not compare_arrays(frame, recorded[frame], T).identical:
                 return Comparison(name, False, f"sample {k} (t = {theirs.time_s} s): {frame} differs")
     return Comparison(name, True)
 

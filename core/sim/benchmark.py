@@ -53,7 +53,7 @@ class PickBenchmarkConfig(Config):
     max_attempts: int | None = Field(None, ge=1, le=1000, description="attempts per round at most (default: twice the objects)")
     device: str = Field("cpu", description="Warp device of rendering and labels")
     spec: dict = Field(default_factory=dict, description="gripper spec overrides (SI units)")
-    sample_s: float | None = Field(0.1, gt=0.0, le=10.0, description="the arm and the pile are sampled this often per attempt for the record, simulated seconds (`PickConfig.sample_s`; None: stage ends only)")
+    sample_s: float | None = Field(0.2, gt=0.0, le=10.0, description="the arm and the pile are sampled this often per attempt for the record, simulated seconds (`PickConfig.sample_s`; None: stage ends only)")
 
     def pipeline_config(self):
         """The scene pipeline of the piles: scenario s1's table and camera, N objects, the layout's stacking."""
@@ -104,7 +104,7 @@ def make_executor(definition, spec):
 
 def run_round(config: PickBenchmarkConfig, index: int) -> dict:
     """Round `index` of `config` in this process: a JSON-ready record (attempts with their depth views as
-    float32 arrays under ``depth`` and their pose samples under ``samples``)."""
+    float32 arrays under ``depth`` and their pose samples, with arrays, under ``samples``)."""
     from biggrasp.labelling import make_contact_model
     from biggrasp.pipeline import ScenePipeline
     from biggrasp.sim.pick import PickConfig
@@ -123,7 +123,7 @@ def run_round(config: PickBenchmarkConfig, index: int) -> dict:
                              PickConfig(sample_s=config.sample_s), max_attempts=config.max_attempts)
     from biggrasp.sim.pick import _json_ready
 
-    attempts = [{"labelled": a.labelled, "depth": a.depth, **_json_ready({**a.result.summary(), "states": a.result.states, "samples": a.result.samples})}
+    attempts = [{"labelled": a.labelled, "depth": a.depth, "samples": a.result.samples, **_json_ready({**a.result.summary(), "states": a.result.states})}
                 for a in result.attempts]
     return {
         "round": index,

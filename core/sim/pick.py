@@ -62,8 +62,9 @@ class PickConfig(Config):
     lift_tolerance_m: float = Field(0.02, ge=0.0, le=0.1, description="success needs the mass centre risen by at least lift_height_m minus this, metres")
     settle_after_s: float = Field(0.2, ge=0.0, le=5.0, description="simulated time the pile is given after an attempt, seconds")
     collision_margin_m: float = Field(0.002, ge=0.0, le=0.05, description="planned motions keep this far from the scene, metres")
-    # 0.1 s: an attempt of about 6 s gives about 60 samples, a 10 frames per second replay animation.
-    sample_s: float | None = Field(0.1, gt=0.0, le=10.0, description="the arm's links and the objects are sampled this often during an attempt, simulated seconds (None: no samples); for its record and replay")
+    # 0.2 s: an attempt of about 6 s gives about 30 samples, a 5 frames per second replay animation; sampling and
+    # recording them costs about 2 % of a pick benchmark (benchmarks/bench_replay.py; at 0.1 s it was about 4 %).
+    sample_s: float | None = Field(0.2, gt=0.0, le=10.0, description="the arm's links and the objects are sampled this often during an attempt, simulated seconds (None: no samples); for its record and replay")
 
 
 @dataclass
@@ -90,8 +91,9 @@ class PickResult:
         from the attempt's start), ``q`` (7 joint angles, radians) and ``objects`` (id -> (4, 4) pose as
         nested lists, world frame).
     samples : the arm and the pile every `PickConfig.sample_s` of simulated time, at the attempt's start and
-        at its end: dicts with ``time_s``, ``q``, ``links`` (robot link name -> (4, 4) world pose as
-        PhysX has it, nested lists) and ``objects`` (as in `states`). Empty when sampling is off.
+        at its end, as PhysX has them: dicts with ``time_s``, ``q`` (7,) float64 radians, ``link_names`` and
+        ``links`` (L, 7) float64, ``object_ids`` and ``objects`` (N, 7) float64: world poses as ``x, y, z``
+        (metres) and the quaternion ``qx, qy, qz, qw``. Empty when sampling is off.
     """
 
     success: bool
@@ -174,9 +176,16 @@ class PickSimulation:
 
     def _sample(self, time_s: float) -> dict:
         world = self.world
-        return {"time_s": time_s, "q": [float(v) for v in world.q()],
-                "links": {link.name: _matrix(link.entity_pose).tolist() for link in world.robot.links},
-                "objects": {int(oid): b.T().tolist() for oid, b in world.bodies.items()}}
+        links = world.robot.links
+        if getattr(self, "_link_names", None) is None:
+            self._link_names = tuple(link.name for link in links)
+        bodies = list(world.bodies.items())
+        poses = [link.entity_pose for link in links] + [b.entity.get_pose() for _, b in bodies]
+        p = np.array([pose.p for pose in poses], dtype=np.float64).reshape(-1, 3)
+        q = np.array([pose.q for pose in poses], dtype=np.float64).reshape(-1, 4)[:, [1, 2, 3, 0]]  # SAPIEN's w x y z -> x y z w
+        xyzq = np.concatenate([p, q], axis=1)
+        return {"time_s": time_s, "q": world.q(), "link_names": self._link_names, "links": xyzq[: len(links)],
+                "object_ids": tuple(int(oid) for oid, _ in bodies), "objects": xyzq[len(links) :]}
 
     def pick(self, grasp: Grasp) -> PickResult:
         """Attempt `grasp` on the pile as it is now; the world is left ready for the next attempt.
