@@ -26,13 +26,16 @@ as a difference, and the rest of its round as not re-run, since the pile after i
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from biggrasp.errors import BigGraspError, RecordError
 from biggrasp.record.pick_replay import PickAttempt, PickRound, pick_rounds
-from biggrasp.record.replay import Replay
+from biggrasp.record.replay import Replay, RunSummary
+
+if TYPE_CHECKING:
+    from biggrasp.sim.benchmark import PickBenchmarkConfig
 from biggrasp.record.resimulate import Comparison, StepCheck, compare_arrays, compare_json
 
 __all__ = ["OUTCOME_FIELDS", "PICK_COMMANDS", "resimulate_picks"]
@@ -44,7 +47,7 @@ OUTCOME_FIELDS = ("object_id", "detail", "force_limit_n", "weight_n", "tcp_error
 """Fields of ``/pick/attempt`` compared as "outcome details" (besides success, reason and the lifted object)."""
 
 
-def cell_config(summary, pile: PickRound):
+def cell_config(summary: RunSummary, pile: PickRound) -> PickBenchmarkConfig:
     """The `PickBenchmarkConfig` of a recorded round: the run's config (``pick``) or the cell of its gripper and
     planner (``compare --pick``)."""
     from biggrasp.sim.benchmark import PickBenchmarkConfig
@@ -225,7 +228,7 @@ def _samples(attempt: PickAttempt, computed: list[dict]) -> Comparison:
     return Comparison(name, True)
 
 
-def resimulate_picks(replay: Replay, registry=None) -> list[StepCheck]:
+def resimulate_picks(replay: Replay, registry: Any = None) -> list[StepCheck]:
     """Re-run every recorded round and attempt of a pick record and compare (see the module's text).
 
     Returns one `StepCheck` per round (its pile) and one per attempt, in record order; ``step`` numbers them.
