@@ -198,6 +198,8 @@ def mcap_reader_messages(path: Path) -> int:
 class _NoRecorder:
     """Accepts every `Recorder` call and writes nothing (the 'without recording' runs)."""
 
+    last_time_ns = 0
+
     def __init__(self, path, **kwargs) -> None:
         self.path = Path(path)
         self.closed = False

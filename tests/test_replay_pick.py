@@ -281,3 +281,18 @@ def test_pose_transforms_agree_with_frame_transforms_and_refuse_non_unit_quatern
         rec.log_poses("/pick/tf", "world", names, np.hstack([positions, quats]), time_ns=7)
     (message,) = list(RunRecord(path).messages(["/pick/tf"]))
     np.testing.assert_allclose(transform_to_matrix(message.data.transforms[3]), Ts[3], atol=1e-12)
+
+
+def test_a_compare_pick_record_keeps_its_cells_apart_and_reruns_identically(server, tmp_path):
+    """Each cell's simulated timeline starts after the previous cell's, so log-time order keeps cells apart."""
+    out = tmp_path / "cmp"
+    ok(server, "compare", "--pick", "--grippers", "suction", "--planners", "centroid,random", "--objects", "builtin", "--layout", "isolated",
+       "--rounds", "1", "--objects-per-round", "2", "--seed", "2", "--out", out)
+    record = out / "compare_pick.mcap"
+    piles = list(pick_rounds(open_replay(record)))
+    assert [(p.gripper, p.planner) for p in piles] == [("suction", "centroid"), ("suction", "random")]
+    assert all([a.attempt for a in p.attempts] == list(range(len(p.attempts))) and p.attempts for p in piles)
+    assert max(a.time_ns for a in piles[0].attempts) < min(a.time_ns for a in piles[1].attempts)
+    reply = ok(server, "replay", record, "--resimulate", "--json")
+    result = json.loads(reply["stdout"])["resimulate"]
+    assert result["identical"] and len(result["steps"]) == sum(1 + len(p.attempts) for p in piles)

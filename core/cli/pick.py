@@ -59,7 +59,7 @@ def run_cell(config, workers: int, recorder, status=None, label: str = "") -> tu
     registry = load_registry()
     pipeline = ScenePipeline(config.pipeline_config(), registry)
     camera = pipeline.camera()
-    clock = time.time_ns()
+    clock = max(time.time_ns(), recorder.last_time_ns + 1)  # after what the recorder holds (an earlier cell's simulated time)
     rounds = []
     for record in run_rounds(config, workers):
         labels = {"gripper": config.gripper, "planner": config.planner, "round": record["round"], "seed": record["seed"]}

@@ -151,6 +151,7 @@ class Recorder:
         self._channels: dict[str, tuple[int, str, str]] = {}  # topic -> (channel id, schema name, encoding)
         self._schemas: dict[tuple[str, str], int] = {}  # (schema name, encoding) -> schema id
         self._sequence: dict[int, int] = {}
+        self._last_ns = 0
         self._start_monotonic = time.monotonic()
         if self._path.is_dir():
             raise RecordError(f"{self._path}: cannot create the run record: it is a folder")
@@ -296,7 +297,15 @@ class Recorder:
         self._channels[topic] = (channel_id, schema_name, encoding)
         return channel_id
 
+    @property
+    def last_time_ns(self) -> int:
+        """The latest log time of any message written so far (0 before the first): a command that stamps its
+        messages on a timeline of its own (a pick run's simulated time) starts the next one after it, so that
+        log-time order stays the order things happened in."""
+        return self._last_ns
+
     def _write(self, channel_id: int, payload: bytes, time_ns: int) -> None:
+        self._last_ns = max(self._last_ns, time_ns)
         sequence = self._sequence.get(channel_id, 0)
         self._sequence[channel_id] = sequence + 1
         self._writer.add_message(channel_id, log_time=time_ns, data=payload, publish_time=time_ns, sequence=sequence)
