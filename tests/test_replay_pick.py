@@ -296,3 +296,27 @@ def test_a_compare_pick_record_keeps_its_cells_apart_and_reruns_identically(serv
     reply = ok(server, "replay", record, "--resimulate", "--json")
     result = json.loads(reply["stdout"])["resimulate"]
     assert result["identical"] and len(result["steps"]) == sum(1 + len(p.attempts) for p in piles)
+
+
+def test_a_cut_pick_record_replays_its_complete_rounds(server, tmp_path):
+    """A pick run killed in its second round: export and re-run cover the first round; the second is not there."""
+    out = tmp_path / "two"
+    ok(server, "pick", "--gripper", "suction", "--planner", "centroid", "--objects", "builtin", "--layout", "isolated",
+       "--rounds", "2", "--objects-per-round", "1", "--seed", "3", "--out", out)
+    data = (out / "pick.mcap").read_bytes()
+    full = list(pick_rounds(open_replay(out / "pick.mcap")))
+    assert len(full) == 2
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) - 2000])  # inside the summary or the last chunk: round 0 is complete
+    piles = list(pick_rounds(open_replay(cut)))
+    assert open_replay(cut).truncated and [p.round for p in piles][:1] == [0]
+    assert [a.outcome for a in piles[0].attempts] == [a.outcome for a in full[0].attempts]
+    reply = server.run(["replay", str(cut), "--resimulate", "--json", "--export", str(tmp_path / "export")])
+    assert reply["code"] == 0, reply["stderr"][-2000:]
+    doc = json.loads(reply["stdout"])
+    assert doc["resimulate"]["identical"] and doc["warning"].startswith("warning:")
+    assert len(doc["export"]["animations"]) == sum(len(p.attempts) for p in piles)
+    head = tmp_path / "head.mcap"
+    head.write_bytes(data[:4000])  # only the run info
+    reply = server.run(["replay", str(head), "--resimulate"])
+    assert reply["code"] == 2 and "holds no recorded round to re-run" in reply["stderr"] and "Traceback" not in reply["stderr"]
