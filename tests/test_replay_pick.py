@@ -320,3 +320,22 @@ def test_a_cut_pick_record_replays_its_complete_rounds(server, tmp_path):
     head.write_bytes(data[:4000])  # only the run info
     reply = server.run(["replay", str(head), "--resimulate"])
     assert reply["code"] == 2 and "holds no recorded round to re-run" in reply["stderr"] and "Traceback" not in reply["stderr"]
+
+
+def test_taking_pose_samples_does_not_change_the_attempt():
+    """The same grasp on the same pile, with and without samples: the same outcome and stage ends, bit for bit."""
+    from biggrasp.objects.collision import DecompositionConfig, collision_parts
+    from biggrasp.plugin_manager import load_registry
+    from biggrasp.sim import Grasp, PickConfig, pick_once
+    from biggrasp.sim.pick import _json_ready
+    from biggrasp.sim.scenes import builtin_objects_scene
+
+    scene, objects = builtin_objects_scene([("can", (0.0, 0.0))])  # as docs/picking.md picks it: a success
+    parts = lambda model: collision_parts(objects, model, DecompositionConfig())  # noqa: E731
+    chameleon = load_registry().gripper("chameleon_dhef")
+    grasp = Grasp(point=np.array([0.0, 0.0, 0.1]), approach=np.array([0.0, 0.0, 1.0]), depth_m=0.0, object_id=1)
+    results = [pick_once(scene, grasp, chameleon.executor(chameleon.spec_model()), parts, PickConfig(sample_s=s)) for s in (None, 0.2)]
+    plain, sampled = ({k: v for k, v in _json_ready(r.summary()).items() if k != "timings"} for r in results)
+    assert plain == sampled and plain["reason"] == "success"
+    assert _json_ready(results[0].states) == _json_ready(results[1].states)
+    assert results[0].samples == [] and len(results[1].samples) > 10

@@ -34,7 +34,7 @@ from biggrasp.robots.iiwa14 import RobotPlacement, ToolConfig
 from biggrasp.robots.kinematics import ArmKinematics, IKConfig
 from biggrasp.robots.motion import COLLISION, UNREACHABLE, MotionConfig, MotionFailure, plan_approach, plan_lift, tool_pose
 from biggrasp.scene.scene import Scene
-from biggrasp.scene.settle import TABLE_THICKNESS_M, _matrix
+from biggrasp.scene.settle import TABLE_THICKNESS_M
 from biggrasp.sim.executor import reached_pose
 from biggrasp.sim.world import SimConfig, SimWorld
 
