@@ -63,7 +63,7 @@ class PickConfig(Config):
     settle_after_s: float = Field(0.2, ge=0.0, le=5.0, description="simulated time the pile is given after an attempt, seconds")
     collision_margin_m: float = Field(0.002, ge=0.0, le=0.05, description="planned motions keep this far from the scene, metres")
     # 0.2 s: an attempt of about 6 s gives about 30 samples, a 5 frames per second replay animation; sampling and
-    # recording everything took 2.83 % of a 3-pile pick run (benchmarks/bench_replay.py; 4.4 % at 0.1 s).
+    # recording everything took 2.83 % of a 3-pile pick run (benchmarks/bench_replay.py; 3.35 % at 0.1 s).
     sample_s: float | None = Field(0.2, gt=0.0, le=10.0, description="the arm's links and the objects are sampled this often during an attempt, simulated seconds (None: no samples); for its record and replay")
 
 
