@@ -59,7 +59,7 @@ def run_cell(config, workers: int, recorder, status=None, label: str = "") -> tu
     registry = load_registry()
     pipeline = ScenePipeline(config.pipeline_config(), registry)
     camera = pipeline.camera()
-    clock = time.time_ns()
+    clock = max(time.time_ns(), recorder.last_time_ns + 1)  # after what the recorder holds (an earlier cell's simulated time)
     rounds = []
     for record in run_rounds(config, workers):
         labels = {"gripper": config.gripper, "planner": config.planner, "round": record["round"], "seed": record["seed"]}
@@ -71,6 +71,7 @@ def run_cell(config, workers: int, recorder, status=None, label: str = "") -> tu
         for k, attempt in enumerate(record["attempts"]):
             clock = log_attempt(recorder, attempt, camera, start_ns=clock + 1, labels={**labels, "attempt": k}) + 1
             attempt.pop("depth", None)
+            attempt.pop("samples", None)  # recorded; pick.json keeps the stage ends (states) only
         recorder.flush()
         rounds.append(record)
         if status is not None:

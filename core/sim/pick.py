@@ -62,6 +62,9 @@ class PickConfig(Config):
     lift_tolerance_m: float = Field(0.02, ge=0.0, le=0.1, description="success needs the mass centre risen by at least lift_height_m minus this, metres")
     settle_after_s: float = Field(0.2, ge=0.0, le=5.0, description="simulated time the pile is given after an attempt, seconds")
     collision_margin_m: float = Field(0.002, ge=0.0, le=0.05, description="planned motions keep this far from the scene, metres")
+    # 0.2 s: an attempt of about 6 s gives about 30 samples, a 5 frames per second replay animation; sampling and
+    # recording everything took 2.83 % of a 3-pile pick run (benchmarks/bench_replay.py; 3.35 % at 0.1 s).
+    sample_s: float | None = Field(0.2, gt=0.0, le=10.0, description="the arm's links and the objects are sampled this often during an attempt, simulated seconds (None: no samples); for its record and replay")
 
 
 @dataclass
@@ -87,6 +90,10 @@ class PickResult:
     states : the arm and the pile at the end of each stage: dicts with ``stage``, ``time_s`` (simulated,
         from the attempt's start), ``q`` (7 joint angles, radians) and ``objects`` (id -> (4, 4) pose as
         nested lists, world frame).
+    samples : the arm and the pile every `PickConfig.sample_s` of simulated time, at the attempt's start and
+        at its end, as PhysX has them: dicts with ``time_s``, ``q`` (7,) float64 radians, ``link_names`` and
+        ``links`` (L, 7) float64, ``object_ids`` and ``objects`` (N, 7) float64: world poses as ``x, y, z``
+        (metres) and the quaternion ``qx, qy, qz, qw``. Empty when sampling is off.
     """
 
     success: bool
@@ -104,6 +111,7 @@ class PickResult:
     timings: dict = field(default_factory=dict)
     grasp: Grasp | None = None
     states: list = field(default_factory=list)
+    samples: list = field(default_factory=list)
 
     def summary(self) -> dict:
         """JSON-ready summary."""
@@ -166,8 +174,49 @@ class PickSimulation:
         return {"stage": stage, "time_s": world.time_s - start_sim, "q": [float(v) for v in world.q()],
                 "objects": {int(oid): b.T().tolist() for oid, b in world.bodies.items()}}
 
+    def _sample(self, time_s: float) -> dict:
+        world = self.world
+        links = world.robot.links
+        if getattr(self, "_link_names", None) is None:
+            self._link_names = tuple(link.name for link in links)
+        bodies = list(world.bodies.items())
+        poses = [link.entity_pose for link in links] + [b.entity.get_pose() for _, b in bodies]
+        p = np.array([pose.p for pose in poses], dtype=np.float64).reshape(-1, 3)
+        q = np.array([pose.q for pose in poses], dtype=np.float64).reshape(-1, 4)[:, [1, 2, 3, 0]]  # SAPIEN's w x y z -> x y z w
+        xyzq = np.concatenate([p, q], axis=1)
+        return {"time_s": time_s, "q": world.q(), "link_names": self._link_names, "links": xyzq[: len(links)],
+                "object_ids": tuple(int(oid) for oid, _ in bodies), "objects": xyzq[len(links) :]}
+
     def pick(self, grasp: Grasp) -> PickResult:
-        """Attempt `grasp` on the pile as it is now; the world is left ready for the next attempt."""
+        """Attempt `grasp` on the pile as it is now; the world is left ready for the next attempt.
+
+        With `PickConfig.sample_s` set, the result's ``samples`` hold the arm and the pile at the start,
+        before every physics step that falls on a multiple of ``sample_s`` and at the end (reading poses
+        does not change the simulation).
+        """
+        if self.config.sample_s is None:
+            return self._attempt(grasp)
+        world = self.world
+        every = max(1, int(round(self.config.sample_s / world.timestep_s)))
+        samples = [self._sample(0.0)]
+        start_sim = world.time_s
+        steps = [0]
+
+        def sample() -> None:
+            if steps[0] and steps[0] % every == 0:
+                samples.append(self._sample(steps[0] * world.timestep_s))
+            steps[0] += 1
+
+        world.before_step.append(sample)
+        try:
+            result = self._attempt(grasp)
+        finally:
+            world.before_step.remove(sample)
+        samples.append(self._sample(world.time_s - start_sim))
+        result.samples = samples
+        return result
+
+    def _attempt(self, grasp: Grasp) -> PickResult:
         cfg = self.config
         world = self.world
         executor = self.executor
