@@ -70,3 +70,43 @@ def test_fingers_closing_beside_the_object_grip_nothing(cache):
     assert result.grip.evaluation["opening_m"] < 0.005  # closed on nothing
     again = sim.pick(side_grasp())  # the fingers opened again for the next attempt
     assert again.reason == SUCCESS and sim.remaining() == []
+
+
+def light_can_scene(cache):
+    # A 1.7 g can (radius 5 mm, 15 mm tall: the YCB marker's weight at the object set's density), standing.
+    scene, objects = builtin_objects_scene([("can", (0.0, 0.0))], scale=0.15, density_kg_m3=1500.0, cache_dir=cache)
+    return scene, (lambda model: collision_parts(objects, model, DecompositionConfig()))
+
+
+def mass_centre_in_tcp(result, scene, stage: str) -> np.ndarray:
+    """(3,) the object's mass centre at `stage` in the frame of the TCP the arm reached, metres."""
+    state = next(s for s in result.states if s["stage"] == stage)
+    T = np.asarray(state["objects"][1])
+    centre = T[:3, :3] @ scene.models[0].centre_of_mass + T[:3, 3]
+    return (np.linalg.inv(np.asarray(result.reached_tcp_T)) @ np.r_[centre, 1.0])[:3]
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.5, 1.0, 1.5])
+def test_a_light_object_between_closing_fingers_is_never_closed_through(cache, yaw):
+    # Pressed by the closing drive's full squeeze, this can ended beyond a finger (13-22 mm off the TCP's axis,
+    # the fingers fully closed on nothing) at every one of these yaws; closing gently and squeezing once the
+    # fingers have stopped on it, it stays between them, as wide apart as the can.
+    scene, parts = light_can_scene(cache)
+    assert scene.document.objects[0].mass_kg == pytest.approx(0.0017, abs=0.0002)
+    top = float(np.max(scene.models[0].vertices @ np.asarray(scene.document.objects[0].pose)[:3, :3].T[:, 2] + np.asarray(scene.document.objects[0].pose)[2, 3]))
+    grasp = Grasp(point=np.array([0.0, 0.0, top]), approach=UP, depth_m=0.009, object_id=1, closing_axis=np.array([np.cos(yaw), np.sin(yaw), 0.0]))
+    result = pick_once(scene, grasp, JawExecutor(JawSpec()), parts)
+    row = result.grip.evaluation
+    spec = JawSpec()
+    start, centre = mass_centre_in_tcp(result, scene, "start"), mass_centre_in_tcp(result, scene, "grip")
+    assert abs(start[0]) < 0.001 and abs(start[1]) < 0.001  # it stood on the TCP's axis, between the open fingers
+    # never through: not beyond a closed finger's outer face in the fingers' path, and a finger that touches it
+    # has not closed past it
+    in_path = abs(centre[1]) < spec.finger_width_m / 2.0 + 0.005
+    assert not (row["opening_m"] < 0.001 and in_path and abs(centre[0]) > spec.finger_thickness_m), (row["opening_m"], centre)
+    if any(1 in f for f in row["finger_contacts"]):
+        assert row["opening_m"] > 0.005, row
+        assert abs(centre[0]) < row["opening_m"] / 2.0 + 0.001, centre
+    # here it is held: both fingers on it, lifted and kept
+    assert result.reason == SUCCESS, result.detail
+    assert row["finger_contacts"] == [[1], [1]]

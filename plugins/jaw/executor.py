@@ -7,9 +7,10 @@ the reached pose only for the record.
 
 Each finger is a box (thickness T along the closing axis, width b, length D below the palm) on a PhysX D6
 joint to the TCP link: locked on every axis but the closing axis (the TCP's x), along which it slides
-between fully open (its inner face at W / 2 from the centre) and the centre, driven towards the centre with
-a force capped at F (the spec's ``grip_force_n``; PhysX caps drives by an impulse per step, so the cap is F
-dt). A finger resting on the object presses it with F, so the fingers hold at most 2 μ F along the approach.
+between fully open (its inner face at W / 2 from the centre) and the centre, driven towards the centre at
+the closing speed with a small force (``FingerConfig.closing_force_n``; PhysX caps drives by an impulse per
+step, so the cap is that force times dt). Once both fingers have stopped on one object each becomes a spring
+reaching F (the spec's ``grip_force_n``) where it rests, so a finger resting on the object presses it with F, so the fingers hold at most 2 μ F along the approach.
 The fingers have gravity off (the gripper's own drive carries them), do not collide with the robot or each
 other, and touch the objects with the spec's friction μ: PhysX averages the two materials' coefficients, so
 the finger material's is 2 μ - μ_object.
@@ -46,6 +47,20 @@ class FingerConfig(Config):
     # 2 household piles); 32 held them (2 lifted). PhysX solves an island with the most iterations of its bodies.
     solver_position_iterations: int = Field(32, ge=1, le=255, description="TGS position iterations of the fingers (and of the island they touch)")
     turn_stiffness_nm_rad: float = Field(1.0e4, gt=0.0, le=1e8, description="angular spring that keeps each finger square to the hand, N m / rad")
+    # Closing through light objects (1.7-5 g YCB markers, screwdrivers, scissors at scale 0.5): the closing velocity
+    # drive pushed each finger with up to F (40 N) however far it had sunk in, and against a few grams between two
+    # 48 g fingers the impulse F dt the solver leaves unresolved carried a finger through the object within a few
+    # steps of the second contact (10 of 40 such grasps; switching to the spring once the fingers had stalled did
+    # not change it: they went through before stalling). 64 / 128 position iterations: 8 / 1 of 40 (at 2-4 times
+    # the cost); closing at 0.05 m/s: 18 of 40; a depenetration speed limit of 0.5 m/s: 15 of 40. What ends it:
+    # the fingers close under a small force (closing_force_n, enough to push a light object, not to drive a finger
+    # through one) and squeeze with F only through the spring, whose force falls to 0 once the finger is
+    # squeeze_m past where it stopped: 0 of 40, and 22 of the 40 held instead of 7 (docs/picking.md).
+    squeeze_on_contact: bool = Field(True, description="turn the fingers into springs (squeeze) once both touch one object and have stopped, instead of after close_s")
+    stalled_m_s: float = Field(0.005, gt=0.0, le=1.0, description="the fingers have stopped closing when their opening shrinks slower than this, m/s ...")
+    stalled_steps: int = Field(3, ge=1, le=1000, description="... over this many steps in a row")
+    closing_force_n: float | None = Field(5.0, gt=0.0, le=1.0e4, description="force cap of the closing drive before the squeeze, newtons (None: the squeeze F)")
+    squeeze_settle_s: float = Field(0.1, ge=0.0, le=2.0, description="simulated time the springs are given to settle after that, seconds")
     squeeze_m: float = Field(0.002, gt=0.0, le=0.05, description="once closed, each finger's spring aims this far past where it rests, reaching F there, metres")
     finger_density_kg_m3: float = Field(10000.0, gt=0.0, le=20000.0, description="density of the finger boxes (48 g each at the defaults; lighter fingers tunnel through thin walls)")
     slip_tolerance_m: float = Field(0.01, gt=0.0, le=0.2, description="the object has slipped once it lags this far from its gripped pose, metres")
@@ -172,7 +187,7 @@ class JawFingers:
         from biggrasp.scene.settle import _sapien_pose
 
         speed = self.config.closing_speed_m_s
-        force = self.spec.grip_force_n
+        force = self.spec.grip_force_n if self.config.closing_force_n is None else min(self.spec.grip_force_n, self.config.closing_force_n)
         for sign, drive in zip(self.signs, self.drives):
             direction = -sign if close else sign
             drive.set_drive_property_x(0.0, force / self.config.saturation_m_s, force * self.world.timestep_s, "force")
@@ -193,6 +208,25 @@ class JawFingers:
             entity.set_pose(_sapien_pose(tcp @ self.open_T(sign)))
             body.linear_velocity = np.zeros(3, dtype=np.float32)
             body.angular_velocity = np.zeros(3, dtype=np.float32)
+
+    def closed_monitor(self):
+        """A `SimWorld.hold` monitor: "closed" once both fingers touch one object and have stopped closing
+        (their opening shrank by less than `FingerConfig.stalled_m_s` over each of the last
+        `FingerConfig.stalled_steps` steps), else ""."""
+        last = [self.opening_m()]
+        still = [0]
+        limit = self.config.stalled_m_s * self.world.timestep_s
+
+        def monitor() -> str:
+            opening = self.opening_m()
+            still[0] = still[0] + 1 if last[0] - opening < limit else 0
+            last[0] = opening
+            if still[0] < self.config.stalled_steps:
+                return ""
+            touching = self.touching()
+            return "closed" if touching[0] & touching[1] - {0} else ""
+
+        return monitor
 
     def opening_m(self) -> float:
         """Distance between the fingers' inner faces along the TCP's x, metres."""
@@ -275,14 +309,20 @@ class JawExecutor:
         # the fingers slid up it), re-seated they lift it as 2 mu F allows (tests/test_sim_jaw.py).
         self.fingers.place_open()
         self.fingers.command(close=True)
-        world.hold(self.config.close_s)
+        # The fingers close gently and become springs squeezing with F once both have stopped on one object
+        # (FingerConfig.squeeze_on_contact, closing_force_n).
+        closed = world.hold(self.config.close_s, self.fingers.closed_monitor() if self.config.squeeze_on_contact else None)
+        if closed:
+            self.fingers.squeeze()
+            world.hold(self.config.squeeze_settle_s)
         touching = self.fingers.touching()
         both = sorted(touching[0] & touching[1] - {0})
         row["opening_m"] = self.fingers.opening_m()
         row["finger_contacts"] = [sorted(t) for t in touching]
         if not both:
             return Grip(0, pose, result, reason=NO_GRIP, evaluation=row)
-        self.fingers.squeeze()
+        if not closed:
+            self.fingers.squeeze()
         # Several objects between the fingers: the one whose mass centre is nearest the TCP's axis.
         axis = tcp[:3, 2]
 
