@@ -10,7 +10,8 @@ joint to the TCP link: locked on every axis but the closing axis (the TCP's x), 
 between fully open (its inner face at W / 2 from the centre) and the centre, driven towards the centre at
 the closing speed with a small force (``FingerConfig.closing_force_n``; PhysX caps drives by an impulse per
 step, so the cap is that force times dt). Once both fingers have stopped on one object each becomes a spring
-reaching F (the spec's ``grip_force_n``) where it rests, so a finger resting on the object presses it with F, so the fingers hold at most 2 μ F along the approach.
+reaching F (the spec's ``grip_force_n``) where it rests: each presses the object with F, so the fingers hold
+at most 2 μ F along the approach.
 The fingers have gravity off (the gripper's own drive carries them), do not collide with the robot or each
 other, and touch the objects with the spec's friction μ: PhysX averages the two materials' coefficients, so
 the finger material's is 2 μ - μ_object.
