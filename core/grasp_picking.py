@@ -4,6 +4,12 @@ The quality map is smoothed with a Gaussian (``scipy.ndimage.gaussian_filter``),
 the mask above the threshold are the candidates (a pixel equal to the maximum of its
 (2 min_distance + 1)² neighbourhood, as ``skimage.feature.peak_local_max`` finds them), best first; each
 is posed at its pixel's surface point with the approach and yaw the `GraspDecoding` names.
+
+Two refinements a decoding may declare: a ``holds_map`` (pixels the maps flag as not holding, below 0.5,
+are never proposed; used where the maps carry it) and ``prefer_top_layer`` (the caller passes the
+top-layer objects' pixels, `biggrasp.layers.top_layer_mask`, as `preferred`: their peaks are ranked before
+any other, each group found on its own pixels so that a covered neighbour's higher peak cannot hide a
+top-layer one).
 """
 
 from __future__ import annotations
@@ -53,14 +59,34 @@ def quality_peaks(quality: np.ndarray, mask: np.ndarray, decoding: GraspDecoding
     return picked, smooth
 
 
-def pick_grasps(maps: Mapping[str, np.ndarray], mask: np.ndarray, view: RenderedView, decoding: GraspDecoding) -> RankedGrasps:
+def holding_mask(maps: Mapping[str, np.ndarray], mask: np.ndarray, decoding: GraspDecoding) -> np.ndarray:
+    """(H, W) bool: `mask` less the pixels the decoding's ``holds_map`` flags as not holding (< 0.5); `mask`
+    itself when the decoding names no such map or the maps do not carry it."""
+    name = decoding.holds_map
+    if name is None or name not in maps:
+        return np.asarray(mask, dtype=bool)
+    return np.asarray(mask, dtype=bool) & (np.asarray(maps[name]) >= 0.5)
+
+
+def pick_grasps(maps: Mapping[str, np.ndarray], mask: np.ndarray, view: RenderedView, decoding: GraspDecoding,
+                preferred: np.ndarray | None = None) -> RankedGrasps:
     """Ranked grasp poses from `maps` (label or predicted) over `view`.
 
-    The position is the pixel's surface point (`RenderedView.points_world`); the approach is world +z or
-    the unit vector of the approach map at the pixel; the yaw about it is atan2(sin 2φ, cos 2φ) / 2 from
-    the angle maps (0 without them).
+    Candidates are the pixels of `mask` that hold (`holding_mask`). With `preferred` ((H, W) bool, e.g. the
+    top-layer objects' pixels), the peaks among the preferred candidates come first, then those among the
+    others, each group best first. The position is the pixel's surface point (`RenderedView.points_world`);
+    the approach is world +z or the unit vector of the approach map at the pixel; the yaw about it is
+    atan2(sin 2φ, cos 2φ) / 2 from the angle maps (0 without them).
     """
-    picked, smooth = quality_peaks(maps[decoding.quality_map], mask, decoding)
+    allowed = holding_mask(maps, mask, decoding)
+    groups = [allowed] if preferred is None else [allowed & preferred, allowed & ~np.asarray(preferred, dtype=bool)]
+    picks, scores = [], []
+    for group in groups:
+        picked, smooth = quality_peaks(maps[decoding.quality_map], group, decoding)
+        picks.append(picked)
+        scores.append(smooth[picked[:, 0], picked[:, 1]])
+    picked = np.concatenate(picks)[: decoding.max_grasps]
+    score = np.concatenate(scores)[: decoding.max_grasps].astype(np.float32)
     vs, us = picked[:, 0], picked[:, 1]
     points = view.points_world()[vs, us]
     if decoding.approach == "map":
@@ -76,7 +102,7 @@ def pick_grasps(maps: Mapping[str, np.ndarray], mask: np.ndarray, view: Rendered
     return RankedGrasps(
         poses=GraspPoses.from_approach(points, axes, yaw),
         pixels=np.stack([us, vs], axis=-1).astype(np.int64),
-        scores=smooth[vs, us],
+        scores=score,
         quality=np.asarray(maps[decoding.quality_map], dtype=np.float32)[vs, us],
         width_m=width,
     )

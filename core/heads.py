@@ -54,6 +54,8 @@ class GraspDecoding(Config):
     approach_map: str | None = Field(None, description="(3, H, W) map of unit approach axes, with approach 'map'")
     angle_maps: tuple[str, str] | None = Field(None, description="(cos 2φ, sin 2φ) maps: yaw φ = atan2(sin, cos) / 2 about the approach axis")
     width_map: str | None = Field(None, description="map of the opening width, reported with each grasp")
+    holds_map: str | None = Field(None, description="map flagging grasps that hold (1) or not (0): pixels below 0.5 are never proposed, where the maps carry it")
+    prefer_top_layer: bool = Field(False, description="rank grasps on objects nothing rests on before the others (biggrasp.layers)")
 
     @model_validator(mode="after")
     def _approach_map(self) -> "GraspDecoding":
@@ -87,6 +89,8 @@ class NetworkHeadSpec(Config):
         d = self.decoding
         named = [("quality_map", d.quality_map, 1), ("approach_map", d.approach_map, 3), ("width_map", d.width_map, 1)]
         named += [("angle_maps", name, 1) for name in (d.angle_maps or ())]
+        optional = {"holds_map"}  # used where the maps carry it (the labels; a head that predicts it)
+        named.append(("holds_map", d.holds_map, 1))
         for field_name, name, channels in named:
             if name is None:
                 continue
@@ -94,6 +98,6 @@ class NetworkHeadSpec(Config):
                 out.append(f"decoding.{field_name} {name!r} is not a declared map")
             elif maps[name].channels != channels:
                 out.append(f"decoding.{field_name} {name!r} needs {channels} channel(s), the map has {maps[name].channels}")
-            elif name not in seen:
+            elif name not in seen and field_name not in optional:
                 out.append(f"decoding.{field_name} {name!r} is not predicted by any output")
         return out

@@ -185,7 +185,7 @@ def plan(
     if model is not None and (view.depth.shape[0] % model.config.stride or view.depth.shape[1] % model.config.stride):
         raise ConfigError(f"images of {view.depth.shape[0]} x {view.depth.shape[1]} px; the network needs multiples of {model.config.stride}")
     if planner == "network":
-        grasps = plan_network(model, view, T_world_robot, top=top, depth=noisy)
+        grasps = plan_network(model, view, T_world_robot, top=top, depth=noisy, scene=sc if scene is not None else None)
     else:
         from biggrasp.labelling import label_view, make_contact_model
 

@@ -3,7 +3,8 @@ frames (eq. 2), through one interface for every planner.
 
 Planners: ``network`` (a checkpoint's predicted maps, decoded as the gripper's head declares:
 `biggrasp.grasp_picking.pick_grasps`, i.e. the smoothed quality's peaks, posed along the predicted
-direction), ``oracle`` (the same decoding of the simulator's own labels), and the paper's baselines
+direction; for the chameleon on top-layer objects first and never where the maps flag a grasp as not
+holding), ``oracle`` (the same decoding of the simulator's own labels, whose ``holds`` map it uses), and the paper's baselines
 ``random`` (a foreground pixel) and ``centroid`` (the top object's best pixel near its mass centre), which
 take the labels' pose at their pixel. The label planners need the scene (the simulator labels it).
 
@@ -102,12 +103,20 @@ def _planned(view: RenderedView, T_world_robot: np.ndarray, pixels: np.ndarray, 
     ]
 
 
-def decode(maps: dict[str, np.ndarray], mask: np.ndarray, view: RenderedView, decoding, T_world_robot: np.ndarray, top: int) -> list[PlannedGrasp]:
-    """The head's decoding (`pick_grasps`) of `maps` ((H, W) or (C, H, W) arrays) into at most `top` grasps."""
+def decode(maps: dict[str, np.ndarray], mask: np.ndarray, view: RenderedView, decoding, T_world_robot: np.ndarray, top: int,
+           scene=None) -> list[PlannedGrasp]:
+    """The head's decoding (`pick_grasps`) of `maps` ((H, W) or (C, H, W) arrays) into at most `top` grasps.
+    A decoding that prefers top-layer objects finds them in `scene` when given (the pile the view shows),
+    else in the view itself (`biggrasp.layers.top_layer_mask`)."""
     from biggrasp.grasp_picking import pick_grasps
 
     decoding = decoding.with_updates(max_grasps=min(top, decoding.max_grasps) if top else decoding.max_grasps)
-    ranked = pick_grasps(maps, mask, view, decoding)
+    preferred = None
+    if decoding.prefer_top_layer:
+        from biggrasp.layers import top_layer_mask
+
+        preferred = top_layer_mask(view, scene)
+    ranked = pick_grasps(maps, mask, view, decoding, preferred)
     if len(ranked.pixels) == 0:
         return []
     us, vs = ranked.pixels[:, 0], ranked.pixels[:, 1]
@@ -127,17 +136,18 @@ def network_maps(model, depth: np.ndarray) -> dict[str, np.ndarray]:
     return {k: (v[0, 0] if v.shape[1] == 1 else v[0]).float().cpu().numpy() for k, v in out.items()}
 
 
-def plan_network(model, view: RenderedView, T_world_robot: np.ndarray, *, top: int, depth: np.ndarray | None = None) -> list[PlannedGrasp]:
-    """Grasps from the network's maps of `depth` (default the view's), decoded inside the view's foreground."""
+def plan_network(model, view: RenderedView, T_world_robot: np.ndarray, *, top: int, depth: np.ndarray | None = None, scene=None) -> list[PlannedGrasp]:
+    """Grasps from the network's maps of `depth` (default the view's), decoded inside the view's foreground
+    (`scene`: the pile the view shows, when known, for the top-layer preference)."""
     maps = network_maps(model, view.depth if depth is None else depth)
-    return decode(maps, view.mask, view, model.head.decoding, T_world_robot, top)
+    return decode(maps, view.mask, view, model.head.decoding, T_world_robot, top, scene)
 
 
 def plan_labels(planner: str, labels, view: RenderedView, scene, decoding, T_world_robot: np.ndarray, *, top: int, seed: int) -> list[PlannedGrasp]:
     """``oracle``: the head's decoding of the simulator's labels; ``random`` / ``centroid``: one grasp at the
     baseline's pixel, with the labels' pose there."""
     if planner == "oracle":
-        return decode(dict(labels.maps), labels.mask, view, decoding, T_world_robot, top)
+        return decode(dict(labels.maps), labels.mask, view, decoding, T_world_robot, top, scene)
     from biggrasp.sim.planners import centroid_candidates
 
     v, u = np.nonzero(labels.mask)

@@ -10,10 +10,13 @@ mask cut down to them), and turns the one it prefers into a `Grasp` through the 
   its mass centre's image, the one of highest quality (the object's pixel nearest that image when none is
   that close); those pixels labelled (a few hundred).
 - ``oracle``: the simulator's own labels of every foreground pixel; the best-quality pixel among those whose
-  grasp holds its object (``holds``), else the best-quality pixel; no grasp when every quality is 0.
+  grasp holds its object (``holds``), else the best-quality pixel; no grasp when every quality is 0. Where
+  the gripper's head decoding prefers top-layer objects (the chameleon's), a pixel of an object nothing
+  rests on (`biggrasp.layers`, from the simulated poses) comes before any other that holds as well.
 - ``bignet:CKPT``: a trained BIG-Net checkpoint (`biggrasp train`) of the same gripper: its maps of the
   view's depth, decoded as the gripper's head declares (the best peak of the smoothed quality, posed along
-  the predicted direction and, for a jaw, the predicted angle). The contact model evaluates that pose for the
+  the predicted direction and, for a jaw, the predicted angle; top-layer objects first where the decoding
+  says so). The contact model evaluates that pose for the
   executor (as it does wherever the arm ends up), and a predicted gripping step (a ``step`` map) sets how
   deep the gripper goes: the robot does what the network says. One pixel's pose evaluated.
 """
@@ -134,9 +137,13 @@ def centroid_candidates(view: RenderedView, scene: Scene, radius_px: float = 10.
 
 class OraclePlanner:
     """The simulator's labels of every foreground pixel: the best pixel that holds, else the best one (none
-    when every pixel's quality is 0)."""
+    when every pixel's quality is 0); with `prefer_top_layer`, among those first the pixels of top-layer
+    objects (`biggrasp.layers.top_layer_ids` of the scene)."""
 
     name = "oracle"
+
+    def __init__(self, prefer_top_layer: bool = False) -> None:
+        self.prefer_top_layer = bool(prefer_top_layer)
 
     def choose(self, view, scene, model, executor, rng) -> Choice:
         if not view.mask.any():
@@ -144,13 +151,20 @@ class OraclePlanner:
         labels = model.label(view, scene)
         v, u = np.nonzero(labels.mask)
         quality = np.asarray(labels.maps["quality"][v, u], dtype=np.float64)
-        if "holds" in labels.maps:
-            holds = np.asarray(labels.maps["holds"][v, u]) > 0.5
-            if holds.any():
-                quality = np.where(holds, quality, -1.0)
-        k = int(np.argmax(quality))
-        if not quality[k] > 0.0:
-            return Choice(None, int(len(v)))  # the simulator sees no grasp it believes in anywhere
+        holds = np.asarray(labels.maps["holds"][v, u]) > 0.5 if "holds" in labels.maps else np.zeros(len(v), bool)
+        top = np.zeros(len(v), bool)
+        if self.prefer_top_layer:
+            from biggrasp.layers import top_layer_ids
+
+            top = np.isin(view.object_ids[v, u], sorted(top_layer_ids(scene)))
+        # best first by: holds (where any pixel holds), then on a top-layer object, then quality
+        order = np.lexsort((-quality, ~top, ~holds))
+        k = int(order[0]) if len(order) else 0
+        if len(order) == 0 or not quality[k] > 0.0:
+            best = int(np.argmax(quality)) if len(quality) else 0
+            if len(quality) == 0 or not quality[best] > 0.0:
+                return Choice(None, int(len(v)))  # the simulator sees no grasp it believes in anywhere
+            k = best
         return Choice(grasp_of(labels, view, executor, int(v[k]), int(u[k])), int(len(v)))
 
 
@@ -174,13 +188,31 @@ class BigNetPlanner:
         if not view.mask.any():
             return Choice(None, 0)
         maps = network_maps(self.network, view.depth)
-        ranked = pick_grasps(maps, view.mask, view, self.network.head.decoding.with_updates(max_grasps=1))
+        decoding = self.network.head.decoding
+        preferred = None
+        if decoding.prefer_top_layer:
+            from biggrasp.layers import top_layer_mask
+
+            preferred = top_layer_mask(view, scene)
+        ranked = pick_grasps(maps, view.mask, view, decoding.with_updates(max_grasps=1), preferred)
         if len(ranked.pixels) == 0:
             return Choice(None, 0)
         u, v = (int(x) for x in ranked.pixels[0])
         grasp = executor.grasp(model.evaluate(scene, ranked.poses.take(np.arange(1))), 0)
         depth = max(float(maps[STEP_MAP][v, u]), 0.0) if STEP_MAP in maps else grasp.depth_m
         return Choice(dataclasses.replace(grasp, object_id=int(view.object_ids[v, u]), pixel=(u, v), quality=float(ranked.quality[0]), depth_m=depth), 1)
+
+
+def _prefers_top_layer(gripper: str | None) -> bool:
+    """Whether `gripper`'s head decoding (at its spec's defaults) prefers top-layer objects; False without one."""
+    if gripper is None:
+        return False
+    from biggrasp.plugin_manager import load_registry
+
+    definition = load_registry().gripper(gripper)
+    if definition.network_head is None:
+        return False
+    return bool(definition.network_head(definition.spec_model.parse({})).decoding.prefer_top_layer)
 
 
 def make_planner(spec: str, gripper: str | None = None) -> Planner:
@@ -192,7 +224,7 @@ def make_planner(spec: str, gripper: str | None = None) -> Planner:
     if name == "centroid" and not argument:
         return CentroidPlanner()
     if name == "oracle" and not argument:
-        return OraclePlanner()
+        return OraclePlanner(prefer_top_layer=_prefers_top_layer(gripper))
     if name == "bignet":
         if not argument:
             raise ConfigError("planner 'bignet' needs a trained BIG-Net checkpoint: --planner bignet:PATH (a .safetensors file or a 'biggrasp train' run folder)")
