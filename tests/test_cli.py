@@ -65,7 +65,7 @@ def test_render_writes_maps_a_picture_and_a_record(scene_and_view):
 
 
 def test_demo_leaves_a_record_and_pictures_of_stacked_scenes(tmp_path):
-    result = biggrasp("demo", "--out", str(tmp_path), "--scenes", "2", "--seed", "11")
+    result = biggrasp("demo", "--out", str(tmp_path), "--scenes", "2", "--seed", "11", "--pick-piles", "0")  # the pick comparison: tests/test_pick_cli.py
     assert result.returncode == 0, result.stderr
     assert (tmp_path / "overview.png").is_file()
     for seed in (11, 12):

@@ -104,3 +104,26 @@ def test_pick_with_a_bignet_checkpoint_attempts_the_networks_grasps(tmp_path, re
     wrong = _biggrasp("pick", "--gripper", "jaw", "--planner", f"bignet:{tmp_path / 'net.safetensors'}", "--objects", "builtin",
                       "--rounds", "1", "--out", str(tmp_path / "wrong"))
     assert wrong.returncode == 2 and "trained for gripper 'chameleon_dhef', not 'jaw'" in wrong.stderr
+
+
+def test_demo_ends_with_every_gripper_picking_the_same_pile(tmp_path):
+    from biggrasp.record import RunRecord
+
+    result = _biggrasp("demo", "--out", str(tmp_path), "--scenes", "1", "--seed", "4")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    start = next(k for k, line in enumerate(lines) if line.startswith("picking the same 1 stacked pile(s) of "))
+    assert "from seed 4" in lines[start]
+    assert lines[start + 1].split()[:5] == ["gripper", "planner", "attempts", "success", "removed"]
+    rows = [line.split() for line in lines[start + 2 : start + 8]]
+    assert sorted((r[0], r[1]) for r in rows) == sorted((g, p) for g in ("chameleon_dhef", "jaw", "suction") for p in ("centroid", "oracle"))
+    summaries = {(m.data["gripper"], m.data["planner"]): m.data for m in RunRecord(tmp_path / "demo.mcap").messages(["/demo/pick_summary"])}
+    assert len(summaries) == 6
+    assert len({s["objects"] for s in summaries.values()}) == 1  # the same pile for every cell
+    for r in rows:
+        s = summaries[(r[0], r[1])]
+        assert int(r[2]) == s["attempts"] >= 1 and 0 <= s["successes"] <= s["attempts"]
+        assert r[3] == f"{100 * s['successes'] / s['attempts']:.0f}" and r[4] == "%"
+        assert (int(r[5]), r[6], int(r[7])) == (s["removed"], "of", s["objects"])
+        assert s["removed"] <= s["objects"] and float(r[8]) > 0
+        assert sum(s["reasons"].values()) == s["attempts"]

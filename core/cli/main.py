@@ -369,8 +369,11 @@ def demo(
     device: Annotated[str, typer.Option(help="Warp device: cpu or cuda")] = "cpu",
     grippers: Annotated[Optional[str], typer.Option("--grippers", help="comma-separated grippers to label with (default: every registered one)")] = None,
     settle: SettleOpt = None,
+    pick_piles: Annotated[int, typer.Option("--pick-piles", help="piles the closing pick comparison clears (0: none)", min=0, max=20)] = 1,
+    pick_planners: Annotated[str, typer.Option("--pick-planners", help="comma-separated planners of the pick comparison")] = "centroid,oracle",
 ) -> None:
-    """The main job on the embedded default: stacked scenes from the built-in objects, rendered, labelled and recorded."""
+    """The main job on the embedded default: stacked scenes from the built-in objects, rendered, labelled and
+    recorded; then every gripper clears the same small piles in the picking simulation (a table)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from biggrasp.labelling import GripperError, label_view, make_contact_model
@@ -387,6 +390,14 @@ def demo(
     cfg = _pipeline_config(scenario, objects, config, device, settle)
     registry = load_registry()
     names = names if names is not None else list(registry.grippers)
+    planners = [p.strip() for p in pick_planners.split(",")]
+    if pick_piles and (not planners or any(not p for p in planners)):
+        raise ConfigError(f"--pick-planners {pick_planners!r}: name at least one planner, separated by commas")
+    if pick_piles:
+        from biggrasp.sim.planners import make_planner
+
+        for p in planners:
+            make_planner(p)  # an unknown planner is refused before any work
     models, specs, failed = {}, {}, {}
     for name in names:
         definition = registry.gripper(name)
@@ -451,6 +462,7 @@ def demo(
                 titles.append(f"{name} ({info['objects']} obj, {info['layers']} layers)")
                 bar.advance(task)
         save_grid_png(views[:6], out_dir / "overview.png", titles[:6])
+        picks = _demo_picks(cfg, registry, [n for n in names if n in models], planners, pick_piles, seed, device, rec) if pick_piles else []
     from rich.table import Table
 
     table = Table(title=f"demo: {scenes} scenes -> {out_dir}")
@@ -463,9 +475,41 @@ def demo(
             *(f"{r['label_s'][g]:.2f}" if g in r["label_s"] else "failed" for g in labelled),
         )
     out.print(table)
+    if picks:
+        out.print(_demo_pick_table(picks, pick_piles, seed), highlight=False, soft_wrap=True)
     out.print(f"record {record}; pictures {out_dir}/scene_*.png (views), {out_dir}/scene_*_<gripper>.png (labels), {out_dir}/overview.png")
     if failed:
         raise GripperError(f"{len(failed)} gripper(s) failed, the others finished: " + "; ".join(failed.values()))
+
+
+DEMO_PILE_OBJECTS = 5  # objects per pile of the demo's pick comparison: a short round (a minute on 2 cores in all)
+
+
+def _demo_picks(cfg, registry, grippers: list[str], planners: list[str], piles: int, seed: int, device: str, rec) -> list[dict]:
+    """The demo's closing comparison: every gripper with an executor x planner clears the same `piles` stacked
+    piles of the demo's objects (seeds seed, seed + 1, ...); one summary row per cell, logged to `rec`."""
+    from biggrasp.pipeline import ScenePipeline
+    from biggrasp.sim.benchmark import pile_pipeline_config, same_clutter
+
+    pipeline = ScenePipeline(pile_pipeline_config(cfg.objects.model_dump(mode="json"), "stacked", DEMO_PILE_OBJECTS, device), registry)
+    with err.status("picking: the same piles for every gripper"):
+        scenes = [pipeline.scene(seed + k) for k in range(piles)]
+        rows = same_clutter(pipeline, scenes, grippers, planners, seed, registry, device)
+    for row in rows:
+        rec.log_json("/demo/pick_summary", row, schema_name="biggrasp.PickSummary")
+    return rows
+
+
+def _demo_pick_table(rows: list[dict], piles: int, seed: int) -> str:
+    """The demo's pick comparison as plain aligned lines (it fits an 80-column terminal)."""
+    head = f"picking the same {piles} stacked pile(s) of {rows[0]['objects']} objects from seed {seed}, every gripper:"
+    lines = [head, f"{'gripper':16s} {'planner':9s} {'attempts':>8s} {'success':>8s} {'removed':>8s}  {'seconds':>7s}  main failure"]
+    for r in rows:
+        failures = {why: n for why, n in r["reasons"].items() if why != "success"}
+        main = max(failures, key=failures.get) if failures else "-"
+        rate = "-" if r["grasp_success_rate"] is None else f"{100 * r['grasp_success_rate']:.0f} %"
+        lines.append(f"{r['gripper']:16s} {r['planner']:9s} {r['attempts']:8d} {rate:>8s} {str(r['removed']) + ' of ' + str(r['objects']):>8s}  {r['wall_s']:7.1f}  {main}")
+    return "\n".join(lines)
 
 
 def _register_subcommands() -> None:

@@ -56,14 +56,9 @@ class PickBenchmarkConfig(Config):
 
     def pipeline_config(self):
         """The scene pipeline of the piles: scenario s1's table and camera, N objects, the layout's stacking."""
-        from biggrasp.pipeline import PipelineConfig, objects_config
+        from biggrasp.pipeline import objects_config
 
-        base = PipelineConfig.for_scenario("s1").model_dump(mode="json")
-        base["objects"] = objects_config(self.objects).model_dump(mode="json")
-        base["clutter"].update({"min_objects": self.objects_per_round, "max_objects": self.objects_per_round,
-                                "first_layer_fraction": 1.0 if self.layout == "isolated" else 0.5})
-        base["device"] = self.device
-        return PipelineConfig.parse(base)
+        return pile_pipeline_config(objects_config(self.objects).model_dump(mode="json"), self.layout, self.objects_per_round, self.device)
 
 
 def check_benchmark(config: PickBenchmarkConfig):
@@ -186,3 +181,44 @@ def summarise(rounds: list[dict]) -> dict:
         "picks_per_minute": 60.0 * attempts / wall if wall > 0 else None,
         "time_shares": {s: (seconds[s] / wall if wall > 0 else None) for s in stages},
     }
+
+
+def pile_pipeline_config(objects: dict, layout: str, per_round: int, device: str = "cpu"):
+    """The scene pipeline of picking piles from an object-set config (JSON data): scenario s1's table and
+    camera (the arm reaches all of it), `per_round` objects, the layout's stacking."""
+    from biggrasp.pipeline import PipelineConfig
+
+    base = PipelineConfig.for_scenario("s1").model_dump(mode="json")
+    base["objects"] = dict(objects)
+    base["clutter"].update({"min_objects": per_round, "max_objects": per_round, "first_layer_fraction": 1.0 if layout == "isolated" else 0.5})
+    base["device"] = device
+    return PipelineConfig.parse(base)
+
+
+def same_clutter(pipeline, scenes: list, grippers: list[str], planners: list[str], seed: int, registry, device: str = "cpu") -> list[dict]:
+    """Every gripper x planner clearing the same `scenes` (piles of `pipeline`), in this process: one
+    `summarise` row per cell, with ``gripper``, ``planner`` and ``wall_s``. Grippers without an executor
+    are left out. Round k's planner seed is ``seed + k``, as in the benchmark."""
+    from biggrasp.labelling import make_contact_model
+    from biggrasp.sim.planners import make_planner
+    from biggrasp.sim.rounds import declutter_round
+
+    rows = []
+    for name in grippers:
+        definition = registry.gripper(name)
+        if definition.executor is None:
+            continue
+        spec = definition.spec_model.parse({})
+        model = make_contact_model(definition, spec, device)
+        for planner_name in planners:
+            t0 = time.perf_counter()
+            planner = make_planner(planner_name, name)
+            records = []
+            for k, scene in enumerate(scenes):
+                t1 = time.perf_counter()
+                result = declutter_round(pipeline, scene, model, make_executor(definition, spec), planner, seed + k)
+                records.append({"objects": result.objects, "successes": result.successes, "removed": result.removed, "end": result.end,
+                                "attempts": [{"reason": a.result.reason} for a in result.attempts],
+                                "seconds": {**result.seconds, "scene": 0.0, "total": time.perf_counter() - t1}})
+            rows.append({"gripper": name, "planner": planner_name, **summarise(records), "wall_s": time.perf_counter() - t0})
+    return rows
