@@ -47,8 +47,9 @@ def run_cell(objects: str, layout: str, gripper: str, planner: str, min_attempts
         per = attempts / len(records)
         rounds = max(2, math.ceil((min_attempts - attempts) / max(per, 0.5) * 1.1))
     summary = summarise(records)
-    return {"objects": objects, "layout": layout, "gripper": gripper, "planner": planner, "seed": seed, "objects_per_round": per_round,
-            "wall_s": time.perf_counter() - t0, "workers": workers, **summary}
+    # the summary's "objects" is the piles' object count; the cell's object set is "object_set"
+    return {**summary, "object_set": objects, "layout": layout, "gripper": gripper, "planner": planner, "seed": seed, "objects_per_round": per_round,
+            "wall_s": time.perf_counter() - t0, "workers": workers}
 
 
 def table(rows: list[dict]) -> str:
@@ -60,7 +61,7 @@ def table(rows: list[dict]) -> str:
 
     for r in rows:
         failures = ", ".join(f"{n} {why}" for why, n in r["reasons"].items() if why != "success") or "none"
-        lines.append(f"| {r['objects']} | {r['layout']} | {r['gripper']} | {r['planner']} | {r['rounds']} | {r['attempts']} | "
+        lines.append(f"| {r['object_set']} | {r['layout']} | {r['gripper']} | {r['planner']} | {r['rounds']} | {r['attempts']} | "
                      f"{pct(r['grasp_success_rate'], r['grasp_success_ci95'])} | {pct(r['declutter_rate'], r['declutter_ci95'])} | {failures} |")
     return "\n".join(lines)
 
@@ -80,11 +81,11 @@ def main() -> None:
     done = [json.loads(line) for line in args.out.read_text().splitlines() if line.strip()] if args.out.exists() else []
     if args.table:
         order = {(o, l): k for k, (o, l) in enumerate(GROUPS)}
-        done.sort(key=lambda r: (order.get((r["objects"], r["layout"]), 99), GRIPPERS.index(r["gripper"]) if r["gripper"] in GRIPPERS else 99,
+        done.sort(key=lambda r: (order.get((r["object_set"], r["layout"]), 99), GRIPPERS.index(r["gripper"]) if r["gripper"] in GRIPPERS else 99,
                                  PLANNERS.index(r["planner"]) if r["planner"] in PLANNERS else 99))
         print(table(done))
         return
-    have = {(r["objects"], r["layout"], r["gripper"], r["planner"]) for r in done}
+    have = {(r["object_set"], r["layout"], r["gripper"], r["planner"]) for r in done}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     for group in args.groups.split(","):
         objects, layout = group.split("/")
