@@ -117,3 +117,10 @@ class CliServer:
 
 if __name__ == "__main__":
     serve()
+
+
+def ok(server: CliServer, *argv: object) -> dict[str, Any]:
+    """The reply of `server` to the command `argv`, asserted to have exited 0 (its stderr tail otherwise)."""
+    reply = server.run([str(a) for a in argv])
+    assert reply is not None and reply["code"] == 0, reply and reply["stderr"][-2000:]
+    return reply

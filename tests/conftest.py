@@ -88,3 +88,11 @@ def labelled(tmp_path_factory, registry):
     return layout, scenes
 
 
+@pytest.fixture(scope="module")
+def server():
+    """One biggrasp CLI process per test module that answers commands (tests/cli_server.py): no start-up per call."""
+    from cli_server import CliServer
+
+    s = CliServer()
+    yield s
+    s.stop()

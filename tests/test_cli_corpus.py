@@ -594,15 +594,6 @@ def make_broken_datasets(d: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def server():
-    from cli_server import CliServer
-
-    s = CliServer()
-    yield s
-    s.stop()
-
-
-@pytest.fixture(scope="module")
 def corpus(tmp_path_factory, server):
     """The prepared files: a good scene and dataset, broken copies of them, bad configs and meshes."""
     d = tmp_path_factory.mktemp("corpus")

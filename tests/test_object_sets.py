@@ -384,7 +384,7 @@ def test_folder_files_sharing_a_name_are_refused_when_drawn(tmp_path) -> None:
 
 def test_a_file_is_loaded_by_path_despite_a_namesake(tmp_path) -> None:
     """`grasp --mesh d/brick.stl` must not fail because d/brick.obj exists too."""
-    from biggrasp.objects.mesh_io import file_sha256
+    from biggrasp.files import file_sha256
     from biggrasp.objects.model import ObjectSource
 
     folder = mesh_folder(tmp_path)

@@ -8,26 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_server import ok
 
 from biggrasp.record.replay import EventStep, LabelStep, SceneStep, open_replay
 
 TINY = "clutter: {min_objects: 2, max_objects: 4}\ncamera: {width_px: 48, height_px: 48}\n"
 DEMO_GRIPPERS = "jaw,suction,chameleon_dhef"
-
-
-@pytest.fixture(scope="module")
-def server():
-    from cli_server import CliServer
-
-    s = CliServer()
-    yield s
-    s.stop()
-
-
-def ok(server, *argv) -> dict:
-    reply = server.run([str(a) for a in argv])
-    assert reply is not None and reply["code"] == 0, reply and reply["stderr"][-2000:]
-    return reply
 
 
 @pytest.fixture(scope="module")

@@ -29,15 +29,6 @@ def well_known_foxglove_schemas() -> set[str]:
 
 
 @pytest.fixture(scope="module")
-def server():
-    from cli_server import CliServer
-
-    s = CliServer()
-    yield s
-    s.stop()
-
-
-@pytest.fixture(scope="module")
 def records(tmp_path_factory, server) -> dict[str, Path]:
     """One record of every command that writes one, on small built-in scenes."""
     import trimesh

@@ -8,27 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_server import ok
 
 from biggrasp.record.pick_replay import pick_rounds
 from biggrasp.record.replay import open_replay
 
 PICK = ["--gripper", "chameleon_dhef", "--planner", "centroid", "--objects", "builtin", "--layout", "isolated",
         "--rounds", "1", "--objects-per-round", "3", "--seed", "3"]
-
-
-@pytest.fixture(scope="module")
-def server():
-    from cli_server import CliServer
-
-    s = CliServer()
-    yield s
-    s.stop()
-
-
-def ok(server, *argv) -> dict:
-    reply = server.run([str(a) for a in argv])
-    assert reply is not None and reply["code"] == 0, reply and reply["stderr"][-2000:]
-    return reply
 
 
 @pytest.fixture(scope="module")

@@ -78,6 +78,18 @@ def _same_weights(a: Path, b: Path) -> bool:
 # ---------------------------------------------------------------------------------------------- losses and errors
 
 
+def _kill_after_checkpoint(command: list[str], checkpoint_json: Path) -> None:
+    """Start the training `command` and kill -9 it as soon as `checkpoint_json` exists (a crash mid-run)."""
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ONE_THREAD_ENV)
+    deadline = time.monotonic() + 120
+    while not checkpoint_json.exists():
+        assert proc.poll() is None, "the run ended before it could be killed"
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+
+
 def test_masked_mse_averages_squared_errors_over_mask_pixels_only():
     output = HeadOutput(map="quality", channels=1, activation="sigmoid")
     target = torch.zeros(1, 2, 2)
@@ -192,14 +204,7 @@ def test_resume_after_kill_9_ends_with_the_weights_of_an_uninterrupted_run(small
 
     killed = tmp_path / "killed"
     command = [sys.executable, "-m", "biggrasp.cli", "train", "--out", str(killed), *common]
-    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ONE_THREAD_ENV)
-    deadline = time.monotonic() + 120
-    while not (killed / "checkpoints" / "step-000000004.json").exists():
-        assert proc.poll() is None, "the run ended before it could be killed"
-        assert time.monotonic() < deadline
-        time.sleep(0.01)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    _kill_after_checkpoint(command, killed / "checkpoints" / "step-000000004.json")
     assert not (killed / "model.safetensors").exists()
     result = subprocess.run(command, capture_output=True, text=True, check=True, env=ONE_THREAD_ENV)
     summary = json.loads(result.stdout)
@@ -301,14 +306,7 @@ def test_preloading_the_device_gives_the_weights_of_reading_per_sample_and_resum
 
     killed = tmp_path / "killed"
     command = [sys.executable, "-m", "biggrasp.cli", "train", "--out", str(killed), "--preload", "device", *common]
-    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ONE_THREAD_ENV)
-    deadline = time.monotonic() + 120
-    while not (killed / "checkpoints" / "step-000000004.json").exists():
-        assert proc.poll() is None, "the run ended before it could be killed"
-        assert time.monotonic() < deadline
-        time.sleep(0.01)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    _kill_after_checkpoint(command, killed / "checkpoints" / "step-000000004.json")
     result = subprocess.run([*command[:-1], "--preload", "host", "--json"], capture_output=True, text=True, check=True, env=ONE_THREAD_ENV)
     summary = json.loads(result.stdout)
     assert summary["resumed_from_step"] >= 4 and summary["preload"]["mode"] == "host"

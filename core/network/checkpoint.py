@@ -16,7 +16,6 @@ temporary name, fsynced and renamed.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from pathlib import Path
@@ -26,20 +25,13 @@ import torch
 
 from biggrasp import __version__
 from biggrasp.errors import NetworkError
+from biggrasp.files import file_sha256
 from biggrasp.heads import NetworkHeadSpec
 from biggrasp.network.bignet import BigNet, BigNetConfig
 
 FORMAT = "biggrasp.checkpoint/1"
 MODEL_PREFIX = "model."
 OPTIMIZER_PREFIX = "optimizer."
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _write_atomic(path: Path, write) -> None:
@@ -94,7 +86,7 @@ def save_checkpoint(path: str | Path, model: BigNet, *, optimizer: torch.optim.O
         "training": training or {},
         "optimizer": optimizer_json,
         "tensors": tensors_path.name,
-        "tensors_sha256": _sha256(tensors_path),
+        "tensors_sha256": file_sha256(tensors_path),
     }
     text = json.dumps(document, indent=1, allow_nan=False)
     _write_atomic(json_path, lambda tmp: tmp.write_text(text))
@@ -115,7 +107,7 @@ def read_description(path: str | Path, *, verify: bool = True) -> dict[str, Any]
     if not isinstance(document, dict) or document.get("format") != FORMAT:
         found = document.get("format") if isinstance(document, dict) else None
         raise NetworkError(f"{json_path}: checkpoint format {found!r}; this biggrasp reads {FORMAT!r}")
-    if verify and _sha256(tensors_path) != document.get("tensors_sha256"):
+    if verify and file_sha256(tensors_path) != document.get("tensors_sha256"):
         raise NetworkError(f"{tensors_path}: its contents do not match {json_path.name} (an interrupted write, or files of two checkpoints)")
     return document
 

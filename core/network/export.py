@@ -19,7 +19,6 @@ changes on real scenes: the largest and mean per-pixel difference of every outpu
 from __future__ import annotations
 
 import copy
-import hashlib
 import json
 import os
 import sys
@@ -32,18 +31,11 @@ import torch
 
 from biggrasp import __version__
 from biggrasp.errors import ConfigError, DatasetError, NetworkError
+from biggrasp.files import file_sha256
 from biggrasp.network.checkpoint import load_model, pair, read_description, resolve_checkpoint, save_checkpoint
 
 CARD_FORMAT = "biggrasp.model-card/1"
 DTYPES = ("float16", "float32")
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _argv_of_records(folder: Path, pattern: str) -> list[list[str]]:
@@ -185,7 +177,7 @@ def export_model(
         "format": CARD_FORMAT,
         "gripper": model.gripper,
         "biggrasp_version": __version__,
-        "files": {"weights": tensors_path.name, "description": pair(tensors_path)[1].name, "weights_sha256": _sha256(tensors_path),
+        "files": {"weights": tensors_path.name, "description": pair(tensors_path)[1].name, "weights_sha256": file_sha256(tensors_path),
                   "weights_bytes": os.path.getsize(tensors_path), "dtype": dtype},
         "parameters": sum(p.numel() for p in model.parameters() if p.requires_grad),
         "network": document.get("network"),

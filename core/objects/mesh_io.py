@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import logging
 from pathlib import Path
 
@@ -16,10 +15,6 @@ log = logging.getLogger(__name__)
 MESH_SUFFIXES = (".obj", ".stl", ".ply")
 MIN_EXTENT_M = 0.003  # smaller than any graspable household object: probably wrong units
 MAX_EXTENT_M = 1.0  # larger than the 0.70 m table: probably millimetres read as metres
-
-
-def file_sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def load_mesh(path: str | Path, *, repair: bool = True) -> trimesh.Trimesh:

@@ -11,7 +11,8 @@ from pydantic import Field, field_validator, model_validator
 
 from biggrasp.config import Config
 from biggrasp.errors import ConfigError, MeshError
-from biggrasp.objects.mesh_io import MESH_SUFFIXES, file_sha256, load_mesh
+from biggrasp.files import file_sha256
+from biggrasp.objects.mesh_io import MESH_SUFFIXES, load_mesh
 from biggrasp.objects.model import ObjectModel, ObjectSource
 from biggrasp.objects.stable_poses import default_cache_dir, stable_poses
 

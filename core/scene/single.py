@@ -23,7 +23,7 @@ def single_object_scene(mesh: str | Path, scale: float = 1.0, table_size_m: floa
     table_size_m : side of the square table.
     camera : the camera the scene document records (default: `CameraConfig`'s defaults, the paper's 240 px).
     """
-    from biggrasp.objects.mesh_io import file_sha256
+    from biggrasp.files import file_sha256
     from biggrasp.objects.model import ObjectSource
     from biggrasp.objects.sets import MeshFolderObjectSet, ObjectSetConfig
     from biggrasp.scene.document import PlacedObject, SceneDocument
