@@ -157,14 +157,14 @@ class OraclePlanner:
             from biggrasp.layers import top_layer_ids
 
             top = np.isin(view.object_ids[v, u], sorted(top_layer_ids(scene)))
+        if len(v) == 0:
+            return Choice(None, 0)
         # best first by: holds (where any pixel holds), then on a top-layer object, then quality
-        order = np.lexsort((-quality, ~top, ~holds))
-        k = int(order[0]) if len(order) else 0
-        if len(order) == 0 or not quality[k] > 0.0:
-            best = int(np.argmax(quality)) if len(quality) else 0
-            if len(quality) == 0 or not quality[best] > 0.0:
+        k = int(np.lexsort((-quality, ~top, ~holds))[0])
+        if not quality[k] > 0.0:
+            k = int(np.argmax(quality))
+            if not quality[k] > 0.0:
                 return Choice(None, int(len(v)))  # the simulator sees no grasp it believes in anywhere
-            k = best
         return Choice(grasp_of(labels, view, executor, int(v[k]), int(u[k])), int(len(v)))
 
 
