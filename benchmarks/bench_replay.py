@@ -135,22 +135,65 @@ def outside_readers(source: Path, tmp: Path, cuts: int = 42) -> None:
         print(f"  {name:58s} {totals[name]:6d} messages in all; as many as RunRecord at {same[name]} cuts; raised {dict(raised[name]) or 'nothing'}")
 
 
-def timed(label: str, size: int, work) -> float:
-    """MB of file per wall second; the CPU seconds of every thread of this process are printed beside it (on a
-    shared machine they say what the work costs when the wall time says how busy the machine was)."""
-    t0, c0 = time.perf_counter(), time.process_time()
-    count = work()
-    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
-    rate = size / 1e6 / seconds
-    print(f"  {label:44s} {seconds:7.2f} s  {rate:8.1f} MB/s  (CPU {cpu:6.2f} s, {size / 1e6 / cpu:6.1f} MB per CPU second; {count} items)")
-    return rate
+READS = {  # name -> (label, whether it reads the cut file)
+    "mcap": ("mcap make_reader + decode (RunRecord before)", False),
+    "messages": ("RunRecord.messages() (decode all)", False),
+    "steps": ("Replay.steps() (typed, arrays)", False),
+    "timeline": ("timeline() (what 'replay' prints)", False),
+    "cut": ("cut 1 KiB short: RunRecord.messages()", True),
+}
 
 
-def read_throughput(args, tmp: Path) -> None:
+def measure_reads(big: Path, cut: Path, names: list[str]) -> dict[str, tuple[float, float, int]]:
+    """name -> (wall seconds, CPU seconds of every thread of this process, items) of each read in `READS`."""
     from biggrasp.record import RunRecord
     from biggrasp.record.replay import open_replay
     from biggrasp.record.timeline import timeline
 
+    work = {
+        "mcap": lambda: mcap_reader_messages(big),
+        "messages": lambda: sum(1 for _ in RunRecord(big).messages()),
+        "steps": lambda: sum(1 for _ in open_replay(big).steps()),
+        "timeline": lambda: sum(1 for _ in timeline(open_replay(big))),
+        "cut": lambda: sum(1 for _ in RunRecord(cut).messages()),
+    }
+    results = {}
+    for name in names:
+        t0, c0 = time.perf_counter(), time.process_time()
+        count = work[name]()
+        results[name] = (time.perf_counter() - t0, time.process_time() - c0, count)
+    return results
+
+
+def _measure_in_subprocess(root: Path | None, big: Path, cut: Path, names: list[str]) -> dict[str, tuple[float, float, int]]:
+    """`measure_reads` in a fresh interpreter that imports biggrasp from `root` (a source tree whose
+    ``biggrasp`` folder is the package; None: the installed one)."""
+    import json
+    import subprocess
+
+    command = [sys.executable, str(Path(__file__).resolve()), "--measure", str(big), str(cut), ",".join(names)]
+    env = dict(os.environ, BENCH_REPLAY_ROOT=str(root) if root is not None else "")
+    done = subprocess.run(command, env=env, check=True, capture_output=True, text=True)
+    return {name: tuple(value) for name, value in json.loads(done.stdout.strip().splitlines()[-1]).items()}
+
+
+def baseline_tree(ref: str, tmp: Path) -> Path:
+    """biggrasp's package as it was at git revision `ref` (``git archive`` of core/), as a folder to import from."""
+    import subprocess
+    import tarfile
+
+    repo = Path(__file__).resolve().parents[1]
+    archive = tmp / "baseline.tar"
+    with open(archive, "wb") as out:
+        subprocess.run(["git", "-C", str(repo), "archive", ref, "core"], stdout=out, check=True)
+    root = tmp / "baseline"
+    with tarfile.open(archive) as tar:
+        tar.extractall(root, filter="data")
+    (root / "core").rename(root / "biggrasp")
+    return root
+
+
+def read_throughput(args, tmp: Path) -> None:
     t0 = time.perf_counter()
     source = make_demo_record(tmp, args.demo_scenes)
     print(f"demo record: {source.stat().st_size} bytes, {args.demo_scenes} scenes ({time.perf_counter() - t0:.1f} s)")
@@ -158,21 +201,63 @@ def read_throughput(args, tmp: Path) -> None:
     t0 = time.perf_counter()
     big = copy_record(source, tmp / "big.mcap", args.copies)
     size = big.stat().st_size
-    print(f"copied {args.copies} times: {big} {size} bytes ({size / 1e6:.1f} MB) in {time.perf_counter() - t0:.1f} s")
+    uncompressed = uncompressed_size(big)
+    print(f"copied {args.copies} times: {big} {size} bytes ({size / 1e6:.1f} MB; {uncompressed / 1e6:.1f} MB uncompressed, "
+          f"ratio {uncompressed / size:.2f}) in {time.perf_counter() - t0:.1f} s")
     cut = tmp / "cut.mcap"
     with open(big, "rb") as src, open(cut, "wb") as dst:
         dst.write(src.read(size - 1024))
-    print("read throughput (MB of file per second):")
-    rates = {
-        "mcap": timed("mcap make_reader + decode (RunRecord before)", size, lambda: mcap_reader_messages(big)),
-        "messages": timed("RunRecord.messages() (decode all)", size, lambda: sum(1 for _ in RunRecord(big).messages())),
-        "steps": timed("Replay.steps() (typed, arrays)", size, lambda: sum(1 for _ in open_replay(big).steps())),
-        "timeline": timed("timeline() (what 'replay' prints)", size, lambda: sum(1 for _ in timeline(open_replay(big)))),
-        "cut": timed("cut 1 KiB short: RunRecord.messages()", size - 1024, lambda: sum(1 for _ in RunRecord(cut).messages())),
-    }
+    compare_reads(args, big, cut, tmp)
+
+
+def compare_reads(args, big: Path, cut: Path, tmp: Path) -> None:
+    """The `READS` of `big` (and `cut`, it cut 1 KiB short), repeated, alternating with the baseline if any."""
+    size, uncompressed = big.stat().st_size, uncompressed_size(big)
+    names = [n for n in READS if n != "mcap" or args.baseline is None]
+    variants: dict[str, Path | None] = {"current": None}
+    if args.baseline is not None:
+        variants = {f"baseline {args.baseline}": baseline_tree(args.baseline, tmp), "current": None}
+    runs: dict[str, list[dict[str, tuple[float, float, int]]]] = {v: [] for v in variants}
+    print(f"read throughput (MB of file per second of wall time; CPU seconds of all threads beside it), "
+          f"{args.read_repeats} alternating repeats, each in a fresh process:")
+    for r in range(args.read_repeats):
+        order = list(variants) if r % 2 == 0 else list(variants)[::-1]
+        for variant in order:
+            result = _measure_in_subprocess(variants[variant], big, cut, names)
+            runs[variant].append(result)
+            for name in names:
+                wall, cpu, count = result[name]
+                file_size = size - 1024 if READS[name][1] else size
+                print(f"  {variant:18s} {READS[name][0]:44s} {wall:7.2f} s  {file_size / 1e6 / wall:7.1f} MB/s  "
+                      f"(CPU {cpu:6.2f} s, {file_size / 1e6 / cpu:6.1f} MB per CPU second; {count} items)")
+    print("medians:")
+    medians = {}
+    for variant in variants:
+        for name in names:
+            file_size = size - 1024 if READS[name][1] else size
+            wall = statistics.median(run[name][0] for run in runs[variant])
+            cpu = statistics.median(run[name][1] for run in runs[variant])
+            medians[variant, name] = (file_size / 1e6 / wall, file_size / 1e6 / cpu)
+            print(f"  {variant:18s} {READS[name][0]:44s} {file_size / 1e6 / wall:7.1f} MB/s wall, {file_size / 1e6 / cpu:7.1f} MB per CPU s"
+                  f" ({uncompressed / 1e6 / wall:7.1f} MB/s uncompressed)")
+    rates = {name: medians["current", name][0] for name in names}
     print(f"read: {rates['messages']:.1f} MB/s messages, {rates['steps']:.1f} MB/s steps, {rates['timeline']:.1f} MB/s timeline, "
-          f"{rates['cut']:.1f} MB/s cut file (target >= 200 MB/s); the mcap library's indexed reader with the same decoders "
-          f"{rates['mcap']:.1f} MB/s: RunRecord {rates['messages'] / rates['mcap']:.2f} x")
+          f"{rates['cut']:.1f} MB/s cut file (target >= 200 MB/s; medians of wall time)")
+    if args.baseline is not None:
+        base = f"baseline {args.baseline}"
+        print("current / baseline: " + ", ".join(
+            f"{name} {medians['current', name][0] / medians[base, name][0]:.2f} x wall, {medians['current', name][1] / medians[base, name][1]:.2f} x CPU"
+            for name in names))
+    else:
+        print(f"the mcap library's indexed reader with the same decoders {rates['mcap']:.1f} MB/s: RunRecord {rates['messages'] / rates['mcap']:.2f} x")
+
+
+def uncompressed_size(path: Path) -> int:
+    """Bytes of a complete record's chunks once decompressed (from its chunk index)."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        return sum(c.uncompressed_size for c in make_reader(f).get_summary().chunk_indexes)
 
 
 def mcap_reader_messages(path: Path) -> int:
@@ -321,6 +406,12 @@ def overhead(args, tmp: Path) -> None:
 
 
 def main() -> None:
+    if sys.argv[1:2] == ["--measure"]:  # a child of read_throughput: python bench_replay.py --measure BIG CUT NAMES
+        import json
+
+        big, cut, names = sys.argv[2:5]
+        print(json.dumps(measure_reads(Path(big), Path(cut), names.split(","))))
+        return
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--demo-scenes", type=int, default=2, help="scenes of the demo record that is copied")
     parser.add_argument("--copies", type=int, default=100, help="copies of the demo's steps in the large record")
@@ -329,6 +420,9 @@ def main() -> None:
     parser.add_argument("--pick-rounds", type=int, default=3, help="piles per pick overhead run")
     parser.add_argument("--commands", default="demo,generate,pick", help="commands whose recording overhead is measured")
     parser.add_argument("--rounds", type=int, default=2, help="runs with and without recording, each")
+    parser.add_argument("--read-repeats", type=int, default=3, help="alternating repeats of the read timings")
+    parser.add_argument("--baseline", metavar="GIT_REF", help="also time the reads of biggrasp as it was at this git revision "
+                        "(e.g. main), alternating with the current code")
     parser.add_argument("--skip-read", action="store_true")
     parser.add_argument("--skip-overhead", action="store_true")
     args = parser.parse_args()
@@ -343,4 +437,6 @@ def main() -> None:
 
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parent))
+    if os.environ.get("BENCH_REPLAY_ROOT"):  # a baseline's source tree comes before the installed package
+        sys.path.insert(0, os.environ["BENCH_REPLAY_ROOT"])
     main()

@@ -99,3 +99,39 @@ def test_a_changed_byte_in_a_chunk_stops_at_that_chunk_after_the_earlier_message
         for m in RunRecord(path).messages():
             seen.append(m.log_time_ns)
     assert seen == sorted(seen) and 0 < len(seen) < len(_mcap_order(interleaved))
+
+
+def test_reused_chunk_buffers_give_the_same_messages_to_a_caller_that_copies_each(interleaved):
+    from mcap.reader import make_reader
+
+    from biggrasp.record.indexed import indexed_messages
+
+    expected = _mcap_order(interleaved)
+    with open(interleaved, "rb") as f:
+        summary = make_reader(f).get_summary()
+        for workers in (1, 2, 4):
+            got = [(c.topic, m.log_time, bytes(m.data)) for _, c, m in indexed_messages(f, summary, None, workers=workers, reuse=True)]
+            assert got == expected
+        kept = [m.data for _, _, m in indexed_messages(f, summary, None, workers=1, reuse=True)]
+    # views kept past the next message see their buffer written again: the reason RunRecord decodes each at once
+    assert [bytes(d) for d in kept] != [d for _, _, d in expected]
+
+
+def test_run_record_messages_kept_in_a_list_equal_the_mcap_readers_decoded_messages(interleaved):
+    from mcap.reader import make_reader
+
+    record = RunRecord(interleaved)
+    kept = list(record.messages())  # every one decoded before the buffer of its chunk was written again
+    decoders = {}
+    expected = []
+    with open(interleaved, "rb") as f:
+        for schema, channel, message in make_reader(f, validate_crcs=True).iter_messages(log_time_order=True):
+            decode = decoders.get(channel.id)
+            if decode is None:
+                found = (fa.decoder_for(channel.message_encoding, schema) for fa in record._decoders())
+                decode = decoders[channel.id] = next(d for d in found if d is not None)
+            expected.append((channel.topic, message.log_time, decode(message.data)))
+    assert len(kept) == len(expected)
+    for m, (topic, log_time, data) in zip(kept, expected):
+        assert (m.topic, m.log_time_ns) == (topic, log_time)
+        assert m.data == data if isinstance(data, dict) else m.data.SerializeToString() == data.SerializeToString()

@@ -8,6 +8,12 @@ thread pool a few chunks ahead of the caller, and messages are merged with a hea
 once no later chunk can hold an earlier message. The order is the mcap reader's: log time, then chunk
 offset, then position in the chunk. A record cut short (no footer, so no index) is walked record by record
 up to a given length, its chunks decompressed ahead the same way, and its messages come in file order.
+
+Chunks are decompressed into buffers of a pool (`_Buffers`). With ``reuse=True`` a chunk's buffer goes back
+to the pool once its last message has been handed out and the next one is asked for, so a long read keeps
+writing into the same few megabytes: freeing a megabyte per chunk and allocating the next made the C
+library give the memory back to the system and fault it in again page by page, which cost about a quarter
+of the CPU time of a read (measured on a 325 MB record: 0.3 to 0.65 s of system time in 2 to 2.5 s).
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ import heapq
 import io
 import os
 import struct
+import threading
 import zlib
 from collections.abc import Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -48,9 +55,37 @@ def supported(summary: Summary) -> bool:
     return all(c.compression in ("zstd", "") for c in summary.chunk_indexes)
 
 
-def _read_chunk(fd: int, offset: int, chunk_length: int, validate_crc: bool) -> bytes:
-    """The uncompressed records of the chunk record of `chunk_length` bytes (opcode and length included) at
-    `offset`."""
+class _Buffers:
+    """Decompression buffers of one read, taken by the worker threads and given back by the reader."""
+
+    def __init__(self) -> None:
+        self._free: list[bytearray] = []
+        self._lock = threading.Lock()
+        self._local = threading.local()  # a zstd decompressor per thread (one is not safe to share)
+
+    def take(self, size: int) -> bytearray:
+        """A buffer of at least `size` bytes: a free one if one is large enough, else a new one."""
+        with self._lock:
+            for k, buffer in enumerate(self._free):
+                if len(buffer) >= size:
+                    return self._free.pop(k)
+        return bytearray(size)
+
+    def give(self, buffer: bytearray) -> None:
+        """`buffer` may be written again (nothing refers to what it holds)."""
+        with self._lock:
+            self._free.append(buffer)
+
+    def decompressor(self) -> zstandard.ZstdDecompressor:
+        found = getattr(self._local, "zstd", None)
+        if found is None:
+            found = self._local.zstd = zstandard.ZstdDecompressor()
+        return found
+
+
+def _read_chunk(fd: int, offset: int, chunk_length: int, validate_crc: bool, buffers: _Buffers) -> tuple[bytearray, memoryview]:
+    """(buffer, records): the uncompressed records of the chunk record of `chunk_length` bytes (opcode and
+    length included) at `offset`, as a view of the start of a buffer taken from `buffers`."""
     raw = os.pread(fd, chunk_length, offset)
     if len(raw) != chunk_length or len(raw) < _CHUNK_HEAD.size:
         raise ChunkError(f"chunk at {offset}: {len(raw)} of {chunk_length} bytes")
@@ -65,17 +100,28 @@ def _read_chunk(fd: int, offset: int, chunk_length: int, validate_crc: bool) -> 
     records = memoryview(raw)[at + 8 : at + 8 + records_length]
     if len(records) != records_length:
         raise ChunkError(f"chunk at {offset}: its records run past its end")
-    if compression == "zstd":
-        data = zstandard.ZstdDecompressor().decompress(records, max_output_size=size)
-    elif compression == "":
-        data = bytes(records)
-    else:
+    if compression not in ("zstd", ""):
         raise ChunkError(f"chunk at {offset}: compression {compression!r} is not read here")
-    if len(data) != size:
-        raise ChunkError(f"chunk at {offset}: {len(data)} bytes uncompressed, its header says {size}")
+    buffer = buffers.take(size)
+    data = memoryview(buffer)[:size]
+    if compression == "zstd":
+        reader = buffers.decompressor().stream_reader(records, read_size=max(1, records_length))
+        got = 0
+        while got < size:
+            n = reader.readinto(data[got:])
+            if n == 0:
+                break
+            got += n
+        if got != size or reader.read(1):
+            raise ChunkError(f"chunk at {offset}: {'more than' if got == size else got} bytes uncompressed, its header says {size}")
+    else:
+        if records_length != size:
+            raise ChunkError(f"chunk at {offset}: {records_length} bytes stored, its header says {size}")
+        data[:] = records
     if validate_crc and crc != 0 and zlib.crc32(data) != crc:
+        buffers.give(buffer)
         raise ChunkError(f"chunk at {offset}: CRC mismatch (the chunk was changed after it was written)")
-    return data
+    return buffer, data
 
 
 def _messages_of(data: bytes, wanted: set[int] | None) -> Iterator[tuple[int, int, int, int, int, memoryview]]:
@@ -97,11 +143,13 @@ def _messages_of(data: bytes, wanted: set[int] | None) -> Iterator[tuple[int, in
 
 
 def indexed_messages(file: IO[bytes], summary: Summary, topics: list[str] | None, *, validate_crc: bool = True,
-                     workers: int | None = None) -> Iterator[tuple[Schema | None, Channel, Message]]:
+                     workers: int | None = None, reuse: bool = False) -> Iterator[tuple[Schema | None, Channel, Message]]:
     """Every message (of `topics`, default all) of a complete record in log-time order.
 
     A message's ``data`` is a ``memoryview`` into its uncompressed chunk (protobuf parses it as it is;
-    ``bytes(data)`` makes a copy), which keeps that chunk in memory while it is referenced.
+    ``bytes(data)`` makes a copy). Without `reuse` it keeps that chunk in memory while it is referenced;
+    with `reuse` it is valid only until the next message is asked for (the chunk's buffer is then written
+    again), for a caller that decodes each message before it takes the next.
 
     Raises
     ------
@@ -117,35 +165,58 @@ def indexed_messages(file: IO[bytes], summary: Summary, topics: list[str] | None
     fd = file.fileno()
     workers = workers if workers is not None else min(4, os.cpu_count() or 1)
     pool = ThreadPoolExecutor(max_workers=workers) if workers > 1 and len(order) > 1 else None
+    buffers = _Buffers()
     pending: list[Future] = []
     heap: list[tuple] = []
+    held: dict[int, list] = {}  # chunk number -> [its buffer, its messages still in the heap]
+
+    def read(k: int) -> tuple[bytearray, memoryview]:
+        return _read_chunk(fd, order[k].chunk_start_offset, order[k].chunk_length, validate_crc, buffers)
 
     def submit(k: int) -> None:
         if pool is not None and k < len(order):
-            pending.append(pool.submit(_read_chunk, fd, order[k].chunk_start_offset, order[k].chunk_length, validate_crc))
+            pending.append(pool.submit(read, k))
 
     def emit(item: tuple) -> tuple[Schema | None, Channel, Message]:
-        log_time, _, _, channel_id, sequence, publish_time, data = item
+        log_time, _, _, chunk, channel_id, sequence, publish_time, data = item
         channel = channels[channel_id]
         schema = summary.schemas.get(channel.schema_id) if channel.schema_id else None
         return schema, channel, Message(channel_id=channel_id, sequence=sequence, log_time=log_time, publish_time=publish_time, data=data)
+
+    def release(chunk: int) -> None:  # one message of `chunk` was handed out and the next one asked for
+        entry = held[chunk]
+        entry[1] -= 1
+        if entry[1] == 0:
+            del held[chunk]
+            if reuse:
+                buffers.give(entry[0])
 
     try:
         for k in range(min(READ_AHEAD, len(order))):
             submit(k)
         for k, index in enumerate(order):
             try:
-                data = pending.pop(0).result() if pool is not None else _read_chunk(fd, index.chunk_start_offset, index.chunk_length, validate_crc)
+                buffer, data = pending.pop(0).result() if pool is not None else read(k)
                 submit(k + READ_AHEAD)
+                count = 0
                 for log_time, position, channel_id, sequence, publish_time, payload in _messages_of(data, wanted):
-                    heapq.heappush(heap, (log_time, index.chunk_start_offset, position, channel_id, sequence, publish_time, payload))
+                    heapq.heappush(heap, (log_time, index.chunk_start_offset, position, k, channel_id, sequence, publish_time, payload))
+                    count += 1
+                if count:
+                    held[k] = [buffer, count]
+                elif reuse:
+                    buffers.give(buffer)
             except (ChunkError, zstandard.ZstdError, struct.error, UnicodeDecodeError) as err:
                 while heap:  # what came before the damage, then the damage
-                    yield emit(heapq.heappop(heap))
+                    item = heapq.heappop(heap)
+                    yield emit(item)
+                    release(item[3])
                 raise ChunkError(str(err)) from None
             following = order[k + 1].message_start_time if k + 1 < len(order) else None
             while heap and (following is None or heap[0][0] < following):
-                yield emit(heapq.heappop(heap))
+                item = heapq.heappop(heap)
+                yield emit(item)
+                release(item[3])
     finally:
         if pool is not None:
             for future in pending:
@@ -165,11 +236,12 @@ def _top_level(fd: int, start: int, end: int) -> Iterator[tuple[int, int, int]]:
 
 
 def stream_messages(file: IO[bytes], start: int, end: int, topics: list[str] | None, *, validate_crc: bool = True,
-                    workers: int | None = None) -> Iterator[tuple[Schema | None, Channel, Message]]:
+                    workers: int | None = None, reuse: bool = False) -> Iterator[tuple[Schema | None, Channel, Message]]:
     """Every message (of `topics`, default all) of the whole records between byte `start` (after the magic)
     and `end`, in file order; stops quietly at the first record or chunk that does not parse (the end of a
-    record cut short). Data as `indexed_messages` gives it."""
+    record cut short). Data as `indexed_messages` gives it (`reuse` as there)."""
     fd = file.fileno()
+    buffers = _Buffers()
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     workers = workers if workers is not None else min(4, os.cpu_count() or 1)
@@ -185,7 +257,7 @@ def stream_messages(file: IO[bytes], start: int, end: int, topics: list[str] | N
                 return
             opcode, offset, length = found
             if opcode == Opcode.CHUNK:
-                queue.append((opcode, pool.submit(_read_chunk, fd, offset, length, validate_crc) if pool is not None else (offset, length)))
+                queue.append((opcode, pool.submit(_read_chunk, fd, offset, length, validate_crc, buffers) if pool is not None else (offset, length)))
                 chunks += 1
             elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE):
                 queue.append((opcode, os.pread(fd, length, offset)))
@@ -210,12 +282,15 @@ def stream_messages(file: IO[bytes], start: int, end: int, topics: list[str] | N
         while queue:
             opcode, item = queue.pop(0)
             try:
+                buffer = None
                 if opcode == Opcode.CHUNK:
-                    data = item.result() if pool is not None else _read_chunk(fd, *item, validate_crc)
+                    buffer, data = item.result() if pool is not None else _read_chunk(fd, *item, validate_crc, buffers)
                 else:
                     data = item
                 fill()
                 yield from records(data)
+                if buffer is not None and reuse:  # its last message was handed out and the next one asked for
+                    buffers.give(buffer)
             except (ChunkError, zstandard.ZstdError, struct.error, UnicodeDecodeError, McapError, ValueError):
                 return
     finally:

@@ -31,10 +31,12 @@ from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 
 from biggrasp.errors import RecordError
 from biggrasp.record.indexed import ChunkError, indexed_messages, stream_messages, supported
+from biggrasp.record.wire import raw_image_view
 
-__all__ = ["DamagedRecordError", "RunRecord", "TopicInfo", "RecordMessage", "image_to_array"]
+__all__ = ["DamagedRecordError", "RunRecord", "TopicInfo", "RecordMessage", "RecordedImage", "image_to_array"]
 
 MAGIC = b"\x89MCAP0\r\n"
+RAW_IMAGE = "foxglove.RawImage"
 _FOOTER_SIZE = 1 + 8 + 8 + 8 + 4  # opcode, record length, summary start, summary offset start, summary crc
 _RECORD_PREFIX = struct.Struct("<BQ")
 _FOOTER = struct.Struct("<BQQQI")
@@ -79,6 +81,29 @@ class RecordMessage:
     log_time_ns: int
     schema_name: str
     data: Any
+
+
+@dataclass(frozen=True)
+class RecordedImage:
+    """A ``foxglove.RawImage`` read straight into an array (``RunRecord.messages(image_arrays=True)``).
+
+    Attributes
+    ----------
+    frame_id : str
+    encoding : str
+        As recorded (``32FC1``, ``mono8``, ``16UC1``, ``rgb8`` ...).
+    array : np.ndarray
+        As `image_to_array` returns it for the same message.
+    """
+
+    frame_id: str
+    encoding: str
+    array: np.ndarray
+
+
+def _recorded_image(data: memoryview) -> RecordedImage:
+    view = raw_image_view(data)
+    return RecordedImage(frame_id=view.frame_id, encoding=view.encoding, array=image_to_array(view))
 
 
 def _schema_name(schema: Schema | None) -> str:
@@ -186,10 +211,12 @@ class RunRecord:
     def _raw(
         self, file: IO[bytes], topics: list[str] | None
     ) -> Iterator[tuple[Schema | None, Channel, Message]]:
+        """The raw messages; a message's data is valid only until the next one is asked for (the buffer of a
+        chunk is written again once its messages are handed out), so each is decoded before the next."""
         if self._summary is not None and supported(self._summary):
             count = 0
             try:
-                for item in indexed_messages(file, self._summary, topics):
+                for item in indexed_messages(file, self._summary, topics, reuse=True):  # each is decoded before the next
                     yield item
                     count += 1
             except ChunkError as err:
@@ -204,7 +231,7 @@ class RunRecord:
             except _TAIL_ERRORS as err:
                 raise DamagedRecordError(f"{self._path}: damaged after {count} messages ({type(err).__name__}: {err})") from None
             return
-        yield from stream_messages(file, len(MAGIC), self._prefix_length, topics)
+        yield from stream_messages(file, len(MAGIC), self._prefix_length, topics, reuse=True)
 
     # -- public -----------------------------------------------------------------------------------
 
@@ -228,13 +255,17 @@ class RunRecord:
                     entry[2] += 1
         return [TopicInfo(topic, *counts[topic]) for topic in sorted(counts)]
 
-    def messages(self, topics: Iterable[str] | None = None) -> Iterator[RecordMessage]:
+    def messages(self, topics: Iterable[str] | None = None, *, image_arrays: bool = False) -> Iterator[RecordMessage]:
         """Decoded messages, in log-time order for a complete file and file order for a truncated one.
 
         Parameters
         ----------
         topics : iterable of str, optional
             Only these topics; default all.
+        image_arrays : bool, optional
+            ``foxglove.RawImage`` messages come as `RecordedImage` (frame, encoding and the pixels as a NumPy
+            array, read from the chunk without protobuf: one copy of the pixels instead of three) instead of
+            protobuf messages. Default False.
         """
         wanted = None if topics is None else [topics] if isinstance(topics, str) else list(topics)
         factories = self._decoders()
@@ -243,8 +274,11 @@ class RunRecord:
             for schema, channel, message in self._raw(file, wanted):
                 decode = decoders.get(channel.id)
                 if decode is None:
-                    found = (factory.decoder_for(channel.message_encoding, schema) for factory in factories)
-                    decode = next((d for d in found if d is not None), None)
+                    if image_arrays and channel.message_encoding == "protobuf" and _schema_name(schema) == RAW_IMAGE:
+                        decode = _recorded_image
+                    else:
+                        found = (factory.decoder_for(channel.message_encoding, schema) for factory in factories)
+                        decode = next((d for d in found if d is not None), None)
                     if decode is None:
                         raise RecordError(
                             f"{self._path}: topic {channel.topic!r} has encoding {channel.message_encoding!r}, "
@@ -288,7 +322,8 @@ _IMAGE_LAYOUTS = {  # encoding -> (little-endian dtype, channels)
 
 
 def image_to_array(msg: Any) -> np.ndarray:
-    """A decoded ``foxglove.RawImage`` as a NumPy array.
+    """A decoded ``foxglove.RawImage`` (a protobuf message or a `biggrasp.record.wire.RawImageView`) as a
+    NumPy array.
 
     Returns
     -------

@@ -44,7 +44,16 @@ from typing import Any, Literal, Union
 import numpy as np
 
 from biggrasp.errors import RecordError
-from biggrasp.record.reader import MAGIC, DamagedRecordError, RecordMessage, RunRecord, TopicInfo, image_to_array
+from biggrasp.record.reader import (
+    MAGIC,
+    RAW_IMAGE,
+    DamagedRecordError,
+    RecordedImage,
+    RecordMessage,
+    RunRecord,
+    TopicInfo,
+    image_to_array,
+)
 from biggrasp.record.recorder import RECORD_FORMAT_VERSION
 
 __all__ = [
@@ -63,7 +72,6 @@ __all__ = [
 WRITER_PREFIX = "biggrasp/"
 """The MCAP header's ``library`` field of every record `Recorder` writes starts with this."""
 
-RAW_IMAGE = "foxglove.RawImage"
 LABELS_PREFIX = "/labels/"
 CAMERA_PREFIX = "/camera/"
 
@@ -367,7 +375,7 @@ def objects_of_update(update: Any) -> list[RecordedObject]:
 
 
 def _image(message: RecordMessage) -> np.ndarray:
-    array = image_to_array(message.data)
+    array = message.data.array if isinstance(message.data, RecordedImage) else image_to_array(message.data)
     if message.data.encoding in ("mono8", "8UC1") and (message.topic.endswith("/mask") or message.topic == CAMERA_PREFIX + "mask"):
         return array > 0
     return array
@@ -434,7 +442,8 @@ def _steps_of_instant(messages: list[RecordMessage]) -> Iterator[Step]:
             if isinstance(m.data, dict):
                 yield EventStep(time_ns=m.log_time_ns, topic=m.topic, schema_name=m.schema_name, data=m.data)
             elif m.schema_name == RAW_IMAGE:
-                yield ImageStep(time_ns=m.log_time_ns, topic=m.topic, image=image_to_array(m.data), frame_id=m.data.frame_id)
+                image = m.data.array if isinstance(m.data, RecordedImage) else image_to_array(m.data)
+                yield ImageStep(time_ns=m.log_time_ns, topic=m.topic, image=image, frame_id=m.data.frame_id)
             else:
                 yield MessageStep(time_ns=m.log_time_ns, topic=m.topic, schema_name=m.schema_name, data=m.data)
 
@@ -461,12 +470,12 @@ class Replay:
     def truncated(self) -> bool:
         return self.summary.truncated
 
-    def messages(self, topics: Iterable[str] | None = None) -> Iterator[RecordMessage]:
+    def messages(self, topics: Iterable[str] | None = None, *, image_arrays: bool = False) -> Iterator[RecordMessage]:
         """The decoded messages (`RunRecord.messages`), stopping at damage (then `damage` says where)."""
         if self.record is None:
             return
         try:
-            yield from self.record.messages(topics)
+            yield from self.record.messages(topics, image_arrays=image_arrays)
         except DamagedRecordError as err:
             self.damage = str(err)
 
@@ -479,7 +488,7 @@ class Replay:
             Only messages of these topics (default all).
         """
         instant: list[RecordMessage] = []
-        for message in self.messages(topics):
+        for message in self.messages(topics, image_arrays=True):
             if instant and message.log_time_ns != instant[0].log_time_ns:
                 yield from _steps_of_instant(instant)
                 instant = []
