@@ -83,3 +83,48 @@ def test_run_record_image_arrays_equal_the_protobuf_path(tmp_path):
         else:
             assert a.data == p.data
     assert images == 90
+
+
+def _primitives(rng):
+    from foxglove_schemas_protobuf.TriangleListPrimitive_pb2 import TriangleListPrimitive
+
+    from biggrasp.record.foxglove import MeshEntity, scene_update
+
+    vertices = rng.normal(size=(50, 3))
+    vertices[rng.random((50, 3)) < 0.2] = 0.0  # zero coordinates are left out of the wire bytes
+    vertices[7] = 0.0  # a point of no coordinate at all: an empty entry
+    faces = rng.integers(0, 50, (30, 3))
+    update = scene_update([MeshEntity(id=f"object_{k}", vertices=vertices * (k + 1), faces=faces, pose=np.eye(4),
+                                      metadata={"name": "x"}) for k in range(3)], frame_id="world", time_ns=1)
+    primitives = [t for e in update.entities for t in e.triangles]
+    return primitives + [TriangleListPrimitive()]  # and one without points
+
+
+def test_triangle_points_equal_protobufs_points():
+    from biggrasp.record.wire import triangle_points
+
+    primitives = _primitives(np.random.default_rng(2))
+    got = triangle_points(primitives)
+    assert len(got) == len(primitives)
+    for primitive, points in zip(primitives, got):
+        expected = np.array([(p.x, p.y, p.z) for p in primitive.points], dtype=np.float64).reshape(-1, 3)
+        assert points.shape == expected.shape and points.dtype == np.float64 and np.array_equal(points, expected)
+    assert got[0].shape == (50, 3) and (got[0] == 0).any() and not got[-1].size
+
+
+def test_triangle_points_of_points_protobuf_writes_otherwise_come_from_protobuf():
+    """Points the wire path does not read (a coordinate written twice, out of field order or with an unknown
+    field) still give protobuf's values."""
+    from foxglove_schemas_protobuf.TriangleListPrimitive_pb2 import TriangleListPrimitive
+
+    from biggrasp.record.wire import triangle_points
+
+    def point(*fields):  # a Point3 entry of the given (field number, value) pairs, in this order
+        body = b"".join(bytes([(n << 3) | 1]) + np.float64(v).tobytes() for n, v in fields)
+        return bytes([(2 << 3) | 2, len(body)]) + body
+
+    for entries in ([point((1, 1.0), (1, 2.0))], [point((2, 5.0), (1, 3.0))], [point((1, 1.0)), point((4, 9.0))]):
+        wire = b"".join(entries)
+        primitive = TriangleListPrimitive.FromString(wire)
+        expected = np.array([(p.x, p.y, p.z) for p in primitive.points], dtype=np.float64).reshape(-1, 3)
+        assert np.array_equal(triangle_points([primitive])[0], expected)

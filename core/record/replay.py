@@ -355,11 +355,14 @@ def _header_library(data: bytes) -> str | None:
 def objects_of_update(update: Any) -> list[RecordedObject]:
     """The objects of a decoded ``foxglove.SceneUpdate`` (one per triangle list of each entity)."""
     from biggrasp.record.foxglove import transform_to_matrix
+    from biggrasp.record.wire import triangle_points
 
+    primitives = [triangles for entity in update.entities for triangles in entity.triangles]
+    points = iter(triangle_points(primitives))
     objects = []
     for entity in update.entities:
         for triangles in entity.triangles:
-            vertices = np.array([(p.x, p.y, p.z) for p in triangles.points], dtype=np.float64).reshape(-1, 3)
+            vertices = next(points)
             faces = np.asarray(triangles.indices, dtype=np.int64).reshape(-1, 3)
             objects.append(
                 RecordedObject(
