@@ -3,8 +3,8 @@ through its chunk index (`indexed_messages`), a record cut short in file order (
 
 The mcap library's indexed reader puts every chunk and every message through a Python-level priority queue
 and decompresses one chunk at a time. Here chunks are taken in the index's order (message start time, then
-file offset), read with ``os.pread`` and decompressed (zstd releases the GIL) and CRC-checked by a small
-thread pool a few chunks ahead of the caller, and messages are merged with a heap of plain tuples, emitted
+file offset), read with ``os.pread`` and decompressed (zstd releases the GIL) and CRC-checked (ISA-L's
+crc32, about six times zlib's) by a small thread pool a few chunks ahead of the caller, and messages are merged with a heap of plain tuples, emitted
 once no later chunk can hold an earlier message. The order is the mcap reader's: log time, then chunk
 offset, then position in the chunk. A record cut short (no footer, so no index) is walked record by record
 up to a given length, its chunks decompressed ahead the same way, and its messages come in file order.
@@ -23,12 +23,12 @@ import io
 import os
 import struct
 import threading
-import zlib
 from collections.abc import Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import IO, Any
 
 import zstandard
+from isal.isal_zlib import crc32
 from mcap.opcode import Opcode
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
@@ -118,7 +118,7 @@ def _read_chunk(fd: int, offset: int, chunk_length: int, validate_crc: bool, buf
         if records_length != size:
             raise ChunkError(f"chunk at {offset}: {records_length} bytes stored, its header says {size}")
         data[:] = records
-    if validate_crc and crc != 0 and zlib.crc32(data) != crc:
+    if validate_crc and crc != 0 and crc32(data) != crc:
         buffers.give(buffer)
         raise ChunkError(f"chunk at {offset}: CRC mismatch (the chunk was changed after it was written)")
     return buffer, data

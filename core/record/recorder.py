@@ -55,6 +55,7 @@ VERSIONED_DISTRIBUTIONS = (
     "foxglove-schemas-protobuf",
     "protobuf",
     "zstandard",
+    "isal",
     "pluggy",
     "zarr",
     "sapien",
