@@ -1,17 +1,23 @@
 """Run records: how fast replay reads them, and what recording costs the commands that write them.
 
-    python benchmarks/bench_replay.py [--demo-scenes 2] [--copies 100] [--rounds 2] [--pick-rounds 3]
-        [--commands demo,generate,pick] [--skip-overhead] [--skip-read]
+    python benchmarks/bench_replay.py [--demo-scenes 2] [--copies 100] [--read-repeats 3] [--baseline GIT_REF]
+        [--rounds 2] [--pick-rounds 3] [--commands demo,generate,pick] [--skip-overhead] [--skip-read]
 
 Read throughput. A real ``biggrasp demo`` record (240 x 240 s1 scenes on the built-in objects, every installed
 gripper, `--demo-scenes` scenes) is made first; its steps are then recorded again `--copies` times over into
 one large record (the same images, maps, meshes and JSON with shifted log times, written by `Recorder` as the
-commands write them), so the file holds real data at a realistic compression ratio. On that file it times,
-in MB of file per second of wall time:
+commands write them), so the file holds real data at a realistic compression ratio (printed, with the
+uncompressed size: MB of file per second depend on it). On that file it times, in MB of file per second of
+wall time and per CPU second of all the process's threads (on a shared machine the wall time says how busy
+the machine was as much as what the read costs), each read `--read-repeats` times in a fresh process:
   - ``RunRecord.messages()``: every message read and decoded (protobuf and JSON);
   - ``Replay.steps()``: the typed steps, images as NumPy arrays;
   - ``timeline()``: the rows ``biggrasp replay`` prints (steps plus per-image statistics);
-  - the same record cut 1 KiB before its end (a crashed run: no footer, no index), ``RunRecord.messages()``.
+  - the same record cut 1 KiB before its end (a crashed run: no footer, no index), ``RunRecord.messages()``;
+  - without `--baseline`: the mcap library's indexed reader with the same decoders, for comparison.
+With ``--baseline main`` (any git revision) the same reads of biggrasp as it was at that revision (``git
+archive`` of core/, imported in place of the installed package) alternate with the current code's, and the
+medians' ratios are printed: the before and after of a change, measured in one run.
 
 Outside readers. The demo record cut at 42 evenly spaced offsets: how many messages `RunRecord` and the
 ``mcap`` library's readers return from each cut file, and what they raise (docs/mcap.md quotes this).
