@@ -28,12 +28,16 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from typing import IO, Any
 
 import zstandard
-from isal.isal_zlib import crc32
 from mcap.opcode import Opcode
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Schema
 from mcap.summary import Summary
+
+try:  # ISA-L's CRC-32 is ~6x zlib's, a fifth of a replay's CPU time; zlib's gives the same value where isal is missing
+    from isal.isal_zlib import crc32
+except ImportError:  # pragma: no cover - isal is a dependency; this keeps records readable without it
+    from zlib import crc32
 
 __all__ = ["ChunkError", "READ_AHEAD", "indexed_messages", "stream_messages", "supported"]
 
