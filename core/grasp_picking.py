@@ -6,7 +6,8 @@ the mask above the threshold are the candidates (a pixel equal to the maximum of
 is posed at its pixel's surface point with the approach and yaw the `GraspDecoding` names.
 
 Two refinements a decoding may declare: a ``holds_map`` (pixels the maps flag as not holding, below 0.5,
-are never proposed; used where the maps carry it) and ``prefer_top_layer`` (the caller passes the
+are never proposed; used where the maps carry it: the labels' 0/1 flag, or a network's predicted
+probability) and ``prefer_top_layer`` (the caller passes the
 top-layer objects' pixels, `biggrasp.layers.top_layer_mask`, as `preferred`: their peaks are ranked before
 any other, each group found on its own pixels so that a covered neighbour's higher peak cannot hide a
 top-layer one).
@@ -68,16 +69,12 @@ def holding_mask(maps: Mapping[str, np.ndarray], mask: np.ndarray, decoding: Gra
     return np.asarray(mask, dtype=bool) & (np.asarray(maps[name]) >= 0.5)
 
 
-def pick_grasps(maps: Mapping[str, np.ndarray], mask: np.ndarray, view: RenderedView, decoding: GraspDecoding,
-                preferred: np.ndarray | None = None) -> RankedGrasps:
-    """Ranked grasp poses from `maps` (label or predicted) over `view`.
+def ranked_pixels(maps: Mapping[str, np.ndarray], mask: np.ndarray, decoding: GraspDecoding,
+                  preferred: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The pixels `pick_grasps` poses, best first, and their smoothed quality: ((G, 2) int (v, u), (G,) float32).
 
-    Candidates are the pixels of `mask` that hold (`holding_mask`). With `preferred` ((H, W) bool, e.g. the
-    top-layer objects' pixels), the peaks among the preferred candidates come first, then those among the
-    others, each group best first. The position is the pixel's surface point (`RenderedView.points_world`);
-    the approach is world +z or the unit vector of the approach map at the pixel; the yaw about it is
-    atan2(sin 2φ, cos 2φ) / 2 from the angle maps (0 without them).
-    """
+    Candidates are the pixels of `mask` that hold (`holding_mask`); with `preferred` ((H, W) bool) the peaks
+    among the preferred candidates come first, then those among the others, each group best first."""
     allowed = holding_mask(maps, mask, decoding)
     groups = [allowed] if preferred is None else [allowed & preferred, allowed & ~np.asarray(preferred, dtype=bool)]
     picks, scores = [], []
@@ -86,12 +83,26 @@ def pick_grasps(maps: Mapping[str, np.ndarray], mask: np.ndarray, view: Rendered
         picks.append(picked)
         scores.append(smooth[picked[:, 0], picked[:, 1]])
     picked = np.concatenate(picks)[: decoding.max_grasps]
-    score = np.concatenate(scores)[: decoding.max_grasps].astype(np.float32)
+    return picked, np.concatenate(scores)[: decoding.max_grasps].astype(np.float32)
+
+
+def pick_grasps(maps: Mapping[str, np.ndarray], mask: np.ndarray, view: RenderedView, decoding: GraspDecoding,
+                preferred: np.ndarray | None = None) -> RankedGrasps:
+    """Ranked grasp poses from `maps` (label or predicted) over `view`.
+
+    The pixels are `ranked_pixels`' (`preferred`: e.g. the top-layer objects' pixels). The position is the
+    pixel's surface point (`RenderedView.points_world`); the approach is world +z or the unit vector of the
+    approach map at the pixel, turned over where it points down (a_z < 0: labels never do, an untrained
+    network's prediction may; the contact models evaluate approaches from above only); the yaw about it is atan2(sin 2φ, cos 2φ) / 2 from the angle maps (0 without
+    them).
+    """
+    picked, score = ranked_pixels(maps, mask, decoding, preferred)
     vs, us = picked[:, 0], picked[:, 1]
     points = view.points_world()[vs, us]
     if decoding.approach == "map":
         axes = np.asarray(maps[decoding.approach_map], dtype=np.float64)[:, vs, us].T
         axes = axes / np.maximum(np.linalg.norm(axes, axis=1), 1e-12)[:, None]
+        axes = np.where(axes[:, 2:3] < 0.0, -axes, axes)  # a predicted axis pointing down is turned up: grippers come from above
     else:
         axes = np.tile([0.0, 0.0, 1.0], (len(vs), 1))
     yaw = None

@@ -15,6 +15,7 @@ from biggrasp.network import BigNetConfig, ResidualBlock, bignet, count_paramete
 from biggrasp.network.blocks import CBAM, Up
 
 AUTHORS_PARAMETERS = 2_409_161  # the authors' released BIG_Net with its three chameleon heads
+HOLDS_HEAD_PARAMETERS = 128 * 3 * 3 + 1  # ours: the holds output's 3x3 conv on the quality branch's 128 channels, and its bias
 GRIPPER = "chameleon_dhef"
 
 
@@ -31,14 +32,19 @@ def chameleon_net(registry):
     return bignet(GRIPPER, registry=registry).eval()
 
 
-def test_chameleon_network_has_the_authors_parameter_count(chameleon_net):
+def test_chameleon_network_has_the_authors_parameter_count_plus_the_holds_head(chameleon_net):
     # the plugin's head follows the authors' code (CBAM in the quality and step branches): their count exactly
-    assert count_parameters(chameleon_net) == AUTHORS_PARAMETERS
+    # for Q, D and S, plus one 3x3 conv for the holds output ours adds to the quality branch
+    holds = chameleon_net.branches["quality"].heads["holds"]
+    assert count_parameters(holds) == HOLDS_HEAD_PARAMETERS == 1_153
+    assert count_parameters(chameleon_net) - count_parameters(holds) == AUTHORS_PARAMETERS
+    n = count_parameters(chameleon_net)
+    assert n == 2_410_314 and abs(n - AUTHORS_PARAMETERS) <= 0.02 * AUTHORS_PARAMETERS
 
 
 def test_the_papers_text_arrangement_is_within_2_percent_of_the_authors_count(chameleon_net):
     n = count_parameters(bignet(head=papers_text_arrangement(chameleon_net.head)))
-    assert n == 2_408_615 and abs(n - AUTHORS_PARAMETERS) <= 0.02 * AUTHORS_PARAMETERS
+    assert n == 2_408_615 + HOLDS_HEAD_PARAMETERS and abs(n - AUTHORS_PARAMETERS) <= 0.02 * AUTHORS_PARAMETERS
 
 
 def test_the_papers_numbers_are_the_layers(chameleon_net):
@@ -54,6 +60,8 @@ def test_the_papers_numbers_are_the_layers(chameleon_net):
         assert [(u.in_channels, u.out_channels, u.kernel_size, u.stride) for u in ups] == [
             (32, 32, (3, 3), (2, 2)), (32, 64, (3, 3), (2, 2)), (64, 128, (9, 9), (2, 2))]
         assert all(h.kernel_size == (3, 3) and h.in_channels == 128 for h in branch.heads.values())
+    assert {name: list(b.heads) for name, b in chameleon_net.branches.items()} == {
+        "quality": ["quality", "holds"], "direction": ["direction"], "step": ["step"]}
 
 
 def test_maps_come_out_at_full_resolution_for_240_and_480_px_inputs(chameleon_net):
@@ -62,8 +70,9 @@ def test_maps_come_out_at_full_resolution_for_240_and_480_px_inputs(chameleon_ne
         depth = 0.7 + 0.05 * torch.rand(1, 1, size, size)
         with torch.no_grad():
             out = model(depth.to(memory_format=torch.channels_last))
-        assert list(out) == ["quality", "direction", "step"]
+        assert list(out) == ["quality", "holds", "direction", "step"]
         assert out["quality"].shape == (1, 1, size, size)
+        assert out["holds"].shape == (1, 1, size, size)
         assert out["direction"].shape == (1, 3, size, size)
         assert out["step"].shape == (1, 1, size, size)
 

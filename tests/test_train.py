@@ -236,7 +236,9 @@ def test_the_record_holds_losses_validations_and_sample_maps(small_dataset, tmp_
     assert [s["step"] for s in steps] == [1, 2, 3, 4] and all(math.isfinite(s["loss"]) for s in steps)
     validations = [m.data for m in record.messages(["/train/validation"])]
     assert [v["step"] for v in validations] == [2, 4]
-    assert set(validations[-1]["errors"]) == {"eps_q", "eps_d_deg", "eps_s_mm"}
+    assert set(validations[-1]["errors"]) == {"eps_q", "eps_holds", "eps_d_deg", "eps_s_mm"}
+    assert 0.0 <= validations[-1]["flags"]["holds_accuracy"] <= 1.0 and set(validations[-1]["losses"]) == {"quality", "holds", "direction", "step"}
+    assert "/train/samples/0/holds_pred" in topics and "/train/samples/0/holds_label" in topics
 
 
 def test_cached_scenes_are_the_samples_of_the_dataset(small_dataset):

@@ -87,6 +87,9 @@ def train(
         p = summary["preload"]
         out.print(f"  preloaded {p['scenes']} scenes ({p['bytes'] / 1e9:.2f} GB on {p['storage']}) in {p['seconds']:.1f} s, {p['scenes_per_s']:.1f} scenes/s")
     out.print(f"  validation at step {val.get('step')}: loss {val.get('loss', float('nan')):.4g}; {errors}")
+    flags = {k: v for k, v in (val.get("flags") or {}).items() if v is not None and not k.endswith("_label_share")}
+    if flags:
+        out.print("  flags at 0.5: " + ", ".join(f"{k} {v:.4g}" for k, v in flags.items()))
     out.print(f"  predicting the training means instead: {baseline}")
     if not summary.get("stopped_early"):
         out.print(f"  model {out_dir / 'model.safetensors'}; record {summary['record']}")

@@ -30,7 +30,8 @@ def dataset_head(root: str | Path, gripper: str, registry) -> tuple[NetworkHeadS
     head = definition.network_head(spec)
     missing = [o.map for o in head.outputs if o.map not in entry.maps]
     if missing:
-        raise DatasetError(f"{root}: the {gripper!r} labels lack map {', '.join(map(repr, missing))} that its network head predicts")
+        raise DatasetError(f"{root}: the {gripper!r} labels lack map {', '.join(map(repr, missing))} that its network head predicts "
+                           f"(a dataset labelled before the head predicted it, or one that chose its maps): generate it again with this biggrasp")
     for o in head.outputs:
         channels = int(np.prod(entry.maps[o.map].leading)) if entry.maps[o.map].leading else 1
         if channels != o.channels:

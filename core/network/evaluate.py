@@ -18,10 +18,11 @@ from biggrasp.data.layout import read_layout
 from biggrasp.errors import DatasetError
 from biggrasp.network.checkpoint import load_model, read_description, resolve_checkpoint
 from biggrasp.network.data import constant_prediction, make_loader, to_device
-from biggrasp.network.metrics import PAPER_TABLE_II, ErrorMeter
+from biggrasp.network.metrics import PAPER_TABLE_II, ErrorMeter, FlagMeter, TopGraspMeter
 from biggrasp.network.train import _autocast, _resolve_device
 
 FIGURE_SCENES = 3
+TOP_GRASPS = 5  # the decoded grasps per scene whose holding `TopGraspMeter` checks (``top5_holds``)
 
 
 def dataset_scenario(layout) -> str | None:
@@ -52,7 +53,9 @@ def _check_maps(layout, root: Path, model) -> dict[str, str]:
 
 def evaluate_dataset(model, root: Path, *, training: dict[str, Any], split: str, max_scenes: int | None, batch: int,
                      device: torch.device, workers: int) -> tuple[dict[str, Any], list[dict[str, np.ndarray]]]:
-    """Eq. 25 errors of `model` on one dataset's scenes (and those of predicting the training means), and
+    """Eq. 25 errors of `model` on one dataset's scenes (and those of predicting the training means), its
+    flag outputs' scores (`FlagMeter`, e.g. the chameleon's ``holds``), whether the grasps its decoding picks
+    hold by the labels (`TopGraspMeter`, where the decoding names a ``holds_map`` the dataset stores), and
     the first scenes' arrays for the figure."""
     from biggrasp.data.torch_dataset import GraspDataset
 
@@ -60,6 +63,10 @@ def evaluate_dataset(model, root: Path, *, training: dict[str, Any], split: str,
     units = _check_maps(layout, root, model)
     config = training.get("config", {})
     maps = [o.map for o in model.head.outputs]
+    holds_map = model.head.decoding.holds_map
+    judge_grasps = holds_map is not None and holds_map in layout.grippers[model.gripper].maps
+    if judge_grasps and holds_map not in maps:
+        maps.append(holds_map)  # the labels that judge the decoded grasps, also for a head that does not predict it
     options = {"test_fraction": config.get("test_fraction", 0.1), "split_seed": config.get("split_seed", 0), "noise_seed": config.get("seed", 0), "maps": maps}
     if split == "test":
         dataset = GraspDataset(root, model.gripper, split="test", **options)
@@ -76,7 +83,10 @@ def evaluate_dataset(model, root: Path, *, training: dict[str, Any], split: str,
     n = len(dataset) if max_scenes is None else min(max_scenes, len(dataset))
     batches = [list(range(i, min(i + batch, n))) for i in range(0, n, batch)]
     meter = ErrorMeter(model.head, units)
+    flags = FlagMeter(model.head)
+    grasps = TopGraspMeter(model.head.decoding, top=TOP_GRASPS) if judge_grasps else None
     baseline = ErrorMeter(model.head, units) if training.get("train_means") else None
+    baseline_flags = FlagMeter(model.head) if baseline is not None else None
     kept: list[dict[str, np.ndarray]] = []
     cuda = device.type == "cuda"
     t0 = time.perf_counter()
@@ -87,8 +97,14 @@ def evaluate_dataset(model, root: Path, *, training: dict[str, Any], split: str,
                 outputs = model(b["depth"])
             outputs = {k: v.float() for k, v in outputs.items()}
             per_pixel = meter.add(outputs, b)
+            flags.add(outputs, b)
+            if grasps is not None:
+                grasps.add(outputs, b)
             if baseline is not None:
-                baseline.add(constant_prediction(model.head, training["train_means"], b["depth"].cpu()), {k: v.cpu() for k, v in b.items()})
+                constant = constant_prediction(model.head, training["train_means"], b["depth"].cpu())
+                on_cpu = {k: v.cpu() for k, v in b.items()}
+                baseline.add(constant, on_cpu)
+                baseline_flags.add(constant, on_cpu)
             for i in range(min(FIGURE_SCENES - len(kept), len(b["depth"]))):
                 entry = {"scene": int(b["scene"][i]), "depth": b["depth"][i, 0].cpu().numpy(), "mask": b["mask"][i].cpu().numpy()}
                 for o in model.head.outputs:
@@ -97,10 +113,13 @@ def evaluate_dataset(model, root: Path, *, training: dict[str, Any], split: str,
                     entry[f"{o.map}/error"] = per_pixel[o.map][i].cpu().numpy()
                 kept.append(entry)
     errors = meter.means()
+    flag_scores = flags.means()
     result = {
         "data": str(root), "scenario": dataset_scenario(layout), "split": split, "scenes": n, "pixels": meter.count,
         "image": [layout.height, layout.width], "seconds": time.perf_counter() - t0, "errors": errors, "error_keys": meter.keys,
-        "baseline_errors": baseline.means() if baseline is not None else None, **errors,
+        "baseline_errors": baseline.means() if baseline is not None else None,
+        "flags": flag_scores, "baseline_flags": baseline_flags.means() if baseline_flags is not None else None,
+        "grasps": grasps.means() if grasps is not None else None, **errors, **flag_scores,
     }
     return result, kept
 
@@ -142,25 +161,31 @@ def evaluate_datasets(data: Sequence[Path], checkpoint: Path, *, split: str = "t
 
 
 def table_rows(result: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
-    """Header and rows of the printed table: per error, this model, the training-mean prediction and the
-    paper's BIG-Net II and I (Table II) for each dataset's scenario."""
-    header = ["error"]
+    """Header and rows of the printed table: per error (eq. 25), flag score and decoded-grasp holding share,
+    this model, the training-mean prediction and the paper's BIG-Net II and I (Table II, errors only) for each
+    dataset's scenario."""
+    header = ["metric"]
     for r in result["datasets"]:
         tag = r["scenario"] or Path(r["data"]).name
         header += [f"this model ({tag})", f"training means ({tag})", f"paper BIG-Net II ({tag})", f"paper BIG-Net I ({tag})"]
-    keys: list[str] = []
+    sections = (("errors", "baseline_errors"), ("flags", "baseline_flags"), ("grasps", None))
+    keys: list[tuple[str, str | None, str]] = []
     for r in result["datasets"]:
-        keys += [k for k in r["errors"] if k not in keys]
+        for section, baseline in sections:
+            for k in r.get(section) or {}:
+                shown = not (k.endswith("_label_share") or k.startswith("scenes"))  # counts, not scores
+                if shown and (section, baseline, k) not in keys:
+                    keys.append((section, baseline, k))
 
     def fmt(value) -> str:
         return "-" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.4g}"
 
     rows = []
-    for key in keys:
+    for section, baseline, key in keys:
         row = [key]
         for r in result["datasets"]:
             sc = r["scenario"]
-            row += [fmt(r["errors"].get(key)), fmt((r["baseline_errors"] or {}).get(key)),
+            row += [fmt((r.get(section) or {}).get(key)), fmt((r.get(baseline) or {}).get(key) if baseline else None),
                     fmt(PAPER_TABLE_II["BIG-Net II"].get(sc, {}).get(key)), fmt(PAPER_TABLE_II["BIG-Net I"].get(sc, {}).get(key))]
         rows.append(row)
     return header, rows

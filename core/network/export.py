@@ -159,7 +159,7 @@ def export_model(
         own = config.get("data") and Path(config["data"]).resolve() == root.resolve()
         split = "test" if own else "all"
         result, _ = evaluate_dataset(shipped, root, training=training, split=split, max_scenes=scenes, batch=batch, device=torch_device, workers=0)
-        entry = {key: result[key] for key in ("data", "scenario", "split", "scenes", "pixels", "errors", "baseline_errors")}
+        entry = {key: result[key] for key in ("data", "scenario", "split", "scenes", "pixels", "errors", "baseline_errors", "flags", "grasps")}
         if dtype == "float16":
             full, _ = evaluate_dataset(reference, root, training=training, split=split, max_scenes=scenes, batch=batch, device=torch_device, workers=0)
             entry["errors_float32"] = full["errors"]
@@ -232,6 +232,12 @@ def card_markdown(card: dict[str, Any]) -> str:
         for e in m["evaluations"]:
             fmt = lambda errs: ", ".join(f"{k} {x:.4g}" for k, x in (errs or {}).items()) or "-"  # noqa: E731
             lines.append(f"| {e['data']} | {e['scenario'] or 'custom'} | {e['split']} | {e['scenes']} | {fmt(e['errors'])} | {fmt(e.get('errors_float32'))} | {fmt(e['baseline_errors'])} |")
+        scored = [e for e in m["evaluations"] if e.get("flags") or e.get("grasps")]
+        if scored:
+            lines += ["", "Whether grasps hold (flag outputs at 0.5 over foreground pixels; the decoded grasps judged by the labels' holds):", ""]
+            for e in scored:
+                shown = {**(e.get("flags") or {}), **(e.get("grasps") or {})}
+                lines.append(f"* {e['data']}: " + ", ".join(f"{k} {x:.4g}" if isinstance(x, float) else f"{k} {x}" for k, x in shown.items()))
     if card.get("float16_vs_float32"):
         f = card["float16_vs_float32"]
         lines += ["", f"float16 weights against float32 on {f['scenes']} held-out scenes ({f['pixels']:,} foreground pixels): largest |Δ| "

@@ -3,14 +3,16 @@ frames (eq. 2), through one interface for every planner.
 
 Planners: ``network`` (a checkpoint's predicted maps, decoded as the gripper's head declares:
 `biggrasp.grasp_picking.pick_grasps`, i.e. the smoothed quality's peaks, posed along the predicted
-direction; for the chameleon on top-layer objects first and never where the maps flag a grasp as not
-holding), ``oracle`` (the same decoding of the simulator's own labels, whose ``holds`` map it uses), and the paper's baselines
+direction; for the chameleon on top-layer objects first and never where the predicted ``holds`` is below
+0.5; a checkpoint whose head predicts no ``holds`` is decoded on its quality alone), ``oracle`` (the same
+decoding of the simulator's own labels, with their ``holds`` map), and the paper's baselines
 ``random`` (a foreground pixel) and ``centroid`` (the top object's best pixel near its mass centre), which
 take the labels' pose at their pixel. The label planners need the scene (the simulator labels it).
 
 A grasp: pixel (u, v) and its depth, the approach direction d (unit, pointing out of the surface; the
-gripper moves along -d), the quality q and the gripping step s (metres; the head's ``step`` map where it
-predicts one, else 0). Frames: camera (OpenCV optical), world (table plane z = 0), robot (the arm's base,
+gripper moves along -d), the quality q, the gripping step s (metres; the head's ``step`` map where it
+predicts one, else 0) and, where the maps carry the decoding's ``holds_map``, its value there (the labels'
+0/1 flag, or the network's probability that the grasp holds; None otherwise). Frames: camera (OpenCV optical), world (table plane z = 0), robot (the arm's base,
 `biggrasp.robots.iiwa14.RobotPlacement`).
 """
 
@@ -47,11 +49,12 @@ class PlannedGrasp:
     direction_camera: np.ndarray
     point_robot: np.ndarray
     direction_robot: np.ndarray
+    holds: float | None = None
 
     def to_json(self) -> dict[str, Any]:
         r = lambda a: [round(float(x), 6) for x in a]  # noqa: E731
         return {
-            "rank": self.rank, "q": self.quality, "score": self.score, "s_m": self.step_m,
+            "rank": self.rank, "q": self.quality, "score": self.score, "s_m": self.step_m, "holds": self.holds,
             "image": {"u": self.pixel[0], "v": self.pixel[1], "depth_m": self.depth_m, "d": r(self.direction_camera)},
             "camera": {"p": r(self.point_camera), "d": r(self.direction_camera)},
             "world": {"p": r(self.point_world), "d": r(self.direction_world)},
@@ -93,14 +96,24 @@ def _frames(view: RenderedView, T_world_robot: np.ndarray, points: np.ndarray, d
 
 
 def _planned(view: RenderedView, T_world_robot: np.ndarray, pixels: np.ndarray, points: np.ndarray, directions: np.ndarray,
-             quality: np.ndarray, score: np.ndarray, step: np.ndarray) -> list[PlannedGrasp]:
+             quality: np.ndarray, score: np.ndarray, step: np.ndarray, holds: np.ndarray | None = None) -> list[PlannedGrasp]:
     (pc, dc), (pr, dr) = _frames(view, T_world_robot, points, directions)
     return [
         PlannedGrasp(rank=k, pixel=(int(pixels[k, 0]), int(pixels[k, 1])), depth_m=float(view.depth[pixels[k, 1], pixels[k, 0]]),
                      quality=float(quality[k]), score=float(score[k]), step_m=float(step[k]), point_world=points[k], direction_world=directions[k],
-                     point_camera=pc[k], direction_camera=dc[k], point_robot=pr[k], direction_robot=dr[k])
+                     point_camera=pc[k], direction_camera=dc[k], point_robot=pr[k], direction_robot=dr[k],
+                     holds=None if holds is None else float(holds[k]))
         for k in range(len(pixels))
     ]
+
+
+def _holds_at(maps, decoding, vs: np.ndarray, us: np.ndarray) -> np.ndarray | None:
+    """The decoding's ``holds_map`` at the pixels (a label's 0/1, a network's probability); None where the
+    maps carry none."""
+    name = decoding.holds_map if decoding is not None else None
+    if name is None or name not in maps:
+        return None
+    return np.asarray(maps[name], dtype=np.float64)[vs, us]
 
 
 def decode(maps: dict[str, np.ndarray], mask: np.ndarray, view: RenderedView, decoding, T_world_robot: np.ndarray, top: int,
@@ -121,7 +134,8 @@ def decode(maps: dict[str, np.ndarray], mask: np.ndarray, view: RenderedView, de
         return []
     us, vs = ranked.pixels[:, 0], ranked.pixels[:, 1]
     step = np.asarray(maps[STEP_MAP], dtype=np.float64)[vs, us] if STEP_MAP in maps else np.zeros(len(us))
-    return _planned(view, T_world_robot, ranked.pixels, ranked.poses.position, ranked.poses.approach, ranked.quality, ranked.scores, step)
+    return _planned(view, T_world_robot, ranked.pixels, ranked.poses.position, ranked.poses.approach, ranked.quality, ranked.scores, step,
+                    _holds_at(maps, decoding, vs, us))
 
 
 def network_maps(model, depth: np.ndarray) -> dict[str, np.ndarray]:
@@ -172,4 +186,4 @@ def plan_labels(planner: str, labels, view: RenderedView, scene, decoding, T_wor
     q = float(labels.maps["quality"][v, u]) if "quality" in labels.maps else float("nan")
     step = float(labels.maps[STEP_MAP][v, u]) if STEP_MAP in labels.maps else 0.0
     return _planned(view, T_world_robot, np.array([[int(u), int(v)]]), poses.position[index][None], poses.approach[index][None],
-                    np.array([q]), np.array([q]), np.array([step]))
+                    np.array([q]), np.array([q]), np.array([step]), _holds_at(labels.maps, decoding, np.array([v]), np.array([u])))

@@ -46,11 +46,11 @@ from pydantic import Field
 from biggrasp.config import Config
 from biggrasp.errors import ConfigError, NetworkError
 from biggrasp.network.bignet import BigNet, BigNetConfig, bignet, count_parameters
-from biggrasp.network.checkpoint import checkpoint_name, latest_checkpoint, load_training_state, save_checkpoint
+from biggrasp.network.checkpoint import checkpoint_name, latest_checkpoint, load_training_state, read_description, save_checkpoint
 from biggrasp.network.data import constant_prediction, dataset_head, epoch_batches, make_loader, to_device, training_means
 from biggrasp.network.distributed import global_count, global_mean
 from biggrasp.network.losses import head_loss
-from biggrasp.network.metrics import ErrorMeter
+from biggrasp.network.metrics import ErrorMeter, FlagMeter
 from biggrasp.network.preload import PRELOAD_MODES, add_noise, step_noise
 from biggrasp.seeds import MAX_SEED
 
@@ -155,10 +155,11 @@ class _Distributed:
 
 def validate(model: BigNet, loader, *, device: torch.device, amp: bool, channels_last: bool, units: dict[str, str],
              forward: Callable | None = None, samples: int = 0) -> tuple[dict[str, Any], list[dict[str, np.ndarray]]]:
-    """Loss and eq. 25 errors over `loader`'s scenes; and the first `samples` scenes' inputs, labels and
-    predictions as arrays (for the record)."""
+    """Loss, eq. 25 errors and flag scores (`FlagMeter`) over `loader`'s scenes; and the first `samples`
+    scenes' inputs, labels and predictions as arrays (for the record)."""
     forward = forward or model
     meter = ErrorMeter(model.head, units)
+    flags = FlagMeter(model.head)
     loss_sum, parts_sum, pixels = 0.0, {o.map: 0.0 for o in model.head.outputs}, 0
     kept: list[dict[str, np.ndarray]] = []
     was_training = model.training
@@ -176,6 +177,7 @@ def validate(model: BigNet, loader, *, device: torch.device, amp: bool, channels
                 parts_sum[k] += float(v) * n
             pixels += n
             meter.add(outputs, batch)
+            flags.add(outputs, batch)
             for i in range(min(samples - len(kept), len(batch["depth"]))):
                 entry = {"scene": int(batch["scene"][i]), "depth": batch["depth"][i, 0].float().cpu().numpy(), "mask": batch["mask"][i].cpu().numpy()}
                 for o in model.head.outputs:
@@ -184,7 +186,7 @@ def validate(model: BigNet, loader, *, device: torch.device, amp: bool, channels
                 kept.append(entry)
     model.train(was_training)
     result = {"loss": loss_sum / max(pixels, 1), "losses": {k: v / max(pixels, 1) for k, v in parts_sum.items()},
-              "errors": meter.means(), "pixels": pixels}
+              "errors": meter.means(), "flags": flags.means(), "pixels": pixels}
     return result, kept
 
 
@@ -223,6 +225,26 @@ def _prune(folder: Path, keep: int) -> None:
     for old in pairs[:-keep]:
         for path in (old, old.with_suffix(".json")):
             path.unlink(missing_ok=True)
+
+
+def _check_resumed_head(checkpoint: Path, model: BigNet) -> None:
+    """NetworkError unless `checkpoint` holds the head `model` has (the one the gripper's plugin now
+    declares): a run begun with another head, e.g. before the chameleon's ``holds`` output existed, cannot go
+    on with this one. (The backbone's numbers are part of the run's configuration, checked before.)"""
+    stored = read_description(checkpoint).get("head")
+    current = model.head.model_dump(mode="json")
+    if stored == current:
+        return
+
+    def outputs(head: Any) -> str:
+        try:
+            return "; ".join(f"{b['name']}: {', '.join(o['map'] for o in b['outputs'])}" for b in head["branches"])
+        except (KeyError, TypeError):
+            return "unreadable"
+
+    was, now = outputs(stored), outputs(current)
+    what = f"the run's head predicts ({was}), the gripper's head now ({now})" if was != now else "the gripper's head now declares other settings for the same outputs"
+    raise NetworkError(f"{checkpoint}: {what}; the run cannot resume with this biggrasp: start a new run (another --out)")
 
 
 def _next_record(out: Path) -> Path:
@@ -356,6 +378,7 @@ def train(
     latest = latest_checkpoint(checkpoints)
     history: list[dict[str, Any]] = []
     if latest is not None:
+        _check_resumed_head(latest, model)
         state = load_training_state(latest, model, optimizer)
         step, resumed_from, history = int(state["step"]), str(latest), list(state.get("validations", []))
     forward: Callable = model
