@@ -264,12 +264,13 @@ def test_preloaded_scenes_are_the_datasets_samples(small_dataset):
     from biggrasp.data.torch_dataset import GraspDataset
     from biggrasp.network.preload import preload_splits
 
-    maps = ["quality", "direction", "step"]
+    maps = ["quality", "holds", "direction", "step"]
     clean = GraspDataset(small_dataset, GRIPPER, split="train", noise_sigma_m=0.0, maps=maps)
     noisy = GraspDataset(small_dataset, GRIPPER, split="test", noise_seed=5, maps=maps)
     loaded = preload_splits(small_dataset, GRIPPER, maps, {"train": clean.scene_indices, "test": noisy.scene_indices},
                             torch.device("cpu"), noisy={"test": (noisy.sigma_m, 5)}, threads=2)
     assert loaded["train"].maps["quality"].dtype == torch.float16 and loaded["train"].depth.dtype == torch.float32
+    assert loaded["train"].maps["holds"].dtype == torch.uint8  # a flag, stored as uint8 and kept so
     for split, dataset in (("train", clean), ("test", noisy)):
         rows = list(range(len(dataset)))[::-1][:5]
         batch = loaded[split].batch(rows, torch.device("cpu"))
@@ -278,7 +279,7 @@ def test_preloaded_scenes_are_the_datasets_samples(small_dataset):
             for key in sample:
                 assert batch[key].dtype == sample[key].dtype, (split, key)
                 assert torch.equal(batch[key][j], sample[key]), (split, key, k)
-    assert loaded["train"].nbytes == len(clean) * 64 * 64 * (4 + 1 + 2 * 5) + 8 * len(clean)
+    assert loaded["train"].nbytes == len(clean) * 64 * 64 * (4 + 1 + 2 * 5 + 1) + 8 * len(clean)
 
 
 def test_step_noise_is_fixed_by_seed_epoch_and_step_and_leaves_holes_at_zero():
@@ -427,7 +428,7 @@ def test_two_gloo_processes_compute_the_gradient_of_one_process_on_the_global_ba
     from biggrasp.data.torch_dataset import GraspDataset
     from biggrasp.network.preload import add_noise, step_noise
 
-    data = GraspDataset(small_dataset, GRIPPER, noise_sigma_m=0.0, maps=["quality", "direction", "step"])
+    data = GraspDataset(small_dataset, GRIPPER, noise_sigma_m=0.0, maps=["quality", "holds", "direction", "step"])
     samples = [data[k] for k in range(8)]
     batch = {k: torch.stack([s[k] for s in samples]) for k in samples[0]}
     batch["depth"] = add_noise(batch["depth"], step_noise(batch["depth"].shape, 0.002, seed=0, epoch=0, step=0, device=torch.device("cpu")))

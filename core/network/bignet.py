@@ -13,7 +13,8 @@ The layout is the authors' released code (paper §IV-B, Fig. 7)::
 The head (branches, outputs, activations, scales, losses) is data declared by the gripper plugin
 (`biggrasp.heads.NetworkHeadSpec`), so nothing here names a gripper. With the chameleon's head (CBAM in the
 quality and step branches, as in the authors' code; the paper's text names the direction branch) the
-network has 2,409,161 parameters, as the authors' code has.
+network has the authors' 2,409,161 parameters for Q, D and S, plus 1,153 for the head conv of the ``holds``
+output the chameleon's head adds (2,410,314).
 """
 
 from __future__ import annotations
