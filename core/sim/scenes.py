@@ -22,9 +22,11 @@ def builtin_objects_scene(
     density_kg_m3: float = 500.0,
     table_size_m: float = 0.35,
     cache_dir: str | None = None,
+    pose_index: int = 0,
 ) -> tuple[Scene, BuiltinObjectSet]:
-    """Built-in objects, each (name, (x, y) metres) in its most probable resting pose with its mass centre
-    over (x, y), ids 1.. in the given order. Nothing checks that they do not overlap.
+    """Built-in objects, each (name, (x, y) metres) in a resting pose with its mass centre over (x, y), ids
+    1.. in the given order. Nothing checks that they do not overlap. `pose_index` picks each object's
+    resting pose by rank of probability (0: the most probable; an object with fewer poses takes its last).
 
     Returns the scene and the object set it was made from (for `objects.collision.collision_parts`);
     `cache_dir` is the set's cache of stable poses (default: biggrasp's cache folder).
@@ -38,7 +40,7 @@ def builtin_objects_scene(
     placed, models = [], []
     for k, (name, xy) in enumerate(placements, start=1):
         model = objects.model(name, scale)
-        T = yaw @ model.stable_poses[0]
+        T = yaw @ model.stable_poses[min(pose_index, len(model.stable_poses) - 1)]
         com = T[:3, :3] @ model.centre_of_mass + T[:3, 3]
         T[0, 3] += xy[0] - com[0]
         T[1, 3] += xy[1] - com[1]
