@@ -76,7 +76,18 @@ def probing_executor(spec, finger_config, oid: int, samples, box_samples):
     from biggrasp.plugins.jaw.executor import JawExecutor
 
     class Probe(JawExecutor):
+        def prepare(self, world) -> None:
+            super().prepare(world)
+            squeeze = self.fingers.squeeze
+
+            def measured_squeeze() -> None:  # where the fingers stand when the squeeze begins
+                self.at_stall = measure(world, self.fingers, self.spec, oid, samples, box_samples) if oid in world.bodies else None
+                squeeze()
+
+            self.fingers.squeeze = measured_squeeze
+
         def grip(self, world, pose=None):
+            self.at_stall = None
             grip = super().grip(world, pose)
             self.at_grip = measure(world, self.fingers, self.spec, oid, samples, box_samples)
             self.worst = dict(self.at_grip)
@@ -158,7 +169,8 @@ def run(args) -> dict:
                 key = f"inside: {result.reason}"
                 row["reasons"][key] = row["reasons"].get(key, 0) + 1
             if args.verbose:
-                print(f"  {name}:{scale} pose {pose} yaw {np.degrees(yaws[i]):5.1f}: {result.reason:22s} grip pen {1000 * (at or {}).get('penetration_m', float('nan')):6.2f} mm"
+                stall = executor.at_stall
+                print(f"  {name}:{scale} pose {pose} yaw {np.degrees(yaws[i]):5.1f}: {result.reason:22s} stall pen {1000 * (stall or {}).get('penetration_m', float('nan')):6.2f} mm grip pen {1000 * (at or {}).get('penetration_m', float('nan')):6.2f} mm"
                       f" outside {(at or {}).get('outside_gap')} opening {1000 * (at or {}).get('opening_m', float('nan')):6.2f} mm | worst pen {1000 * (worst or {}).get('penetration_m', float('nan')):6.2f} mm"
                       f" outside {(worst or {}).get('outside_gap')}", flush=True)
         per_object.append(row)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from biggrasp.objects.collision import DecompositionConfig, collision_parts
-from biggrasp.plugins.jaw.executor import JawExecutor
+from biggrasp.plugins.jaw.executor import FingerConfig, JawExecutor
 from biggrasp.plugins.jaw.spec import JawSpec
 from biggrasp.quality import STANDARD_GRAVITY_M_S2
 from biggrasp.sim import Grasp, PickSimulation, pick_once
@@ -110,3 +110,65 @@ def test_a_light_object_between_closing_fingers_is_never_closed_through(cache, y
     # here it is held: both fingers on it, lifted and kept
     assert result.reason == SUCCESS, result.detail
     assert row["finger_contacts"] == [[1], [1]]
+
+
+BALL_SCALE = 0.2  # the built-in ball at 0.2: 13.2 mm across, 0.60 g at the object set's 500 kg/m^3
+
+
+def sphere_box_penetration(centre: np.ndarray, radius: float, box_T: np.ndarray, half: np.ndarray) -> float:
+    """How deep a sphere reaches into a box (metres; <= 0: apart): its radius less the distance from its
+    centre to the box (0 for a centre inside the box)."""
+    local = np.linalg.inv(box_T) @ np.r_[centre, 1.0]
+    outside = np.maximum(np.abs(local[:3]) - half, 0.0)
+    return radius - float(np.linalg.norm(outside))
+
+
+@pytest.mark.parametrize("yaw_index", [0, 3, 6, 9])
+def test_a_sub_gram_ball_is_squeezed_on_its_surface_not_inside_it(cache, yaw_index):
+    # With the spec's 48 g fingers and 5 N / 40 N forces this 0.6 g ball ended with a finger 4-6 mm inside it
+    # (its 6.6 mm radius) at every yaw, reported as held; fingers scaled down with it (FingerConfig.scale_below_kg)
+    # rest on its surface through the grip, the lift and the hold.
+    from biggrasp.grasps import GraspPoses
+    from biggrasp.plugins.jaw.executor import _entity_T
+    from biggrasp.plugins.jaw.model import JawContactModel
+    from biggrasp.plugins.jaw.rules import yaw_angles
+    from biggrasp.render.heightfield import surface_above
+    from biggrasp.render.raycast import MeshBank
+
+    scene, objects = builtin_objects_scene([("ball", (0.0, 0.0))], scale=BALL_SCALE, cache_dir=cache)
+    parts = lambda model: collision_parts(objects, model, DecompositionConfig())  # noqa: E731
+    ball = scene.models[0]
+    assert ball.mass_kg == pytest.approx(0.0006, abs=0.00005)
+    radius = float(np.max(np.linalg.norm(ball.mesh.vertices - ball.centre_of_mass, axis=1)))
+    spec = JawSpec()
+    half = np.array([spec.finger_thickness_m, spec.finger_width_m, spec.finger_depth_m]) / 2.0
+    # the jaw model's own grasp at the ball's top, at one of its yaws
+    _, top, _ = surface_above(scene.geometry(MeshBank("cpu")), np.zeros(2), spec.field_margin_m, spec.heightfield_cell_m)
+    results = JawContactModel(spec).evaluate(scene, GraspPoses.from_approach(top, UP[None], yaw_angles(spec.angles)[yaw_index]))
+    assert bool(results.contact[0])
+    deepest: list[float] = []
+
+    class Watched(JawExecutor):
+        def penetration(self, world) -> float:
+            centre = world.centre_of_mass(1)
+            return max(sphere_box_penetration(centre, radius, _entity_T(e), half) for e in self.fingers.entities)
+
+        def grip(self, world, pose=None):
+            grip = super().grip(world, pose)
+            deepest.append(self.penetration(world))
+            return grip
+
+        def holding(self, world, grip) -> bool:
+            deepest.append(self.penetration(world))
+            return super().holding(world, grip)
+
+    executor = Watched(spec)
+    result = pick_once(scene, executor.grasp(results, 0), executor, parts)
+    row = result.grip.evaluation
+    assert row["finger_contacts"] == [[1], [1]], row
+    assert row["opening_m"] == pytest.approx(2 * radius, abs=1e-3)
+    assert max(deepest) < 1e-3, (deepest[0], max(deepest))
+    assert result.reason == SUCCESS, result.detail
+    # squeezed with F scaled by m / 20 g: its friction still holds hundreds of times its weight
+    assert result.grip.force_limit_n == pytest.approx(spec.pull_force_n * ball.mass_kg / FingerConfig().scale_below_kg, rel=1e-6)
+    assert result.grip.force_limit_n > 100 * result.grip.weight_n

@@ -64,6 +64,17 @@ class FingerConfig(Config):
     squeeze_settle_s: float = Field(0.1, ge=0.0, le=2.0, description="simulated time the springs are given to settle after that, seconds")
     squeeze_m: float = Field(0.002, gt=0.0, le=0.05, description="once closed, each finger's spring aims this far past where it rests, reaching F there, metres")
     finger_density_kg_m3: float = Field(10000.0, gt=0.0, le=20000.0, description="density of the finger boxes (48 g each at the defaults; lighter fingers tunnel through thin walls)")
+    # Under a few grams the fingers still ended inside the object (61 of 65 label grasps of 0.2-2 g built-ins,
+    # benchmarks/jaw_light_objects.py): the solver cannot balance two 5-40 N pushes on a body that light (F dt^2 / m
+    # is metres), and 48 g fingers meeting it at the closing speed sank in and were thrown back out. More position
+    # iterations (128 / 255: 15 / 8 of 31), heavier or lighter fingers alone (20000 / 1000 / 100 kg/m^3: 31 of 31),
+    # a 0.5 / 0.05 N closing force (22 / 16 of 31), a 0.2 mm squeeze spring (22 of 31; with 0.05 N closing 0 of 31,
+    # but 21 of those 31 grasps then dropped the object: the squeeze never reached the object) did not end it.
+    # What does: below this mass the fingers' mass, inertia and turning spring and their closing and squeezing
+    # forces are scaled by m / scale_below_kg, so PhysX integrates the same accelerations as for an object of
+    # this mass, which it resolves (0.1-0.45 mm deep at 8-92 g). Scaled from 10 g: 1 of 65 (a 0.74 g cube 1.8 mm
+    # deep during the lift); from 20 g: 0 of 65 (docs/picking.md).
+    scale_below_kg: float | None = Field(0.020, gt=0.0, le=10.0, description="objects lighter than this are gripped by fingers scaled down with them (masses and forces by m / this), kilograms (None: never)")
     slip_tolerance_m: float = Field(0.01, gt=0.0, le=0.2, description="the object has slipped once it lags this far from its gripped pose, metres")
     slip_tolerance_rad: float = Field(0.35, gt=0.0, le=math.pi, description="... or has turned this far, radians")
 
@@ -146,7 +157,23 @@ class JawFingers:
             self.bodies.append(body)
             self.drives.append(drive)
             self.entities.append(entity)
+        self.mass_kg = float(self.bodies[0].mass)
+        self.inertia = np.asarray(self.bodies[0].inertia, dtype=np.float32).copy()
+        self.scale = 1.0
         self.command(close=False)
+
+    def set_scale(self, scale: float) -> None:
+        """Scale the fingers' mass, inertia and turning spring and the forces of `command` and `squeeze` by
+        `scale` (0, 1] (1: the spec's fingers). Mass and forces scaled together keep every acceleration, so
+        fingers scaled by m / m_ref move a light object of mass m as the spec's fingers move one of m_ref."""
+        if not 0.0 < scale <= 1.0:
+            raise ValueError(f"finger scale must be in (0, 1], got {scale}")
+        self.scale = float(scale)
+        k = self.config.turn_stiffness_nm_rad * scale
+        for body, drive in zip(self.bodies, self.drives):
+            body.mass = self.mass_kg * scale
+            body.inertia = (self.inertia * scale).astype(np.float32)
+            drive.set_drive_property_slerp(k, 2.0 * math.sqrt(k * 1e-4 * scale), 1e6)
 
     def open_T(self, sign: float) -> np.ndarray:
         """(4, 4) pose of a finger's centre, open, in the TCP frame (fingertips at z = 0, palm at z = -D)."""
@@ -168,7 +195,7 @@ class JawFingers:
         closing axis is pushed back by F d / squeeze_m)."""
         from biggrasp.scene.settle import _sapien_pose
 
-        force = self.spec.grip_force_n
+        force = self.spec.grip_force_n * self.scale
         k = force / self.config.squeeze_m
         for sign, drive in zip(self.signs, self.drives):
             target = np.eye(4)
@@ -189,6 +216,7 @@ class JawFingers:
 
         speed = self.config.closing_speed_m_s
         force = self.spec.grip_force_n if self.config.closing_force_n is None else min(self.spec.grip_force_n, self.config.closing_force_n)
+        force *= self.scale
         for sign, drive in zip(self.signs, self.drives):
             direction = -sign if close else sign
             drive.set_drive_property_x(0.0, force / self.config.saturation_m_s, force * self.world.timestep_s, "force")
@@ -234,6 +262,21 @@ class JawFingers:
         tcp_inv = np.linalg.inv(self.world.tcp_T())
         x = [float((tcp_inv @ _entity_T(e))[0, 3]) for e in self.entities]
         return abs(x[0] - x[1]) - self.spec.finger_thickness_m
+
+    def in_path(self, margin_m: float = 0.002) -> list[int]:
+        """Ids of the objects whose bounding box (in the TCP frame) meets the volume the fingers sweep from open
+        to closed (within `margin_m`)."""
+        spec = self.spec
+        reach = np.array([spec.max_opening_m / 2.0 + spec.finger_thickness_m, spec.finger_width_m / 2.0]) + margin_m
+        tcp_inv = np.linalg.inv(self.world.tcp_T())
+        found = []
+        for oid, body in self.world.bodies.items():
+            T = tcp_inv @ body.T()
+            local = body.model.mesh.vertices @ T[:3, :3].T + T[:3, 3]
+            lo, hi = local.min(axis=0), local.max(axis=0)
+            if np.all(lo[:2] <= reach) and np.all(hi[:2] >= -reach) and lo[2] <= margin_m and hi[2] >= -spec.finger_depth_m - margin_m:
+                found.append(int(oid))
+        return found
 
     def touching(self) -> list[set[int]]:
         """For each finger, the ids of the objects it touches now (within 0.5 mm, or pressing)."""
@@ -289,6 +332,15 @@ class JawExecutor:
     def prepare(self, world) -> None:
         self.fingers = JawFingers(world, self.spec, self.config)
 
+    def finger_scale(self, world, object_ids) -> float:
+        """The fingers' scale for gripping the lightest of `object_ids`: its mass over
+        `FingerConfig.scale_below_kg`, at most 1 (1 for none, or with scaling off)."""
+        limit = self.config.scale_below_kg
+        masses = [float(world.bodies[oid].model.mass_kg) for oid in object_ids if oid in world.bodies]
+        if limit is None or not masses:
+            return 1.0
+        return min(1.0, min(masses) / limit)
+
     def grip(self, world, pose: GraspPoses | None = None) -> Grip:
         from biggrasp.sim.executor import reached_pose
 
@@ -309,12 +361,30 @@ class JawExecutor:
         # an approach the fingers' contacts gave no friction at all (a 0.18 kg cube stayed on the table while
         # the fingers slid up it), re-seated they lift it as 2 mu F allows (tests/test_sim_jaw.py).
         self.fingers.place_open()
+        # Light objects in the fingers' way: fingers and forces scaled down with the lightest (scale_below_kg).
+        self.fingers.set_scale(self.finger_scale(world, self.fingers.in_path()))
+        row["closing_scale"] = self.fingers.scale
         self.fingers.command(close=True)
+        axis = tcp[:3, 2]
+
+        def off_axis(oid: int) -> float:
+            d = world.centre_of_mass(oid) - tcp[:3, 3]
+            return float(np.linalg.norm(d - np.dot(d, axis) * axis))
+
+        def squeeze() -> None:
+            # The squeeze is scaled for the object both fingers rest on (the one nearest the TCP's axis); the
+            # fingers are at rest, so changing their mass changes no momentum.
+            touching = self.fingers.touching()
+            both = sorted(touching[0] & touching[1] - {0})
+            if both:
+                self.fingers.set_scale(self.finger_scale(world, [min(both, key=off_axis)]))
+            self.fingers.squeeze()
+
         # The fingers close gently and become springs squeezing with F once both have stopped on one object
         # (FingerConfig.squeeze_on_contact, closing_force_n).
         closed = world.hold(self.config.close_s, self.fingers.closed_monitor() if self.config.squeeze_on_contact else None)
         if closed:
-            self.fingers.squeeze()
+            squeeze()
             world.hold(self.config.squeeze_settle_s)
         touching = self.fingers.touching()
         both = sorted(touching[0] & touching[1] - {0})
@@ -323,21 +393,17 @@ class JawExecutor:
         if not both:
             return Grip(0, pose, result, reason=NO_GRIP, evaluation=row)
         if not closed:
-            self.fingers.squeeze()
+            squeeze()
+        row["squeeze_scale"] = self.fingers.scale
         # Several objects between the fingers: the one whose mass centre is nearest the TCP's axis.
-        axis = tcp[:3, 2]
-
-        def off_axis(oid: int) -> float:
-            d = world.centre_of_mass(oid) - tcp[:3, 3]
-            return float(np.linalg.norm(d - np.dot(d, axis) * axis))
-
         target = min(both, key=off_axis)
         for oid in touching[0] | touching[1]:
             if oid in world.bodies:
                 world.bodies[oid].body.wake_up()
         relative = np.linalg.inv(tcp) @ world.object_T(target)
         weight = float(world.bodies[target].model.mass_kg) * STANDARD_GRAVITY_M_S2
-        return Grip(target, pose, result, force_limit_n=self.spec.pull_force_n, weight_n=weight, evaluation=row, handle=relative)
+        # The fingers squeeze with F times their scale: their friction holds at most 2 mu F times it.
+        return Grip(target, pose, result, force_limit_n=self.spec.pull_force_n * self.fingers.scale, weight_n=weight, evaluation=row, handle=relative)
 
     def holding(self, world, grip: Grip) -> bool:
         if grip.target not in world.bodies:
@@ -352,6 +418,7 @@ class JawExecutor:
     def release(self, world, grip: Grip | None) -> None:
         if self.fingers is not None and self.fingers.world is world:
             self.fingers.place_open()
+            self.fingers.set_scale(1.0)
 
 
 def jaw_executor(spec: JawSpec) -> JawExecutor:
