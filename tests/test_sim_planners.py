@@ -145,6 +145,19 @@ def test_planner_names():
         make_planner("best")
 
 
+def test_the_oracle_reads_the_head_decoding_from_the_callers_registry(registry, monkeypatch):
+    import biggrasp.plugin_manager
+
+    def no_reload():
+        raise AssertionError("make_planner loaded a fresh plugin registry although it was given one")
+
+    monkeypatch.setattr(biggrasp.plugin_manager, "load_registry", no_reload)
+    assert make_planner("oracle", "chameleon_dhef", registry).prefer_top_layer  # the chameleon's head asks for it
+    assert not make_planner("oracle", "suction", registry).prefer_top_layer
+    with pytest.raises(AssertionError, match="fresh plugin registry"):
+        make_planner("oracle", "chameleon_dhef")  # without one it still loads its own
+
+
 @pytest.mark.slow
 def test_a_clutter_removal_round_on_a_settled_pile(registry, pose_cache):
     from biggrasp.pipeline import PipelineConfig, ScenePipeline

@@ -68,8 +68,8 @@ def check_benchmark(config: PickBenchmarkConfig):
     from biggrasp.plugin_manager import load_registry
     from biggrasp.sim.planners import make_planner
 
-    make_planner(config.planner, config.gripper)
     registry = load_registry()
+    make_planner(config.planner, config.gripper, registry)
     definition = registry.gripper(config.gripper)
     if definition.executor is None:
         raise ConfigError(f"gripper {config.gripper!r} has no executor for the picking simulation")
@@ -114,7 +114,7 @@ def run_round(config: PickBenchmarkConfig, index: int) -> dict:
     scene_s = time.perf_counter() - t0
     model = make_contact_model(definition, spec, config.device)
     executor = make_executor(definition, spec)
-    result = declutter_round(pipeline, scene, model, executor, make_planner(config.planner, config.gripper), seed,
+    result = declutter_round(pipeline, scene, model, executor, make_planner(config.planner, config.gripper, registry), seed,
                              PickConfig(sample_s=config.sample_s), max_attempts=config.max_attempts)
     from biggrasp.sim.pick import _json_ready
 
@@ -216,7 +216,7 @@ def same_clutter(pipeline, scenes: list, grippers: list[str], planners: list[str
         model = make_contact_model(definition, spec, device)
         for planner_name in planners:
             t0 = time.perf_counter()
-            planner = make_planner(planner_name, name)
+            planner = make_planner(planner_name, name, registry)
             records = []
             for k, scene in enumerate(scenes):
                 t1 = time.perf_counter()

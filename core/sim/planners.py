@@ -203,28 +203,32 @@ class BigNetPlanner:
         return Choice(dataclasses.replace(grasp, object_id=int(view.object_ids[v, u]), pixel=(u, v), quality=float(ranked.quality[0]), depth_m=depth), 1)
 
 
-def _prefers_top_layer(gripper: str | None) -> bool:
-    """Whether `gripper`'s head decoding (at its spec's defaults) prefers top-layer objects; False without one."""
+def _prefers_top_layer(gripper: str | None, registry=None) -> bool:
+    """Whether `gripper`'s head decoding (at its spec's defaults) prefers top-layer objects; False without one.
+    `registry`: the caller's plugin registry (None: loaded here)."""
     if gripper is None:
         return False
-    from biggrasp.plugin_manager import load_registry
+    if registry is None:
+        from biggrasp.plugin_manager import load_registry
 
-    definition = load_registry().gripper(gripper)
+        registry = load_registry()
+    definition = registry.gripper(gripper)
     if definition.network_head is None:
         return False
     return bool(definition.network_head(definition.spec_model.parse({})).decoding.prefer_top_layer)
 
 
-def make_planner(spec: str, gripper: str | None = None) -> Planner:
+def make_planner(spec: str, gripper: str | None = None, registry=None) -> Planner:
     """The planner a ``--planner`` value names: random, centroid, oracle, or bignet:CKPT (a checkpoint file
-    or training run folder; refused when trained for another gripper than `gripper`)."""
+    or training run folder; refused when trained for another gripper than `gripper`). `registry`: the
+    caller's plugin registry, for the oracle's reading of the gripper's head decoding (None: loaded here)."""
     name, _, argument = spec.partition(":")
     if name == "random" and not argument:
         return RandomPlanner()
     if name == "centroid" and not argument:
         return CentroidPlanner()
     if name == "oracle" and not argument:
-        return OraclePlanner(prefer_top_layer=_prefers_top_layer(gripper))
+        return OraclePlanner(prefer_top_layer=_prefers_top_layer(gripper, registry))
     if name == "bignet":
         if not argument:
             from biggrasp.models import require_default_checkpoint
