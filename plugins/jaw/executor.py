@@ -16,6 +16,12 @@ The fingers have gravity off (the gripper's own drive carries them), do not coll
 other, and touch the objects with the spec's friction μ: PhysX averages the two materials' coefficients, so
 the finger material's is 2 μ - μ_object.
 
+Objects lighter than ``FingerConfig.scale_below_kg`` are gripped by fingers scaled down with them: the
+fingers' mass, inertia and turning spring and their closing and squeezing forces times m / scale_below_kg
+(the lightest object in their path while closing, the object both rest on for the squeeze). Every
+acceleration stays as it was, so PhysX integrates what it resolves for an object of that mass; such an object
+is held by at most 2 μ F m / scale_below_kg.
+
 The TCP is the fingertips' centre: the palm is D above it. A grasp of the labels puts the fingertips the
 label's ``depth_m`` below its grasp point with the TCP's x along the label's closing axis.
 """
