@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 
-# Built-in objects under about a gram at the set's 500 kg/m^3 (scale 0.25 of the set's smallest 0.5), and
+# Built-in objects under about a gram at the set's 500 kg/m^3 (scale 0.2-0.25, below the set's smallest 0.5), and
 # the lightest of the default scales (wrench, marker and clamp at 0.5: 1.3-2.4 g).
 DEFAULT_OBJECTS = "wrench:0.25,marker:0.25,clamp:0.25,spatula:0.25,screwdriver:0.25,cup:0.25,wedge:0.25,pyramid:0.25,torus:0.25,soap_bar:0.25,ball:0.2,cube:0.2,wrench:0.5,marker:0.5,clamp:0.5"
 PENETRATION_LIMIT_M = 0.001
@@ -130,7 +130,6 @@ def run(args) -> dict:
     finger = FingerConfig.parse(json.loads(args.finger)) if args.finger else FingerConfig()
     model = JawContactModel(spec)
     bank = MeshBank("cpu")
-    rng = np.random.default_rng(0)
     box = trimesh.creation.box(extents=(spec.finger_thickness_m, spec.finger_width_m, spec.finger_depth_m))
     box_samples = np.concatenate([box.vertices, trimesh.sample.sample_surface_even(box, 600, seed=1)[0]])
     totals = {"grasps": 0, "inside": 0, "inside_at_grip": 0, "reasons": {}}
@@ -181,7 +180,6 @@ def run(args) -> dict:
             totals["reasons"][k] = totals["reasons"].get(k, 0) + v
     totals["wall_s"] = time.perf_counter() - t0
     totals["physics_s"] = physics_s
-    del rng
     return {"finger": finger.model_dump(mode="json"), "totals": totals, "objects": per_object}
 
 
