@@ -1,6 +1,7 @@
 """Do settled piles stand? And what does settling cost? Measured on s1 scenes, built-in and household objects.
 
     python benchmarks/bench_settle.py [--builtin 20] [--household 10] [--seed 0] [--objects-per-scene N]
+                                      [--builtin-pieces merged-1[,parts]]
     python benchmarks/bench_settle.py --sweep [--builtin 10]
 
 For each object set, scenes with seeds seed .. seed+n-1 (default s1: 10-20 objects) are dropped (the
@@ -12,6 +13,10 @@ of 1e-5 m^2/s^2 (4.5 mm/s, whatever settling used), so that slow motion is not p
 removed and why, how many scenes came to rest before the 3 s limit, and the settle stage's wall and CPU time per
 scene on one core. Household scenes need the YCB meshes (``$BIGGRASP_MESH_ROOT`` or ../shared/meshes) and
 their convex decompositions (``biggrasp objects prepare --objects household`` fills the cache first).
+
+``--builtin-pieces parts,merged-1`` runs the built-in scenes once with each collision model of the built-in
+objects (`DecompositionConfig.builtin_pieces`: every convex part of a recipe, or neighbouring parts merged), so
+their settle times and re-simulation checks can be read side by side from one run.
 
 ``--sweep`` times the settle stage on the built-in scenes for several solver settings (timestep,
 position iterations, rest window, contact offset, sleep threshold), each changed alone from the
@@ -43,6 +48,9 @@ def scenes_of(config, seeds, registry):
     dropped_pipeline = ScenePipeline(config.with_updates(settle={**config.settle.model_dump(), "engine": "none"}), registry)
     for seed in seeds[:1]:  # warm the object caches (stable poses, footprints, collision pieces) outside the timing
         pipeline.scene(seed)
+    for key in pipeline.object_set.keys():  # every object's collision pieces (merged or decomposed once, then cached)
+        for scale in config.objects.scales:
+            pipeline.collision_parts(pipeline.object_set.model(key, scale))
     pipeline.stage_seconds["settle"] = pipeline.stage_cpu_seconds["settle"] = 0.0
     settled = [pipeline.scene(seed) for seed in seeds]
     settle_s = pipeline.stage_seconds["settle"] / len(seeds)
@@ -111,6 +119,7 @@ def main() -> None:
     parser.add_argument("--household", type=int, default=10, help="household (YCB) scenes; 0 skips them")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--objects-per-scene", type=int, default=None, help="ask for exactly this many objects (default: s1's 10-20)")
+    parser.add_argument("--builtin-pieces", default="merged-1", help="comma-separated collision models of the built-in objects to run (parts, merged-1)")
     parser.add_argument("--sweep", action="store_true", help="time solver settings on the built-in scenes instead")
     args = parser.parse_args()
 
@@ -132,7 +141,9 @@ def main() -> None:
         sweep(config, seeds, registry)
         return
     if args.builtin:
-        report("built-in objects", config, seeds, registry)
+        for pieces in args.builtin_pieces.split(","):
+            decomposition = {**config.settle.decomposition.model_dump(), "builtin_pieces": pieces}
+            report(f"built-in objects, collision pieces '{pieces}'", config.with_updates(settle={**config.settle.model_dump(), "decomposition": decomposition}), seeds, registry)
     if args.household:
         household = config.with_updates(objects=objects_config("household").model_dump(mode="json"))
         report("household (YCB) objects", household, list(range(args.seed, args.seed + args.household)), registry)

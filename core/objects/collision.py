@@ -1,9 +1,11 @@
 """Collision models for physics: the convex pieces an object is simulated with.
 
 PhysX simulates moving bodies with convex shapes only. A built-in object is already a union of convex
-parts (`ObjectModel.convex_parts`), which are used as they are. A mesh from a file is split into convex
-pieces by CoACD (approximate convex decomposition, Wei et al., SIGGRAPH 2022), which takes tens of
-seconds to minutes per mesh, so each decomposition is computed once and cached on disk:
+parts (`ObjectModel.convex_parts`); neighbouring parts are merged into fewer pieces where the merged
+piece stays within `DecompositionConfig.merge_fill_m` of the object (`objects.piece_merge`), computed
+once per object and scale and cached on disk (``<cache_dir>/collision/merged-<sha256>.npz``). A mesh from
+a file is split into convex pieces by CoACD (approximate convex decomposition, Wei et al., SIGGRAPH 2022),
+which takes tens of seconds to minutes per mesh, so each decomposition is computed once and cached on disk:
 ``<cache_dir>/collision/<sha256>.npz``, keyed by the content of the mesh at scale 1 (vertices and faces)
 and the CoACD settings. Other scales use the same pieces, scaled.
 """
@@ -14,6 +16,7 @@ import hashlib
 import json
 import logging
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import trimesh
@@ -22,24 +25,23 @@ from pydantic import Field
 from biggrasp.config import Config
 from biggrasp.disk_cache import load_arrays, save_arrays
 from biggrasp.errors import MeshError
+from biggrasp.objects.hulls import PHYSX_MAX_HULL_VERTICES, enclosing_hull
 from biggrasp.objects.model import ObjectModel, mesh_fingerprint
 
 log = logging.getLogger(__name__)
 
 CACHE_FOLDER = "collision"
 CACHE_VERSION = 3  # part of every cache key: bump when the stored layout or its meaning changes
-# PhysX cooks a convex hull of at most 255 polygons, dropping vertices beyond that, which shrinks a
-# finely tessellated piece inwards (0.67 mm under the built-in ball's 642 vertices). Pieces are therefore
-# reduced here, outwards, to at most this many vertices. PhysX also merges vertices within its plane
-# tolerance (0.7 mm at SAPIEN's 1 m tolerance scale) of a face, which can shrink a piece by up to that;
-# cooking at a larger scale avoids it but made resting piles jitter, so it is left as it is (docs/scenes.md).
-PHYSX_MAX_HULL_VERTICES = 120
+BUILTIN_FIELDS = frozenset({"builtin_pieces", "merge_fill_m"})  # settings of the built-in objects' pieces, not CoACD's
+# Points on a merged piece are sampled this far apart (at scale 1, scaled with the object) to measure its fill.
+MERGE_SAMPLE_SPACING_M = 0.002
 
 
 class DecompositionConfig(Config):
-    """CoACD settings for meshes loaded from files (built-in objects need none).
+    """How objects become convex collision pieces: CoACD settings for meshes loaded from files, and the
+    merging of the built-in objects' convex parts.
 
-    Defaults were chosen by timing CoACD on the 16 K-face YCB mug on one core (docs/scenes.md,
+    CoACD defaults were chosen by timing CoACD on the 16 K-face YCB mug on one core (docs/scenes.md,
     "Collision models"): CoACD's defaults (threshold 0.05, 20 nodes x 150 iterations, pre-pass 50)
     took 162.3 s for 65 pieces; threshold 0.1 with 15 nodes x 60 iterations and pre-pass 40 took
     37.6 s for 27 pieces, fine enough for objects resting on each other. The pieces are the exact convex
@@ -53,11 +55,28 @@ class DecompositionConfig(Config):
     preprocess_resolution: int = Field(40, ge=20, le=200, description="voxels per side of CoACD's manifold pre-pass (CoACD default 50)")
     max_parts: int = Field(-1, ge=-1, le=512, description="most convex pieces (-1: as many as the threshold needs)")
     seed: int = Field(0, ge=0, description="CoACD's random seed (its search is randomised)")
+    # Built-in objects (docs/scenes.md, "Collision models"). "parts": every convex part of the recipe is a piece
+    # (the bowl 161, the mug 53, the cup 41: PhysX's step time follows the pieces); "merged-1": neighbouring parts
+    # merged by `objects.piece_merge` (version 1 of that algorithm). The name is part of every dataset's layout
+    # and of every settled document's parameters, so scenes settled with other pieces are told apart.
+    builtin_pieces: Literal["parts", "merged-1"] = Field("merged-1", description="collision pieces of built-in objects: their convex parts, or those merged ('merged-1')")
+    # 1 mm: on 20 built-in s1 scenes settling took 41 % less CPU time than with the parts and the piles stood as
+    # well when simulated again; 2 mm was 9 % faster still but fewer piles came to rest before the time limit.
+    merge_fill_m: float = Field(0.001, ge=0.0, le=0.01, description="a merged piece reaches at most this far outside the object, at scale 1 (scaled with the object), metres")
 
     def cache_key(self, mesh: trimesh.Trimesh) -> str:
-        """sha256 of the mesh content, these settings and the cache version."""
-        settings = json.dumps({"version": CACHE_VERSION, **self.model_dump(mode="json")}, sort_keys=True)
+        """sha256 of the mesh content, the CoACD settings and the cache version (the built-in settings play no part)."""
+        settings = json.dumps({"version": CACHE_VERSION, **self.model_dump(mode="json", exclude=set(BUILTIN_FIELDS))}, sort_keys=True)
         return hashlib.sha256(mesh_fingerprint(mesh).encode() + settings.encode()).hexdigest()
+
+    def merge_key(self, model: ObjectModel) -> str:
+        """sha256 of the model's mesh and convex parts (at its scale) and the merge settings."""
+        h = hashlib.sha256(mesh_fingerprint(model.mesh).encode())
+        for part in model.convex_parts:
+            h.update(np.ascontiguousarray(part.vertices, dtype=np.float64).tobytes())
+        settings = {"pieces": self.builtin_pieces, "fill_m": self.merge_fill_m, "spacing_m": MERGE_SAMPLE_SPACING_M, "scale": model.scale}
+        h.update(json.dumps(settings, sort_keys=True).encode())
+        return h.hexdigest()
 
 
 def decompose(mesh: trimesh.Trimesh, config: DecompositionConfig) -> tuple[trimesh.Trimesh, ...]:
@@ -135,78 +154,6 @@ def cached_decomposition(mesh: trimesh.Trimesh, config: DecompositionConfig, cac
     return pieces, True
 
 
-def enclosing_hull(vertices: np.ndarray, max_vertices: int = PHYSX_MAX_HULL_VERTICES) -> np.ndarray:
-    """At most `max_vertices` points whose convex hull contains every point of `vertices`.
-
-    The hull's own vertices when there are few enough. Otherwise two subsets of them are tried, each then
-    scaled about its mean just enough to contain every input point, and the one of smaller volume is
-    kept: a farthest-point subset (even spread: best on round pieces) and a greedy one that starts from
-    the six extreme points and adds, a few at a time, the points farthest outside its hull (best on
-    boxes and flat faces). The result is at most a little larger than the input hull, never smaller.
-
-    Parameters
-    ----------
-    vertices : (V, 3) float64 points, metres.
-
-    Returns
-    -------
-    (K, 3) float64, K <= max_vertices.
-    """
-    from scipy.spatial import ConvexHull
-
-    points = np.asarray(vertices, dtype=np.float64)
-    corners = points[ConvexHull(points).vertices]
-    if len(corners) <= max_vertices:
-        return corners
-    best, best_volume = None, np.inf
-    for subset in (_farthest_points(corners, max_vertices), _outermost_points(corners, max_vertices)):
-        grown = _grown_to_contain(subset, corners)
-        volume = ConvexHull(grown).volume
-        if volume < best_volume:
-            best, best_volume = grown, volume
-    return best
-
-
-def _farthest_points(corners: np.ndarray, count: int) -> np.ndarray:
-    """Farthest-point sampling: first the point farthest from the mean, then always the farthest from those chosen."""
-    centre = corners.mean(axis=0)
-    chosen = [int(np.argmax(np.linalg.norm(corners - centre, axis=1)))]
-    nearest = np.linalg.norm(corners - corners[chosen[0]], axis=1)
-    for _ in range(count - 1):
-        chosen.append(int(np.argmax(nearest)))
-        nearest = np.minimum(nearest, np.linalg.norm(corners - corners[chosen[-1]], axis=1))
-    return corners[np.sort(chosen)]
-
-
-def _outermost_points(corners: np.ndarray, count: int, batch: int = 8) -> np.ndarray:
-    """Greedy: the six extreme points, then repeatedly the `batch` points farthest outside the chosen ones' hull."""
-    from scipy.spatial import ConvexHull
-
-    chosen = sorted({int(i) for axis in range(3) for i in (np.argmin(corners[:, axis]), np.argmax(corners[:, axis]))})
-    while len(chosen) < count:
-        try:
-            planes = ConvexHull(corners[chosen]).equations
-        except Exception:  # noqa: BLE001 - Qhull refuses flat starts; spread out by farthest points instead
-            return _farthest_points(corners, count)
-        excess = (corners @ planes[:, :3].T + planes[:, 3]).max(axis=1)
-        outside = [int(i) for i in np.argsort(-excess, kind="stable")[: min(batch, count - len(chosen))] if excess[i] > 0.0]
-        if not outside:
-            break
-        chosen = sorted(set(chosen) | set(outside))
-    return corners[chosen]
-
-
-def _grown_to_contain(subset: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """`subset` scaled about its mean by the least factor >= 1 whose hull contains every one of `points`."""
-    from scipy.spatial import ConvexHull
-
-    centre = subset.mean(axis=0)
-    planes = ConvexHull(subset).equations  # n . x + d <= 0 inside, |n| = 1
-    reach = -(planes[:, :3] @ centre + planes[:, 3])  # distance of each face from the centre, > 0
-    factor = max(1.0, float(((points - centre) @ planes[:, :3].T / reach).max()))
-    return centre + factor * (subset - centre)
-
-
 def import_sapien():
     """The `sapien` module, imported without its warning about a missing system Vulkan library (used by
     its renderer; physics needs none)."""
@@ -234,7 +181,9 @@ def physx_shapes(parts: tuple[np.ndarray, ...], material, *, contact_offset_m: f
 def collision_parts(object_set, model: ObjectModel, config: DecompositionConfig) -> tuple[np.ndarray, ...]:
     """The convex pieces `model` is simulated with: (V_i, 3) float64 vertices, metres, object frame.
 
-    Built-in objects give their own convex parts. Others are decomposed at scale 1 (the model of the
+    Built-in objects give their own convex parts (``config.builtin_pieces == "parts"``) or those merged into
+    fewer pieces that reach at most ``config.merge_fill_m * model.scale`` outside the object (`builtin_pieces`).
+    Others are decomposed at scale 1 (the model of the
     same source loaded at scale 1 from `object_set`), from the cache under ``object_set.cache_dir``
     when present, and scaled by ``model.scale``. A missing decomposition is computed here (logged);
     ``biggrasp objects prepare`` fills the cache beforehand. Every piece has been passed through
@@ -242,7 +191,7 @@ def collision_parts(object_set, model: ObjectModel, config: DecompositionConfig)
     `PHYSX_MAX_HULL_VERTICES` vertices and contains its part.
     """
     if model.convex_parts:
-        return tuple(enclosing_hull(p.vertices) for p in model.convex_parts)
+        return builtin_pieces(model, config, object_set.cache_dir)
     unit = object_set.load(model.source, 1.0)
     path = cache_path(unit.mesh, config, object_set.cache_dir)
     pieces = load_decomposition(path)
@@ -253,6 +202,29 @@ def collision_parts(object_set, model: ObjectModel, config: DecompositionConfig)
         except MeshError as err:
             raise MeshError(f"{model.source.key}: {err}") from None
     return tuple(np.asarray(p.vertices, dtype=np.float64) * model.scale for p in pieces)
+
+
+def builtin_pieces(model: ObjectModel, config: DecompositionConfig, cache_dir: Path | None) -> tuple[np.ndarray, ...]:
+    """The collision pieces of a built-in object (one with `convex_parts`): (V_i, 3) float64, metres, object frame.
+
+    "parts": each part through `enclosing_hull`. "merged-1": `piece_merge.merge_convex_parts` of the parts with
+    fill ``merge_fill_m * scale`` and sample spacing ``MERGE_SAMPLE_SPACING_M * scale`` (the same pieces at every
+    scale), cached under `cache_dir` (None: not cached) by `DecompositionConfig.merge_key`; a second or so per
+    object with many parts (the bowl) the first time.
+    """
+    if config.builtin_pieces == "parts" or len(model.convex_parts) == 1:
+        return tuple(enclosing_hull(p.vertices) for p in model.convex_parts)
+    from biggrasp.objects.piece_merge import merge_convex_parts
+
+    path = None if cache_dir is None else Path(cache_dir) / CACHE_FOLDER / f"merged-{config.merge_key(model)}.npz"
+    if path is not None:
+        arrays = load_arrays(path, ("vertices", "vertex_counts"))
+        if arrays is not None:
+            return tuple(np.split(arrays["vertices"], np.cumsum(arrays["vertex_counts"])[:-1]))
+    pieces = merge_convex_parts([p.vertices for p in model.convex_parts], config.merge_fill_m * model.scale, MERGE_SAMPLE_SPACING_M * model.scale)
+    if path is not None:
+        save_arrays(path, vertices=np.concatenate(pieces), vertex_counts=np.array([len(p) for p in pieces], dtype=np.int64))
+    return pieces
 
 
 def missing_decompositions(object_set, config: DecompositionConfig) -> list[str]:
