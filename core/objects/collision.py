@@ -60,8 +60,9 @@ class DecompositionConfig(Config):
     # merged by `objects.piece_merge` (version 1 of that algorithm). The name is part of every dataset's layout
     # and of every settled document's parameters, so scenes settled with other pieces are told apart.
     builtin_pieces: Literal["parts", "merged-1"] = Field("merged-1", description="collision pieces of built-in objects: their convex parts, or those merged ('merged-1')")
-    # 1 mm: on 20 built-in s1 scenes settling took 41 % less CPU time than with the parts and the piles stood as
-    # well when simulated again; 2 mm was 9 % faster still but fewer piles came to rest before the time limit.
+    # 1 mm: on 20 built-in s1 scenes settling took 0.095 instead of 0.161 s of CPU time per scene with the parts and
+    # the piles stood as well when simulated again; 2 mm took 0.086 s but brought 14 instead of 17 piles to rest
+    # before the time limit (docs/scenes.md, "Collision models").
     merge_fill_m: float = Field(0.001, ge=0.0, le=0.01, description="a merged piece reaches at most this far outside the object, at scale 1 (scaled with the object), metres")
 
     def cache_key(self, mesh: trimesh.Trimesh) -> str:
