@@ -16,7 +16,7 @@ moved off their initial values):
 Each latency is the median (and minimum) over ``--repeats`` calls after warm-up, the variants called in turn
 (so that the load of a shared machine weighs on all alike), synchronising CUDA around every call. The target of the project: <= 150 ms on 2 CPU cores, <= 1 ms on one H100 (paper: 6.34 ms on an
 RTX 2080 Ti). Training images/s: optimizer steps of the paper's loss on 240 x 240 batches of random depth
-and labels (``--train-batch``, default 4 on the CPU and 80 on CUDA; CUDA in bf16 autocast, channels-last,
+and labels (``--train-batch``, default 4 on the CPU and 80 on CUDA; CUDA in bf16 autocast, channels-last, eager and
 compiled), after warm-up. Depth to pose: from the noisy depth of a built-in s1 scene to 5 ranked grasps
 (`biggrasp.network.plan.plan_network`: the network, then the head's decoding on the CPU). With ``--data DIR`` the benchmark also reads that dataset's scenes through
 the DataLoader with 0, 2 and 8 workers, and through ``train --preload`` (the bulk read into tensors with 1, 2
@@ -80,17 +80,18 @@ def latency_rows(gripper: str, device, repeats: int) -> list[dict]:
     model = _model(gripper, device)
     fused = for_inference(model, device=device)
     fused_bf16 = for_inference(model, device=device).to(torch.bfloat16)
-    variants = [("fp32 eager", model, torch.float32, False), ("fp32 fused", fused, torch.float32, True), ("bf16 fused", fused_bf16, torch.bfloat16, True)]
-    compiled = None
-    try:
-        compiled = torch.compile(fused_bf16)
-        variants.append(("bf16 compiled", compiled, torch.bfloat16, True))
-    except Exception as err:  # noqa: BLE001 - reported, the other variants still run
-        print(f"torch.compile unavailable: {err}", file=sys.stderr)
-    if device.type == "cuda":
-        variants.append(("bf16 cuda graph", torch.compile(for_inference(model, device=device).to(torch.bfloat16), mode="reduce-overhead"), torch.bfloat16, True))
     rows = []
     for size in (240, 480):
+        # compiled variants are built per size with static shapes: one compiled function called at a second
+        # size recompiled with dynamic shapes, and torch 2.11's inductor failed an assertion doing so (H100)
+        variants = [("fp32 eager", model, torch.float32, False), ("fp32 fused", fused, torch.float32, True), ("bf16 fused", fused_bf16, torch.bfloat16, True)]
+        try:
+            variants.append(("bf16 compiled", torch.compile(fused_bf16, dynamic=False), torch.bfloat16, True))
+        except Exception as err:  # noqa: BLE001 - reported, the other variants still run
+            print(f"torch.compile unavailable: {err}", file=sys.stderr)
+        if device.type == "cuda":
+            variants.append(("bf16 cuda graph", torch.compile(for_inference(model, device=device).to(torch.bfloat16), mode="reduce-overhead", dynamic=False),
+                             torch.bfloat16, True))
         x = (0.7 + 0.05 * torch.rand(1, 1, size, size)).to(device)
         inputs, usable, errors = {}, [], {}
         for name, fn, dtype, channels_last in variants:
@@ -152,7 +153,7 @@ def depth_to_pose(gripper: str, device, repeats: int) -> list[dict]:
     return rows
 
 
-def training_rate(gripper: str, device, batch: int, steps: int) -> dict:
+def training_rate(gripper: str, device, batch: int, steps: int, compiled: bool) -> dict:
     import torch
 
     from biggrasp.network import bignet
@@ -162,7 +163,7 @@ def training_rate(gripper: str, device, batch: int, steps: int) -> dict:
     cuda = device.type == "cuda"
     if cuda:
         model = model.to(memory_format=torch.channels_last)
-    forward = torch.compile(model) if cuda else model
+    forward = torch.compile(model) if compiled else model
     optimizer = torch.optim.Adam(model.parameters(), lr=5e-4)
     g = torch.Generator().manual_seed(0)
     batch_data = {"depth": 0.7 + 0.05 * torch.rand(batch, 1, 240, 240, generator=g), "mask": torch.rand(batch, 240, 240, generator=g) > 0.5}
@@ -190,8 +191,8 @@ def training_rate(gripper: str, device, batch: int, steps: int) -> dict:
         step()
     _sync(device)
     elapsed = time.perf_counter() - t0
-    return {"device": str(device), "batch": batch, "steps": steps, "seconds": elapsed, "images_per_s": batch * steps / elapsed,
-            "precision": "bf16 autocast, channels-last, compiled" if cuda else "fp32 eager"}
+    precision = ("bf16 autocast, channels-last" if cuda else "fp32") + (", compiled" if compiled else ", eager")
+    return {"device": str(device), "batch": batch, "steps": steps, "seconds": elapsed, "images_per_s": batch * steps / elapsed, "precision": precision}
 
 
 def loader_rates(data: Path, gripper: str, scenes: int, batch: int, device) -> list[dict]:
@@ -283,8 +284,17 @@ def main() -> None:
         cuda = device.type == "cuda"
         batch = args.train_batch or (80 if cuda else 4)
         steps = args.train_steps or (20 if cuda else 3)
-        report["training"].append(training_rate(args.gripper, device, batch, steps))
-        print(f"  {device} training: {report['training'][-1]['images_per_s']:.2f} images/s (batch {batch})", file=sys.stderr)
+        # `biggrasp train`'s default step (uncompiled), and on CUDA the compiled one as well: each reported alone
+        # when it fails (torch 2.11's inductor failed an assertion compiling the training step on an H100)
+        for compiled in ((False, True) if cuda else (False,)):
+            try:
+                report["training"].append(training_rate(args.gripper, device, batch, steps, compiled))
+            except Exception as err:  # noqa: BLE001 - reported, the other figures still print
+                report["training"].append({"device": str(device), "batch": batch, "compiled": compiled,
+                                           "error": f"{type(err).__name__}: {str(err).splitlines()[0][:160] if str(err) else ''}"})
+                print(f"  {device} training (compiled {compiled}) failed: {report['training'][-1]['error']}", file=sys.stderr)
+                continue
+            print(f"  {device} training: {report['training'][-1]['images_per_s']:.2f} images/s (batch {batch}, {report['training'][-1]['precision']})", file=sys.stderr)
     if args.data is not None:
         loader_device = torch.device("cuda") if args.device in ("cuda", "all") and torch.cuda.is_available() else torch.device("cpu")
         report["loader"] = loader_rates(args.data, args.gripper, args.loader_scenes, args.loader_batch, loader_device)
@@ -299,7 +309,10 @@ def main() -> None:
     for r in report["depth_to_pose"]:
         print(f"depth to pose {r['device']} {r['variant']}: {r['depth_to_pose_ms']:.2f} ms at 240 x 240 ({r['grasps']} grasps; network and copies {r['network_and_copy_ms']:.2f} ms)")
     for r in report["training"]:
-        print(f"training {r['device']}: {r['images_per_s']:.2f} images/s at 240 x 240, batch {r['batch']}, {r['precision']}")
+        if "error" in r:
+            print(f"training {r['device']}: compiled {r['compiled']}: {r['error']}")
+        else:
+            print(f"training {r['device']}: {r['images_per_s']:.2f} images/s at 240 x 240, batch {r['batch']}, {r['precision']}")
     for r in report["loader"]:
         print(f"loader: {r['path']:42s} {r['scenes_per_s']:9.1f} scenes/s ({r['scenes']} scenes of {r['image'][0]} x {r['image'][1]} px)")
     if args.json is not None:

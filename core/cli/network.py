@@ -36,7 +36,7 @@ def train(
     batch: Annotated[int, typer.Option("--batch", help="scenes per step (paper: 80)", min=1, max=65536)] = 80,
     lr: Annotated[float, typer.Option("--lr", help="Adam learning rate (paper: 0.0005)", min=1e-9, max=1.0)] = 5e-4,
     seed: Annotated[int, typer.Option("--seed", help="initial weights, batch order and depth noise", min=0, max=MAX_SEED)] = 0,
-    device: Annotated[str, typer.Option("--device", help="cpu, cuda, cuda:N or auto (CUDA: bf16 autocast, channels-last, torch.compile)")] = "cpu",
+    device: Annotated[str, typer.Option("--device", help="cpu, cuda, cuda:N or auto (CUDA: bf16 autocast, channels-last)")] = "cpu",
     max_steps: Annotated[Optional[int], typer.Option("--max-steps", help="stop after this many steps (default: all epochs)", min=1)] = None,
     val_every: Annotated[Optional[int], typer.Option("--val-every", help="validate every N steps (default: after each epoch)", min=1)] = None,
     val_scenes: Annotated[int, typer.Option("--val-scenes", help="held-out scenes per validation", min=1)] = 256,
@@ -48,7 +48,7 @@ def train(
     time_limit: Annotated[Optional[float], typer.Option("--time-limit", help="stop after the step at which SECONDS have passed, with a checkpoint; the same command resumes", min=1.0)] = None,
     noise_draw: Annotated[str, typer.Option("--noise-draw", help="per-step: each step's depth noise drawn on the device from (seed, epoch, step); per-scene: per (seed, epoch, scene) as samples are read (no --preload)")] = "per-step",
     network: Annotated[Optional[Path], typer.Option("--network", help="YAML/JSON BigNetConfig: the backbone's channels and kernels (default: the paper's)")] = None,
-    compile_: Annotated[Optional[bool], typer.Option("--compile/--no-compile", help="torch.compile the network (default: on CUDA only)")] = None,
+    compile_: Annotated[Optional[bool], typer.Option("--compile/--no-compile", help="torch.compile the training step (default: off; on an H100 with torch 2.11 the compiled step diverged)")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print the summary as JSON")] = False,
 ) -> None:
     """Train BIG-Net with GRIPPER's head on a dataset (masked MSE per output, Adam); resumable after a crash."""

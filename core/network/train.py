@@ -19,7 +19,9 @@ or preloaded whole onto the device, `biggrasp.network.preload`) does not change 
 A time limit stops a run after the step that crosses it, with a checkpoint, so that the same command started
 again goes on from there (for machines that run one command for a bounded time).
 
-On CUDA the step runs in bfloat16 autocast with channels-last tensors and, by default, `torch.compile`d;
+On CUDA the step runs in bfloat16 autocast with channels-last tensors, `torch.compile`d only when asked (on
+an H100 with torch 2.11 the compiled step's loss was NaN from the second step while the same step uncompiled
+trained normally, so compiling is opt-in);
 under ``torchrun`` (WORLD_SIZE > 1) each process trains on its share of every batch with
 DistributedDataParallel and only rank 0 validates, writes checkpoints and the record. BatchNorm statistics are
 taken over every process and the loss is divided by the global batch's foreground pixels
@@ -295,8 +297,8 @@ def train(
 ) -> dict[str, Any]:
     """Train (or resume) the run in folder `out`; returns its summary (steps, last validation, timings).
 
-    device : ``cpu``, ``cuda``, ``cuda:N`` or ``auto``. On CUDA: bfloat16 autocast, channels-last, and
-        `torch.compile` unless `compile` is False (`compile` True on the CPU compiles there too).
+    device : ``cpu``, ``cuda``, ``cuda:N`` or ``auto``. On CUDA: bfloat16 autocast and channels-last.
+    compile : `torch.compile` the step (on any device); off unless True (see the module docstring).
     workers : DataLoader processes reading the zarr stores (0: this process); with `preload`, the threads
         that read the shard files.
     cache : keep every scene in memory after its first read (small datasets; reads in this process). The
@@ -357,7 +359,7 @@ def train(
 
     cuda = torch_device.type == "cuda"
     amp, channels_last = cuda, cuda
-    do_compile = cuda if compile is None else compile
+    do_compile = bool(compile)
     n_val = min(config.val_scenes, len(val_set))
     val_batches = [list(range(i, min(i + config.batch, n_val))) for i in range(0, n_val, config.batch)]
 
