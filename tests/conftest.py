@@ -96,3 +96,15 @@ def server():
     s = CliServer()
     yield s
     s.stop()
+
+
+@pytest.fixture
+def one_torch_thread():
+    """One torch thread: the tests' networks are tiny, and on a shared 2-core machine two OpenMP threads wait
+    for each other (a 20x slower step measured here); subprocesses get OMP_NUM_THREADS=1 to match."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

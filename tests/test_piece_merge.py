@@ -14,6 +14,7 @@ from scipy.spatial import ConvexHull
 from biggrasp.errors import DatasetError
 from biggrasp.objects.collision import DecompositionConfig, builtin_pieces, collision_parts
 from biggrasp.objects.piece_merge import merge_convex_parts
+from piece_checks import outside_pieces_m
 
 
 @pytest.fixture(scope="module")
@@ -21,15 +22,6 @@ def builtin_objects(registry, pose_cache):
     from biggrasp.objects.sets import ObjectSetConfig
 
     return registry.object_set("builtin").factory(ObjectSetConfig.parse({"kind": "builtin", "cache_dir": str(pose_cache)}))
-
-
-def _outside_pieces_m(points: np.ndarray, pieces) -> float:
-    """How far the farthest of `points` lies outside every convex piece (0 if each is inside one), metres."""
-    outside = np.full(len(points), np.inf)
-    for vertices in pieces:
-        planes = ConvexHull(vertices).equations
-        outside = np.minimum(outside, (points @ planes[:, :3].T + planes[:, 3]).max(axis=1))
-    return float(max(outside.max(), 0.0))
 
 
 def _reach_outside_m(model, pieces, samples_per_piece: int = 800) -> float:
@@ -58,7 +50,7 @@ def test_merged_pieces_are_fewer_cover_the_mesh_and_reach_at_most_the_fill_outsi
     parts = collision_parts(builtin_objects, model, config.with_updates(builtin_pieces="parts"))
     assert len(parts) == len(model.convex_parts)
     assert len(pieces) < 0.75 * len(parts)
-    assert _outside_pieces_m(model.vertices, pieces) <= 1e-6  # the mesh carries float32 precision (manifold3d)
+    assert outside_pieces_m(model.vertices, pieces) <= 1e-6  # the mesh carries float32 precision (manifold3d)
     fill = config.merge_fill_m * model.scale
     # the fill is measured on samples about 1.5 mm apart (2 mm at scale 1): allow 5 % on top
     assert _reach_outside_m(model, pieces) <= 1.05 * fill

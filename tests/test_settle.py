@@ -14,6 +14,7 @@ import trimesh
 from biggrasp.errors import ConfigError, DatasetError
 from biggrasp.scene import SceneDocument, resolve_scene
 
+from piece_checks import outside_pieces_m
 from test_clutter import PENETRATION_M, _pair_penetration, _surface_points, _world_mesh
 
 MOVED_M = 0.005  # the issue's "moved": more than 5 mm in 2 s
@@ -299,20 +300,9 @@ def test_folder_objects_settle_with_their_cached_decomposition(tmp_path, registr
     whole = collision_parts(pipeline.object_set, unit, DecompositionConfig())
     half = collision_parts(pipeline.object_set, pipeline.object_set.model("l_block", 0.5), DecompositionConfig())
     assert len(whole) >= 2 and all(np.allclose(h, 0.5 * w) for h, w in zip(half, whole))  # concave: several pieces, scaled
-    assert _outside_pieces_m(unit.mesh.vertices, whole) <= 1e-4  # together the pieces cover the mesh
+    assert outside_pieces_m(unit.mesh.vertices, whole) <= 1e-4  # together the pieces cover the mesh
     pieces = trimesh.util.concatenate([trimesh.convex.convex_hull(p) for p in whole])
     assert pieces.bounds[0] == pytest.approx(unit.mesh.bounds[0], abs=2e-3) and pieces.bounds[1] == pytest.approx(unit.mesh.bounds[1], abs=2e-3)
-
-
-def _outside_pieces_m(points: np.ndarray, pieces) -> float:
-    """How far the farthest of `points` lies outside every convex piece (0 if each is inside one), metres."""
-    from scipy.spatial import ConvexHull
-
-    outside = np.full(len(points), np.inf)
-    for vertices in pieces:
-        planes = ConvexHull(vertices).equations
-        outside = np.minimum(outside, (points @ planes[:, :3].T + planes[:, 3]).max(axis=1))
-    return float(max(outside.max(), 0.0))
 
 
 def test_builtin_collision_pieces_cover_their_mesh(registry, pose_cache):
@@ -322,7 +312,7 @@ def test_builtin_collision_pieces_cover_their_mesh(registry, pose_cache):
     objects = registry.object_set("builtin").factory(ObjectSetConfig.parse({"kind": "builtin", "cache_dir": str(pose_cache)}))
     for key in ("ball", "mug", "bowl", "clamp"):
         model = objects.model(key, 0.75)
-        assert _outside_pieces_m(model.vertices, collision_parts(objects, model, DecompositionConfig())) <= 1e-6, key
+        assert outside_pieces_m(model.vertices, collision_parts(objects, model, DecompositionConfig())) <= 1e-6, key
 
 
 @pytest.mark.slow

@@ -45,14 +45,7 @@ def _generate(directory: Path, tmp: Path, scenes: int, *, table_m: float, object
     return directory
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One torch thread: these networks are tiny, and on a shared 2-core machine two OpenMP threads wait for
-    each other (a 20x slower step measured here); subprocesses get OMP_NUM_THREADS=1 to match."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")  # see conftest
 
 
 ONE_THREAD_ENV = {**os.environ, "OMP_NUM_THREADS": "1"}

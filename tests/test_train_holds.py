@@ -26,12 +26,7 @@ GRIPPER = "chameleon_dhef"
 SLIM = {"encoder_channels": [16, 8, 8], "encoder_kernels": [9, 3, 3]}
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")  # see conftest
 
 
 def generate(directory: Path, tmp: Path, scenes: int, *, table_m: float, objects: tuple[int, int], **object_set) -> Path:

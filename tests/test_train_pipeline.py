@@ -17,13 +17,7 @@ GRIPPER = "chameleon_dhef"
 SLIM = {"encoder_channels": [16, 8, 8], "encoder_kernels": [9, 3, 3]}
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One torch thread (see tests/test_train.py: two threads on a shared 2-core machine wait for each other)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")  # see conftest
 
 
 def _pipeline_config(tmp: Path) -> Path:
