@@ -48,7 +48,7 @@ def train(
     time_limit: Annotated[Optional[float], typer.Option("--time-limit", help="stop after the step at which SECONDS have passed, with a checkpoint; the same command resumes", min=1.0)] = None,
     noise_draw: Annotated[str, typer.Option("--noise-draw", help="per-step: each step's depth noise drawn on the device from (seed, epoch, step); per-scene: per (seed, epoch, scene) as samples are read (no --preload)")] = "per-step",
     network: Annotated[Optional[Path], typer.Option("--network", help="YAML/JSON BigNetConfig: the backbone's channels and kernels (default: the paper's)")] = None,
-    compile_: Annotated[Optional[bool], typer.Option("--compile/--no-compile", help="torch.compile the training step (default: off; on an H100 with torch 2.11 the compiled step diverged)")] = None,
+    compile_: Annotated[bool, typer.Option("--compile/--no-compile", help="torch.compile the training step (on an H100 with torch 2.11 the compiled step diverged, so it is off by default)")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="print the summary as JSON")] = False,
 ) -> None:
     """Train BIG-Net with GRIPPER's head on a dataset (masked MSE per output, Adam); resumable after a crash."""

@@ -286,7 +286,7 @@ def train(
     *,
     device: str = "cpu",
     workers: int = 2,
-    compile: bool | None = None,
+    compile: bool = False,
     progress: bool = True,
     cache: bool = False,
     preload: str = "none",
@@ -298,7 +298,7 @@ def train(
     """Train (or resume) the run in folder `out`; returns its summary (steps, last validation, timings).
 
     device : ``cpu``, ``cuda``, ``cuda:N`` or ``auto``. On CUDA: bfloat16 autocast and channels-last.
-    compile : `torch.compile` the step (on any device); off unless True (see the module docstring).
+    compile : `torch.compile` the step (on any device; off by default, see the module docstring).
     workers : DataLoader processes reading the zarr stores (0: this process); with `preload`, the threads
         that read the shard files.
     cache : keep every scene in memory after its first read (small datasets; reads in this process). The
@@ -359,7 +359,6 @@ def train(
 
     cuda = torch_device.type == "cuda"
     amp, channels_last = cuda, cuda
-    do_compile = bool(compile)
     n_val = min(config.val_scenes, len(val_set))
     val_batches = [list(range(i, min(i + config.batch, n_val))) for i in range(0, n_val, config.batch)]
 
@@ -388,7 +387,7 @@ def train(
         from torch.nn.parallel import DistributedDataParallel
 
         forward = DistributedDataParallel(model, device_ids=[torch_device.index] if cuda else None)
-    if do_compile:
+    if compile:
         forward = torch.compile(forward)
 
     pin = cuda
@@ -414,7 +413,7 @@ def train(
 
     record = _next_record(out) if dist.main else None
     runtime = {"device": str(torch_device), "workers": workers, "cache": cache, "preload": preload_info, "time_limit_s": time_limit_s,
-               "compile": do_compile, "bf16_autocast": amp, "channels_last": channels_last, "world_size": dist.world}
+               "compile": compile, "bf16_autocast": amp, "channels_last": channels_last, "world_size": dist.world}
     rec_cm = Recorder(record, command="train", config={"train": config.model_dump(mode="json"), "runtime": runtime}, seed=config.seed, argv=argv) if dist.main else contextlib.nullcontext()
     with rec_cm as rec:
         baseline = baseline_errors(model, val_loader(), means, units)
