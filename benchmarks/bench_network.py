@@ -72,6 +72,17 @@ def _model(gripper: str, device):
     return model.eval().to(device)
 
 
+def autotuned(fn):
+    """`fn` called with cuDNN autotuning on (for that call only)."""
+    from biggrasp.network.train import cudnn_autotune
+
+    def call(*args, **kwargs):
+        with cudnn_autotune(True):
+            return fn(*args, **kwargs)
+
+    return call
+
+
 def latency_rows(gripper: str, device, repeats: int) -> list[dict]:
     import torch
 
@@ -92,6 +103,10 @@ def latency_rows(gripper: str, device, repeats: int) -> list[dict]:
         if device.type == "cuda":
             variants.append(("bf16 cuda graph", torch.compile(for_inference(model, device=device).to(torch.bfloat16), mode="reduce-overhead", dynamic=False),
                              torch.bfloat16, True))
+            # the same with cuDNN autotuning (`biggrasp train` turns it on); captured inside it, so the graph keeps its choice
+            variants.append(("bf16 fused autotuned", autotuned(fused_bf16), torch.bfloat16, True))
+            variants.append(("bf16 graph autotuned", autotuned(torch.compile(for_inference(model, device=device).to(torch.bfloat16), mode="reduce-overhead",
+                                                                            dynamic=False)), torch.bfloat16, True))
         x = (0.7 + 0.05 * torch.rand(1, 1, size, size)).to(device)
         inputs, usable, errors = {}, [], {}
         for name, fn, dtype, channels_last in variants:
@@ -153,11 +168,12 @@ def depth_to_pose(gripper: str, device, repeats: int) -> list[dict]:
     return rows
 
 
-def training_rate(gripper: str, device, batch: int, steps: int, compiled: bool) -> dict:
+def training_rate(gripper: str, device, batch: int, steps: int, compiled: bool, autotune: bool = False) -> dict:
     import torch
 
     from biggrasp.network import bignet
     from biggrasp.network.losses import head_loss
+    from biggrasp.network.train import cudnn_autotune
 
     model = bignet(gripper, seed=0).to(device)
     cuda = device.type == "cuda"
@@ -183,15 +199,16 @@ def training_rate(gripper: str, device, batch: int, steps: int, compiled: bool) 
         loss.backward()
         optimizer.step()
 
-    for _ in range(3):
-        step()
-    _sync(device)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        step()
-    _sync(device)
-    elapsed = time.perf_counter() - t0
-    precision = ("bf16 autocast, channels-last" if cuda else "fp32") + (", compiled" if compiled else ", eager")
+    with cudnn_autotune(autotune):
+        for _ in range(3):
+            step()
+        _sync(device)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            step()
+        _sync(device)
+        elapsed = time.perf_counter() - t0
+    precision = ("bf16 autocast, channels-last" if cuda else "fp32") + (", compiled" if compiled else ", eager") + (", cuDNN autotuned" if autotune else "")
     return {"device": str(device), "batch": batch, "steps": steps, "seconds": elapsed, "images_per_s": batch * steps / elapsed, "precision": precision}
 
 
@@ -264,6 +281,7 @@ def main() -> None:
     parser.add_argument("--loader-scenes", type=int, default=256)
     parser.add_argument("--loader-batch", type=int, default=16, help="scenes per batch of the loader figures (the paper trains with 80)")
     parser.add_argument("--loader-only", action="store_true", help="with --data: only the loader figures")
+    parser.add_argument("--only", choices=("latency", "depth-to-pose", "training"), default=None, help="one section of the figures")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
 
@@ -279,20 +297,24 @@ def main() -> None:
                           "torch": torch.__version__, "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None},
               "latency": [], "depth_to_pose": [], "training": [], "loader": []}
     for device in ([] if args.loader_only else devices):
-        report["latency"] += latency_rows(args.gripper, device, args.repeats)
-        report["depth_to_pose"] += depth_to_pose(args.gripper, device, max(3, args.repeats // 2))
+        if args.only in (None, "latency"):
+            report["latency"] += latency_rows(args.gripper, device, args.repeats)
+        if args.only in (None, "depth-to-pose"):
+            report["depth_to_pose"] += depth_to_pose(args.gripper, device, max(3, args.repeats // 2))
+        if args.only not in (None, "training"):
+            continue
         cuda = device.type == "cuda"
         batch = args.train_batch or (80 if cuda else 4)
         steps = args.train_steps or (20 if cuda else 3)
-        # `biggrasp train`'s default step (uncompiled), and on CUDA the compiled one as well: each reported alone
-        # when it fails (torch 2.11's inductor failed an assertion compiling the training step on an H100)
-        for compiled in ((False, True) if cuda else (False,)):
+        # `biggrasp train`'s step (uncompiled; on CUDA cuDNN-autotuned) and on CUDA also without autotuning and
+        # compiled: each reported alone when it fails (torch 2.11's inductor failed compiling the step on an H100)
+        for compiled, autotune in (((False, False), (False, True), (True, True)) if cuda else ((False, False),)):
             try:
-                report["training"].append(training_rate(args.gripper, device, batch, steps, compiled))
+                report["training"].append(training_rate(args.gripper, device, batch, steps, compiled, autotune))
             except Exception as err:  # noqa: BLE001 - reported, the other figures still print
-                report["training"].append({"device": str(device), "batch": batch, "compiled": compiled,
+                report["training"].append({"device": str(device), "batch": batch, "compiled": compiled, "autotune": autotune,
                                            "error": f"{type(err).__name__}: {str(err).splitlines()[0][:160] if str(err) else ''}"})
-                print(f"  {device} training (compiled {compiled}) failed: {report['training'][-1]['error']}", file=sys.stderr)
+                print(f"  {device} training (compiled {compiled}, autotune {autotune}) failed: {report['training'][-1]['error']}", file=sys.stderr)
                 continue
             print(f"  {device} training: {report['training'][-1]['images_per_s']:.2f} images/s (batch {batch}, {report['training'][-1]['precision']})", file=sys.stderr)
     if args.data is not None:

@@ -19,9 +19,9 @@ or preloaded whole onto the device, `biggrasp.network.preload`) does not change 
 A time limit stops a run after the step that crosses it, with a checkpoint, so that the same command started
 again goes on from there (for machines that run one command for a bounded time).
 
-On CUDA the step runs in bfloat16 autocast with channels-last tensors, `torch.compile`d only when asked (on
-an H100 with torch 2.11 the compiled step's loss was NaN from the second step while the same step uncompiled
-trained normally, so compiling is opt-in);
+On CUDA the step runs in bfloat16 autocast with channels-last tensors and cuDNN autotuning, `torch.compile`d
+only when asked (on an H100 with torch 2.11 the compiled step's loss was NaN from the second step while the
+same step uncompiled trained normally, so compiling is opt-in);
 under ``torchrun`` (WORLD_SIZE > 1) each process trains on its share of every batch with
 DistributedDataParallel and only rank 0 validates, writes checkpoints and the record. BatchNorm statistics are
 taken over every process and the loss is divided by the global batch's foreground pixels
@@ -415,7 +415,7 @@ def train(
     runtime = {"device": str(torch_device), "workers": workers, "cache": cache, "preload": preload_info, "time_limit_s": time_limit_s,
                "compile": compile, "bf16_autocast": amp, "channels_last": channels_last, "world_size": dist.world}
     rec_cm = Recorder(record, command="train", config={"train": config.model_dump(mode="json"), "runtime": runtime}, seed=config.seed, argv=argv) if dist.main else contextlib.nullcontext()
-    with rec_cm as rec:
+    with rec_cm as rec, cudnn_autotune(cuda):
         baseline = baseline_errors(model, val_loader(), means, units)
         summary["baseline_errors"] = baseline
         if rec is not None:
@@ -534,6 +534,21 @@ def train(
             rec.log_json("/train/summary", summary, schema_name="biggrasp.TrainSummary")
     dist.close()
     return summary
+
+
+@contextlib.contextmanager
+def cudnn_autotune(enabled: bool):
+    """cuDNN times its convolution algorithms for each new input shape and keeps the fastest (the training
+    step's shapes are fixed, so this is paid once per shape); the process's previous setting is restored after.
+
+    The algorithm chosen can differ between processes, so on CUDA a resumed run agrees with an uninterrupted one
+    to rounding, not bit for bit (on the CPU nothing changes)."""
+    previous = torch.backends.cudnn.benchmark
+    torch.backends.cudnn.benchmark = previous or enabled
+    try:
+        yield
+    finally:
+        torch.backends.cudnn.benchmark = previous
 
 
 def _preload(config: TrainConfig, mode: str, device: torch.device, train_set, val_set, n_val: int, maps: list[str], sigma_m: float,
