@@ -33,6 +33,8 @@
 #   EVAL_CONFIG   a PipelineConfig for s2 and s3 instead of their scenarios
 #   NETWORK       a BigNetConfig file (the dry run's narrow network; default: the paper's)
 #   SETTLE        physx or none                        (physx)
+#   OBJECTS       generate's --objects (builtin, household, adversarial or a mesh folder; household and
+#                 adversarial read $BIGGRASP_MESH_ROOT)  (the scenario's: builtin)
 #   EXPORT_DIR    where export writes the model        (core/models of this checkout: the shipped models)
 set -euo pipefail
 
@@ -54,6 +56,8 @@ EVAL_LIMIT="${EVAL_LIMIT:-150}"
 TEST_SEED="${TEST_SEED:-1000000000}"
 SETTLE="${SETTLE:-physx}"
 GRIPPER=chameleon_dhef
+OBJECT_SET=()
+[[ -n "${OBJECTS:-}" ]] && OBJECT_SET=(--objects "$OBJECTS")
 export NCCL_NVLS_ENABLE=0 TORCH_SYMM_MEM_DISABLE_MULTICAST=1 NVSHMEM_DISABLE_NVLS=1  # NVLink multicast stays off
 export PYTHONUNBUFFERED=1
 
@@ -75,7 +79,7 @@ do_generate() {
     local scenario=(--scenario s1)
     [[ -n "${CONFIG:-}" ]] && scenario=(--config "$CONFIG")
     log "generate: up to $SCENES s1 scenes, --time-limit $GEN_LIMIT"
-    "${BG[@]}" generate --out "$S1" --scenes "$SCENES" --grippers "$GRIPPER" "${scenario[@]}" --settle "$SETTLE" --seed "$SEED" \
+    "${BG[@]}" generate --out "$S1" --scenes "$SCENES" --grippers "$GRIPPER" "${scenario[@]}" "${OBJECT_SET[@]}" --settle "$SETTLE" --seed "$SEED" \
         --device "$DEVICE" --workers "$WORKERS" --shard-size "$SHARD" --time-limit "$GEN_LIMIT" | tee "$WORK/generate.txt"
     "${BG[@]}" dataset info "$S1" --json >"$WORK/s1-info.json" 2>/dev/null || true
     keep "$WORK/generate.txt" "$WORK/s1-info.json"
@@ -107,7 +111,7 @@ do_evaluate() {
         local scenario=(--scenario "$scen")
         [[ -n "${EVAL_CONFIG:-}" ]] && scenario=(--config "$EVAL_CONFIG")
         log "evaluate: $n $scen test scenes (seeds from $TEST_SEED), --time-limit $EVAL_LIMIT"
-        "${BG[@]}" generate --out "$dir" --scenes "$n" --grippers "$GRIPPER" "${scenario[@]}" --settle "$SETTLE" --seed "$TEST_SEED" \
+        "${BG[@]}" generate --out "$dir" --scenes "$n" --grippers "$GRIPPER" "${scenario[@]}" "${OBJECT_SET[@]}" --settle "$SETTLE" --seed "$TEST_SEED" \
             --device "$DEVICE" --workers "$WORKERS" --shard-size 4 --time-limit "$EVAL_LIMIT"
     done
     log "evaluate: s1 held-out scenes of the run's split"
