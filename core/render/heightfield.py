@@ -88,15 +88,16 @@ class HeightField:
         return HeightField(self.height, self.owner, self.origin_xy, self.cell_m, wall_x, wall_y)
 
     def kernel_arrays(self, device: str) -> "FieldArrays":
-        """The field as the `sample_field` Warp function reads it, on `device`."""
+        """The field as the `sample_field` Warp function reads it, on `device`: on ``cpu`` the kernels read this
+        field's arrays in place (they only read them), on ``cuda`` each is copied over once."""
         ny, nx = self.height.shape
         f = FieldArrays()
-        f.height = wp.array(self.height, dtype=wp.float32, device=device)
-        f.owner = wp.array(self.owner, dtype=wp.int32, device=device)
+        f.height = wp.array(self.height, dtype=wp.float32, device=device, copy=False)
+        f.owner = wp.array(self.owner, dtype=wp.int32, device=device, copy=False)
         wall_x = self.wall_x if self.wall_x is not None else np.full((ny, max(nx - 1, 1)), np.nan, np.float32)
         wall_y = self.wall_y if self.wall_y is not None else np.full((max(ny - 1, 1), nx), np.nan, np.float32)
-        f.wall_x = wp.array(np.ascontiguousarray(wall_x), dtype=wp.float32, device=device)
-        f.wall_y = wp.array(np.ascontiguousarray(wall_y), dtype=wp.float32, device=device)
+        f.wall_x = wp.array(np.ascontiguousarray(wall_x), dtype=wp.float32, device=device, copy=False)
+        f.wall_y = wp.array(np.ascontiguousarray(wall_y), dtype=wp.float32, device=device, copy=False)
         f.ox = float(np.float32(self.origin_xy[0]))
         f.oy = float(np.float32(self.origin_xy[1]))
         f.cell = float(np.float32(self.cell_m))

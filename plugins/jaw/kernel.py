@@ -4,7 +4,9 @@ One thread evaluates one grasp pose (a pixel's point, an approach axis and a yaw
 the approach axis in the grasp frame (x the closing axis, y across the fingers): the open fingers' footprints
 fix how deep the fingertips go, the region between them must stay below the palm, each finger then closes
 on `width_samples` lines across its width until the surface rises above its tip, and the two contacts must
-be antipodal within the friction cone. The same source runs on ``cpu`` and ``cuda``.
+be antipodal within the friction cone. The thread reads its pose as given (float64) and checks it
+(`biggrasp.device_poses`), so the launcher makes no pass over the poses on the host. The same source runs on
+``cpu`` and ``cuda``.
 """
 
 from __future__ import annotations
@@ -14,11 +16,12 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from biggrasp.grasps import frame_arrays
+from biggrasp.device_poses import PoseArrays, read_pose, upload_poses
 from biggrasp.plugins.jaw.rules import FINGERS_BLOCKED, NO_CONTACT, NO_TARGET, NOT_ANTIPODAL, NOT_FOUND_M, OTHER_OBJECT, PALM, STEEP, width_offsets
 from biggrasp.plugins.jaw.spec import MAX_WIDTH_SAMPLES, JawSpec
 from biggrasp.render.heightfield import FieldArrays, HeightField
 from biggrasp.render.lines import line_surface
+from biggrasp.stage_times import StageTimes, lap
 
 wp.set_module_options({"fuse_fp": False, "enable_backward": False})
 
@@ -121,10 +124,7 @@ def _close(f: FieldArrays, jaw: _Jaw, o: wp.vec3, x: wp.vec3, y: wp.vec3, a: wp.
 def _jaw_kernel(
     f: FieldArrays,
     jaw: _Jaw,
-    points: wp.array(dtype=wp.vec3),
-    xs: wp.array(dtype=wp.vec3),
-    ys: wp.array(dtype=wp.vec3),
-    approach: wp.array(dtype=wp.vec3),
+    poses: PoseArrays,
     width_w: wp.array(dtype=float),
     foot_u: wp.array(dtype=float),
     palm_u: wp.array(dtype=float),
@@ -137,11 +137,11 @@ def _jaw_kernel(
     out_offset: wp.array(dtype=float),
 ):
     g = wp.tid()
-    a = approach[g]
-    x = xs[g]
-    y = ys[g]
-    t0, o0, found0 = line_surface(f, points[g], a, jaw.dt, jaw.steps, jaw.steps, jaw.bisections)
-    o = points[g] + t0 * a
+    p, x, y, a, ok = read_pose(poses, g)
+    if ok == 0:
+        return
+    t0, o0, found0 = line_surface(f, p, a, jaw.dt, jaw.steps, jaw.steps, jaw.bisections)
+    o = p + t0 * a
     target = o0
     if found0 == 0:
         target = -1
@@ -270,49 +270,52 @@ def sample_tables(spec: JawSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return width_offsets(spec), (half + t * s).astype(np.float32), (-half + np.float32(2.0) * half * k).astype(np.float32)
 
 
-def evaluate_jaws(heightfield: HeightField, points: np.ndarray, rotation: np.ndarray, spec: JawSpec, device: str = "cpu") -> JawGrasps:
+def evaluate_jaws(heightfield: HeightField, points: np.ndarray, rotation: np.ndarray, spec: JawSpec, device: str = "cpu",
+                  stages: StageTimes | None = None) -> JawGrasps:
     """Evaluate jaw grasps at world poses over a height field.
 
     Parameters
     ----------
     heightfield : the scene's top surface, owners and walls (`biggrasp.render.render_heightfield`).
-    points : (G, 3) world grasp points, metres.
+    points : (G, 3) world grasp points, metres (float64 arrays, as `GraspPoses` holds them, are read in place).
     rotation : (G, 3, 3) grasp frames: columns the closing axis x, y, and the unit approach axis a (a_z > 0;
         the gripper moves along -a).
     spec : gripper and model parameters.
     device : Warp device, ``"cpu"`` or ``"cuda[:N]"``.
+    stages : when given, the call's wall time split into its stages (`biggrasp.stage_times`).
+
+    Raises ValueError for poses of the wrong shape, not finite or pointing down (the kernel checks the
+    values and reports the first bad pose).
     """
-    points, xs, ys, a = frame_arrays(points, rotation)
     wp.init()
-    n = len(points)
-    outs = {k: wp.zeros(n, dtype=wp.int32, device=device) for k in ("target", "failure")}
-    floats = {k: wp.zeros(n, dtype=float, device=device) for k in ("width", "depth", "antipodal", "offset")}
-    centre = wp.zeros(n, dtype=wp.vec3, device=device)
+    poses = upload_poses(points, rotation, device)
+    lap(stages, "poses in")
+    n = poses.count
+    ints = {k: wp.empty(n, dtype=wp.int32, device=device) for k in ("target", "failure")}
+    floats = {k: wp.empty(n, dtype=float, device=device) for k in ("width", "depth", "antipodal", "offset")}
+    centre = wp.empty(n, dtype=wp.vec3, device=device)
+    lap(stages, "outputs")
     if n:
-        width_w, foot_u, palm_u = sample_tables(spec)
+        tables = [wp.array(t, dtype=float, device=device) for t in sample_tables(spec)]
+        inputs = [heightfield.kernel_arrays(device), jaw_struct(spec), poses.arrays, *tables]
+        lap(stages, "field in")
         wp.launch(
             _jaw_kernel,
             dim=n,
-            inputs=[
-                heightfield.kernel_arrays(device),
-                jaw_struct(spec),
-                wp.array(points, dtype=wp.vec3, device=device),
-                wp.array(xs, dtype=wp.vec3, device=device),
-                wp.array(ys, dtype=wp.vec3, device=device),
-                wp.array(a, dtype=wp.vec3, device=device),
-                wp.array(width_w, dtype=float, device=device),
-                wp.array(foot_u, dtype=float, device=device),
-                wp.array(palm_u, dtype=float, device=device),
-            ],
-            outputs=[outs["target"], outs["failure"], floats["width"], floats["depth"], centre, floats["antipodal"], floats["offset"]],
+            inputs=inputs,
+            outputs=[ints["target"], ints["failure"], floats["width"], floats["depth"], centre, floats["antipodal"], floats["offset"]],
             device=device,
         )
-    return JawGrasps(
-        target=outs["target"].numpy(),
-        failure=outs["failure"].numpy(),
+        lap(stages, "kernel")
+    poses.check()
+    grasps = JawGrasps(
+        target=ints["target"].numpy(),
+        failure=ints["failure"].numpy(),
         width_m=floats["width"].numpy(),
         depth_m=floats["depth"].numpy(),
         centre=centre.numpy(),
         antipodal=floats["antipodal"].numpy(),
         offset_m=floats["offset"].numpy(),
     )
+    lap(stages, "results out")
+    return grasps

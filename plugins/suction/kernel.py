@@ -2,7 +2,9 @@
 
 One thread evaluates one grasp pose: it finds the surface under the cup's centre and under each lip vertex
 along the approach axis, keeps the n lip vertices in registers, then checks the springs' strain, the cone
-against the scene and the surface inside the lip for holes. The same source runs on ``cpu`` and ``cuda``.
+against the scene and the surface inside the lip for holes. The thread reads its pose as given (float64)
+and checks it (`biggrasp.device_poses`), so the launcher makes no pass over the poses on the host. The same
+source runs on ``cpu`` and ``cuda``.
 """
 
 from __future__ import annotations
@@ -12,11 +14,12 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from biggrasp.grasps import frame_arrays
+from biggrasp.device_poses import PoseArrays, read_pose, upload_poses
 from biggrasp.plugins.suction.rules import COLLISION, HOLE, MAX_STRAIN, NO_TARGET, RING_OFF_TARGET, STRAIN, ring_directions
 from biggrasp.plugins.suction.spec import MAX_PERIMETER_VERTICES, SuctionSpec
 from biggrasp.render.heightfield import FieldArrays, HeightField, sample_field
 from biggrasp.render.lines import line_surface
+from biggrasp.stage_times import StageTimes, lap
 
 wp.set_module_options({"fuse_fp": False, "enable_backward": False})
 
@@ -76,10 +79,7 @@ def _strain(dx: float, dy: float, dz: float, rest: float) -> float:
 def _cup_kernel(
     f: FieldArrays,
     cup: _Cup,
-    points: wp.array(dtype=wp.vec3),
-    xs: wp.array(dtype=wp.vec3),
-    ys: wp.array(dtype=wp.vec3),
-    approach: wp.array(dtype=wp.vec3),
+    poses: PoseArrays,
     dirs: wp.array(dtype=wp.vec2),
     out_target: wp.array(dtype=wp.int32),
     out_centre: wp.array(dtype=wp.vec3),
@@ -87,11 +87,11 @@ def _cup_kernel(
     out_failure: wp.array(dtype=wp.int32),
 ):
     g = wp.tid()
-    a = approach[g]
-    x = xs[g]
-    y = ys[g]
-    t0, o0, found0 = line_surface(f, points[g], a, cup.dt, cup.steps, cup.steps, cup.bisections)
-    c = points[g] + t0 * a
+    p, x, y, a, ok = read_pose(poses, g)
+    if ok == 0:
+        return
+    t0, o0, found0 = line_surface(f, p, a, cup.dt, cup.steps, cup.steps, cup.bisections)
+    c = p + t0 * a
     target = o0
     if found0 == 0:
         target = -1
@@ -175,39 +175,39 @@ def cup_struct(spec: SuctionSpec) -> _Cup:
     return cup
 
 
-def evaluate_cups(heightfield: HeightField, points: np.ndarray, rotation: np.ndarray, spec: SuctionSpec, device: str = "cpu") -> CupSeals:
+def evaluate_cups(heightfield: HeightField, points: np.ndarray, rotation: np.ndarray, spec: SuctionSpec, device: str = "cpu",
+                  stages: StageTimes | None = None) -> CupSeals:
     """Evaluate suction grasps at world poses over a height field.
 
     Parameters
     ----------
     heightfield : the scene's top surface, owners and walls (`biggrasp.render.render_heightfield`).
-    points : (G, 3) world grasp points, metres.
+    points : (G, 3) world grasp points, metres (float64 arrays, as `GraspPoses` holds them, are read in place).
     rotation : (G, 3, 3) grasp frames (columns x, y and the unit approach axis a, a_z > 0; the cup moves along -a).
     spec : cup and model parameters.
     device : Warp device, ``"cpu"`` or ``"cuda[:N]"``.
+    stages : when given, the call's wall time split into its stages (`biggrasp.stage_times`).
+
+    Raises ValueError for poses of the wrong shape, not finite or pointing down (the kernel checks the
+    values and reports the first bad pose).
     """
-    points, xs, ys, a = frame_arrays(points, rotation)
     wp.init()
-    n = len(points)
-    target = wp.zeros(n, dtype=wp.int32, device=device)
-    centre = wp.zeros(n, dtype=wp.vec3, device=device)
-    strain = wp.zeros(n, dtype=float, device=device)
-    failure = wp.zeros(n, dtype=wp.int32, device=device)
+    poses = upload_poses(points, rotation, device)
+    lap(stages, "poses in")
+    n = poses.count
+    target = wp.empty(n, dtype=wp.int32, device=device)
+    centre = wp.empty(n, dtype=wp.vec3, device=device)
+    strain = wp.empty(n, dtype=float, device=device)
+    failure = wp.empty(n, dtype=wp.int32, device=device)
+    lap(stages, "outputs")
     if n:
-        wp.launch(
-            _cup_kernel,
-            dim=n,
-            inputs=[
-                heightfield.kernel_arrays(device),
-                cup_struct(spec),
-                wp.array(points, dtype=wp.vec3, device=device),
-                wp.array(xs, dtype=wp.vec3, device=device),
-                wp.array(ys, dtype=wp.vec3, device=device),
-                wp.array(a, dtype=wp.vec3, device=device),
-                wp.array(ring_directions(spec.perimeter_vertices), dtype=wp.vec2, device=device),
-            ],
-            outputs=[target, centre, strain, failure],
-            device=device,
-        )
+        inputs = [heightfield.kernel_arrays(device), cup_struct(spec), poses.arrays,
+                  wp.array(ring_directions(spec.perimeter_vertices), dtype=wp.vec2, device=device)]
+        lap(stages, "field in")
+        wp.launch(_cup_kernel, dim=n, inputs=inputs, outputs=[target, centre, strain, failure], device=device)
+        lap(stages, "kernel")
+    poses.check()
     fail = failure.numpy()
-    return CupSeals(sealed=fail == 0, target=target.numpy(), centre=centre.numpy(), strain=strain.numpy(), failure=fail)
+    seals = CupSeals(sealed=fail == 0, target=target.numpy(), centre=centre.numpy(), strain=strain.numpy(), failure=fail)
+    lap(stages, "results out")
+    return seals
