@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from biggrasp.grasps import GraspPoses, GraspResults, WrenchLimits, approach_frames
+from biggrasp.grasps import GraspPoses, GraspResults, WrenchLimits, approach_frames, orthonormality_error
 from biggrasp.maps import MapSpec, check_map, float16_error, float_storage
 from biggrasp.wrench import STANDARD_GRAVITY_M_S2, DisturbanceConfig, friction_polygon, load_wrenches, wrench_margins
 
@@ -80,6 +80,22 @@ def test_grasp_frames_keep_the_approach_axis_and_turn_by_the_yaw():
     np.testing.assert_allclose(flat[:, :, 0], [[1, 0, 0], [0, 1, 0], [math.sqrt(0.5), math.sqrt(0.5), 0]], atol=1e-12)
     with pytest.raises(ValueError, match="unit"):
         GraspPoses.from_approach(np.zeros((1, 3)), np.array([[0.0, 0.0, 2.0]]))
+
+
+def test_the_orthonormality_check_is_the_largest_entry_of_rt_r_minus_i():
+    rng = np.random.default_rng(1)
+    R = approach_frames(np.tile([0.0, 0.0, 1.0], (200, 1)), rng.uniform(0, np.pi, 200))
+    R = R + rng.normal(scale=10.0 ** rng.uniform(-7, -3, (200, 1, 1)), size=R.shape)  # frames off by 1e-7..1e-3
+    for chunk in np.array_split(np.arange(200), 10):
+        full = np.abs(np.einsum("gji,gjk->gik", R[chunk], R[chunk]) - np.eye(3)).max()
+        assert orthonormality_error(R[chunk]) == pytest.approx(full, rel=1e-12, abs=1e-15)
+    sheared = np.broadcast_to(np.eye(3), (4, 3, 3)).copy()
+    sheared[2, 0, 1] = 2e-4  # y leans 2e-4 towards x: x . y = 2e-4
+    assert orthonormality_error(sheared) == pytest.approx(2e-4)
+    with pytest.raises(ValueError, match="orthonormal"):
+        GraspPoses(np.zeros((4, 3)), sheared)
+    sheared[2, 0, 1] = 5e-5
+    assert len(GraspPoses(np.zeros((4, 3)), sheared)) == 4
 
 
 def test_results_take_and_compare():
