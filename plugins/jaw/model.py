@@ -54,9 +54,10 @@ def squeeze_offsets(spec: JawSpec, width_m: np.ndarray, offset_m: np.ndarray) ->
     A, limit = jaw_wrench_rows(spec)
     shift = 2.0 * spec.grip_force_n * np.asarray(offset_m, dtype=np.float64) / np.maximum(np.asarray(width_m, dtype=np.float64), 1e-4)
     c = A[:8, 1]  # the facets' y components
-    out = np.tile(limit, (len(shift), 1))
-    out[:, :8] += shift[:, None] * c[None, :]
-    out[:, 8:16] -= shift[:, None] * c[None, :]
+    per_row = np.zeros(len(limit))
+    per_row[:8], per_row[8:16] = c, -c
+    out = np.multiply.outer(shift, per_row)  # two passes over the (G, 20) limits, not four
+    out += limit
     return out
 
 
