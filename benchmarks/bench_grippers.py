@@ -2,6 +2,7 @@
 their NumPy references.
 
     python benchmarks/bench_grippers.py [--scenes 3] [--reference-grasps 300] [--repeats 3] [--settle none] [--device cpu|cuda]
+                                        [--stages] [--stages-batch 1000000]
 
 For stacked 240 x 240 scenes of the built-in objects (scenario s1, settled unless --settle none), per scene
 and gripper, on the foreground pixels with each gripper's own label poses (the chameleon and the cup along
@@ -10,8 +11,14 @@ the smoothed surface normal, the jaw straight down at each of its 18 yaws, so it
     so the rate is per core;
   - the NumPy reference on a random subset of the same poses;
   - with --device cuda, the kernel on the GPU for the scene's poses and for a batch of 1 M poses drawn from
-    them (timings include the copies of the height field, the poses and the results).
+    them (timings include the copies of the height field, the poses and the results, and the checks of the poses:
+    in NumPy for the chameleon, in the kernel for the cup and the jaw).
 Prints grasps/s and the kernel/reference ratio side by side, and each gripper's total over the scenes.
+With --device cuda (on that device) and with --stages (on the CPU), a per-stage table of one whole suction and
+jaw call for a batch of --stages-batch poses drawn from the first scene's: pose checks, poses in, outputs,
+field in, kernel, results out, for the launcher as it is and for its host work before the kernel read and
+checked its own poses (the old path, run alternately on the same poses; see launch_stages.py), the ratio of
+their host work, then the contact model's GraspResults assembly and GraspPoses' orthonormality check.
 Targets (not asserted): suction >= 50 k grasps/s and jaw >= 20 k pixel-angles/s per core; >= 10 M/s on one H100.
 """
 
@@ -23,6 +30,7 @@ import statistics
 import time
 
 import numpy as np
+from launch_stages import compare, stage_header
 from timing import kernel_s, wall_s
 
 
@@ -34,6 +42,8 @@ def main() -> None:
     parser.add_argument("--settle", choices=("physx", "none"), default="physx")
     parser.add_argument("--device", default="cpu", help="cpu, or cuda to time the GPU as well")
     parser.add_argument("--grippers", default="chameleon_dhef,suction,jaw")
+    parser.add_argument("--stages", action="store_true", help="the per-stage table of a whole suction and jaw call on the CPU too")
+    parser.add_argument("--stages-batch", type=int, default=1_000_000, help="poses in the per-stage table's batch")
     args = parser.parse_args()
 
     import warp as wp
@@ -45,9 +55,11 @@ def main() -> None:
     from biggrasp.plugins.chameleon_dhef.model import scene_heightfield as chameleon_field
     from biggrasp.plugins.chameleon_dhef.reference import evaluate_grasps_reference
     from biggrasp.plugins.jaw.kernel import evaluate_jaws
+    from biggrasp.plugins.jaw.model import jaw_results
     from biggrasp.plugins.jaw.model import scene_heightfield as jaw_field
     from biggrasp.plugins.jaw.reference import evaluate_jaws_reference
     from biggrasp.plugins.suction.kernel import evaluate_cups
+    from biggrasp.plugins.suction.model import cup_results
     from biggrasp.plugins.suction.model import scene_heightfield as suction_field
     from biggrasp.plugins.suction.reference import evaluate_cups_reference
 
@@ -86,6 +98,9 @@ def main() -> None:
     header = f"{'seed':>4} {'gripper':>14} {'pixels':>7} {'grasps':>8} {'field ms':>8} {'poses ms':>8} {'warp cpu grasps/s':>17} {'numpy grasps/s':>14} {'warp/numpy':>10}"
     print(header + (f" {'cuda scene/s':>13} {'cuda 1M/s':>13} {'kernel 1M/s':>13}" if gpu else ""))
     totals = {n: [0, 0.0, 0, 0.0, 0.0] for n in names}
+    stage_devices = (["cpu"] if args.stages else []) + ([args.device] if gpu else [])
+    staged = {"suction": (evaluate_cups, cup_results), "jaw": (evaluate_jaws, jaw_results)}
+    stage_lines: dict[str, list[str]] = {d: [] for d in stage_devices}
     for seed in range(args.scenes):
         scene = pipeline.scene(seed)
         view = pipeline.render(scene)
@@ -119,14 +134,23 @@ def main() -> None:
                 totals[name][4] += launch_s
                 line += f" {len(poses) / scene_s:13,.0f} {1_000_000 / batch_s:13,.0f} {1_000_000 / launch_s:13,.0f}"
             print(line, flush=True)
+            if seed == 0 and name in staged:
+                batch = poses.take(rng.integers(len(poses), size=args.stages_batch))
+                for device in stage_devices:
+                    stage_lines[device] += compare(name, field, batch, model.spec, device, *staged[name], args.repeats)
     for name, (n, s, nb, sb, kb) in totals.items():
         unit = "pixel-angles" if name == "jaw" else "grasps"
         print(f"all scenes, {name}: {n:,} {unit} in {s:.3f} s on one CPU core: {n / s:,.0f} {unit}/s"
               + (f"; {args.device}: {nb / sb:,.0f} {unit}/s in batches of 1 M, the kernel alone {nb / kb:,.0f} {unit}/s" if gpu else ""))
+    for device, lines in stage_lines.items():
+        if lines:
+            print(stage_header(args.stages_batch, device, args.repeats))
+            print("\n".join(lines))
     print("field ms: the gripper's height field with its walls (CPU ray casting, once per scene and gripper); poses ms: approach axes")
     print("(smoothed normals) and frames of every pose; grasps/s: the kernel on every pose (Warp, median of repeats) and the NumPy")
-    print("reference on a random subset of the same poses. cuda: scene/s and 1M/s time the whole call (checks of the poses, copies")
-    print("to and from the GPU, launch); kernel 1M/s times the kernel's launches alone with CUDA events.")
+    print("reference on a random subset of the same poses. cuda: scene/s and 1M/s time the whole call (the poses' shape checks,")
+    print("copies to and from the GPU, launch; suction and jaw check the poses' values in the kernel); kernel 1M/s times the kernel's")
+    print("launches alone with CUDA events. Stage tables: see launch_stages.py.")
 
 
 if __name__ == "__main__":
