@@ -134,7 +134,7 @@ def main() -> None:
                 totals[name][4] += launch_s
                 line += f" {len(poses) / scene_s:13,.0f} {1_000_000 / batch_s:13,.0f} {1_000_000 / launch_s:13,.0f}"
             print(line, flush=True)
-            if seed == 0 and name in staged:
+            if seed == 0 and name in staged and stage_devices:
                 batch = poses.take(rng.integers(len(poses), size=args.stages_batch))
                 for device in stage_devices:
                     stage_lines[device] += compare(name, field, batch, model.spec, device, *staged[name], args.repeats)
