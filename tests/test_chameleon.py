@@ -140,6 +140,37 @@ def test_same_scene_gives_identical_labels(scene_field) -> None:
         assert np.array_equal(a.maps[name], b.maps[name])
 
 
+def test_split_and_fused_layouts_give_the_same_labels_bit_for_bit(scene_field) -> None:
+    """Scene pixels along their normals, straight down and tilted at random, some off the surface; 301 grasps
+    so that the split layout's CPU chunks end with a partial one."""
+    from biggrasp.plugins.chameleon_dhef import kernel
+
+    spec, _, view, field = scene_field
+    rng = np.random.default_rng(3)
+    pick = rng.choice(int(view.mask.sum()), size=301, replace=False)
+    points = view.points_world()[view.mask][pick] + np.r_[np.zeros((200, 3)), rng.normal(0.0, 0.002, (101, 3))]
+    axes = ChameleonContactModel(spec).approach(view, points, view.object_ids[view.mask][pick])
+    axes[:80] = (0.0, 0.0, 1.0)
+    tilt, heading = rng.uniform(0.0, 0.8, 60), rng.uniform(0.0, 2 * np.pi, 60)
+    axes[80:140] = np.c_[np.sin(tilt) * np.cos(heading), np.sin(tilt) * np.sin(heading), np.cos(tilt)]
+    assert len(points) % kernel.CPU_CHUNK != 0
+    split = evaluate_grasps(field, points, axes, spec, layout="split")
+    fused = evaluate_grasps(field, points, axes, spec, layout="fused")
+    # both passes and both approaches are exercised
+    assert split.reached.any() and not split.reached.all()
+    assert (split.force_z_n != 0).any() and split.sealed.any()
+    for name, value in vars(fused).items():
+        np.testing.assert_array_equal(getattr(split, name), value, err_msg=name)
+
+
+def test_unknown_layout_is_refused() -> None:
+    from biggrasp.render.heightfield import HeightField
+
+    field = HeightField(np.zeros((8, 8), np.float32), np.ones((8, 8), np.int32), np.zeros(2), 0.01)
+    with pytest.raises(ValueError, match="layout"):
+        evaluate_grasps(field, np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), ChameleonSpec(), layout="tiles")
+
+
 def test_poses_must_be_g_by_3_unit_and_pointing_up() -> None:
     from biggrasp.render.heightfield import HeightField
 

@@ -1,16 +1,35 @@
-"""The chameleon pad contact model as one Warp kernel (docs/grippers/chameleon_dhef.md).
+"""The chameleon pad contact model as Warp kernels (docs/grippers/chameleon_dhef.md).
 
-One thread evaluates one grasp pose: it follows the surface under each of the N rays in the pad's
-frame, walks the pad's vertex chain along it, joins neighbouring chains into contact triangles on the
-fly and sums the force terms. Only three chains (the first, the previous and the current ray) are kept,
-in three slots of a scratch array per thread that are written in place and swapped by index: chains as
-Warp vectors were copied whole at every element write and every return (255 registers and 7.9 KB of
-local memory per CUDA thread). A first pass assumes the face reaches the grasp point; when the first touch shows a rise
-of more than δ_c under the head, a second pass walks the chains again from the raised face.
-The same source runs on ``cpu`` and ``cuda``; `reference.py` is the NumPy version the tests compare with.
+A grasp follows the surface under each of the N rays in the pad's frame, walks the pad's vertex chain
+along it, joins neighbouring chains into contact triangles and sums the force terms. A first walk assumes
+the face reaches the grasp point O; when the first touch shows a rise of more than δ_c under the head, the
+chains are walked again from the raised face, reading back the surface samples of the first walk (they do
+not depend on the face level). Two launch layouts do this with the same functions and give the same
+results bit for bit:
+
+- ``split`` (the default on CUDA), five launches over chunks of grasps, none keeping an array per thread:
+  a thread per grasp finds the pad frame and O (`_centre_kernel`); a thread per (grasp, ray) walks that
+  ray's chain from O, or for a vertical approach only scans the samples under the head
+  (`_first_walk_kernel`); a thread per grasp takes the first touch over its rays, so the face level and
+  the target (`_face_kernel`); a thread per (grasp, ray) walks again where the face does not reach O, or
+  walks a vertical grasp's chain from its face (`_second_walk_kernel`); a thread per grasp joins the
+  chains and sums the forces in the reference's order (`_sum_kernel`). Chains, samples and per-ray
+  results live in scratch arrays whose last index is the column j C + g (ray j, grasp g of a chunk of C),
+  so the 32 threads of a warp walk one ray of 32 neighbouring grasps and touch consecutive words. A
+  walking thread keeps only the walk's scalars: built for sm_90 the two walk kernels take 204 and 234
+  registers, 40 bytes of stack (the points one sample adds, indexed at run time) and spill nothing, where
+  the single kernel this replaces on CUDA took 255 registers and 5,208 bytes of stack with 3,100 bytes of
+  spill stores (`benchmarks/cuda_build.py` prints these without a GPU).
+- ``fused`` (the default on the CPU, whose launches run their threads one after another), one thread per
+  grasp walking its rays in turn and joining each pair of chains as soon as the second exists; it keeps
+  three chains (the first, the previous and the current ray's), so they stay in cache.
+
+`reference.py` is the NumPy version the tests compare with.
 """
 
 from __future__ import annotations
+
+from typing import Literal
 
 import numpy as np
 import warp as wp
@@ -33,13 +52,22 @@ from biggrasp.plugins.chameleon_dhef.rules import (
 from biggrasp.plugins.chameleon_dhef.spec import MAX_VERTICES_PER_RAY, ChameleonSpec
 from biggrasp.render.heightfield import FieldArrays, HeightField, sample_field, sample_field_slope
 
+Layout = Literal["split", "fused"]
+LAYOUTS: tuple[str, ...] = ("split", "fused")
+# The CPU runs a launch's threads one after another: there one thread per grasp keeping its chains in cache
+# is fastest. CUDA needs many small threads: one per grasp and ray (see the module docstring).
+DEFAULT_LAYOUT: dict[str, Layout] = {"cpu": "fused", "cuda": "split"}
+
 # No fused multiply-add: CPU and CUDA then round every operation the same way, so labels agree
 # across devices to float32 rounding instead of differing where a rule sits on a threshold.
 # Nothing here is differentiated, so no adjoint code is generated (it halved the compile time).
-wp.set_module_options({"fuse_fp": False, "enable_backward": False})
+# No loop is unrolled: Warp copies the body of every loop over a constant range of up to 16, and the root
+# search's 16 steps and a drop's 6 halvings each inline the height-field sampler. Unrolled, the walk kernels
+# built for sm_90 take 255 registers and about 2 KB of stack with spills; not, 204 and 234 and 40 B.
+wp.set_module_options({"fuse_fp": False, "enable_backward": False, "max_unroll": 1})
 
 _CHAIN_SLOTS = 3  # the first ray's chain, the previous ray's, the current ray's
-_R, _Z = 0, 1  # chains[slot, _R or _Z, vertex, thread]: radii and heights of a chain, relative to the face centre
+_R, _Z = 0, 1  # chains[_R or _Z, vertex, column]: radii and heights of a chain, relative to the face centre
 _NONE = wp.constant(MAX_VERTICES_PER_RAY)  # no vertex of the chain touches the surface
 _TOL = wp.constant(ROOT_TOL_M)
 _NEWTON_MIN = wp.constant(NEWTON_MIN_SLOPE)
@@ -145,7 +173,9 @@ def _flare_gap(pad: _Pad, r: float, z: float) -> float:
     return r - (pad.r_head + wp.max(-z, 0.0) * (pad.r_rim - pad.r_head) / pad.height)
 
 
-@wp.func(inline=False)
+# Inlined (it was a call): the registers a call must save left each walk kernel at 255 registers and about
+# 600 B of stack with spills for sm_90; inlined they take 204 and 234 registers and 40 B.
+@wp.func
 def _bisect_drop(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3, i: int, z1: float, z2: float, zi: float):
     """`reference._bisect_jumps` for one drop from sample i - 1 (height z1, z2 the one before) to i (zi):
     one look-up per halving, then the two innermost points on their own sides (r, z, owner of each)."""
@@ -193,7 +223,7 @@ def _profile_step(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3,
     return count, rs, zs, os
 
 
-# samples[ray, i, field, thread]: sample i of a ray as `_profile_step` returned it, kept from pass 1 for
+# samples[i, field, column]: sample i of a ray as `_profile_step` returned it, kept from pass 1 for
 # pass 2 (the samples along a ray do not depend on the face level, only the chain built from them does).
 _S_COUNT, _S_RA, _S_ZA, _S_OA, _S_RB, _S_ZB, _S_OB, _S_Z, _S_O, _S_BISECT = 0, 1, 2, 3, 4, 5, 6, 7, 8, 9
 _SAMPLE_FIELDS = 10
@@ -212,33 +242,33 @@ def _cached_step(
     z2: float,
     o1: int,
     bisect: int,
-    samples: wp.array4d(dtype=wp.float32),
-    sampled: wp.array2d(dtype=wp.int32),
-    ray: int,
-    th: int,
+    samples: wp.array3d(dtype=wp.float32),
+    sampled: wp.array(dtype=wp.int32),
+    scol: int,
     mode: int,
 ):
-    """`_profile_step`, kept in `samples` (mode _WRITE) or read back from it (mode _READ) where pass 1 took
-    that sample with at least the bisection asked for now; `sampled[ray, th]` is the last sample pass 1 took."""
+    """`_profile_step`, kept in column `scol` of `samples` (mode _WRITE) or read back from it (mode _READ)
+    where pass 1 took that sample with at least the bisection asked for now; `sampled[scol]` is the last
+    sample pass 1 took."""
     if mode == _READ:
-        if i <= sampled[ray, th] and samples[ray, i, _S_BISECT, th] >= float(bisect):
-            prs = wp.vec3(samples[ray, i, _S_RA, th], samples[ray, i, _S_RB, th], float(i) * pad.r_step)
-            pzs = wp.vec3(samples[ray, i, _S_ZA, th], samples[ray, i, _S_ZB, th], samples[ray, i, _S_Z, th])
-            pos = wp.vec3i(int(samples[ray, i, _S_OA, th]), int(samples[ray, i, _S_OB, th]), int(samples[ray, i, _S_O, th]))
-            return int(samples[ray, i, _S_COUNT, th]), prs, pzs, pos
+        if i <= sampled[scol] and samples[i, _S_BISECT, scol] >= float(bisect):
+            prs = wp.vec3(samples[i, _S_RA, scol], samples[i, _S_RB, scol], float(i) * pad.r_step)
+            pzs = wp.vec3(samples[i, _S_ZA, scol], samples[i, _S_ZB, scol], samples[i, _S_Z, scol])
+            pos = wp.vec3i(int(samples[i, _S_OA, scol]), int(samples[i, _S_OB, scol]), int(samples[i, _S_O, scol]))
+            return int(samples[i, _S_COUNT, scol]), prs, pzs, pos
     count, prs, pzs, pos = _profile_step(f, pad, o, a, u, i, z1, z2, o1, bisect)
     if mode == _WRITE:
-        samples[ray, i, _S_COUNT, th] = float(count)
-        samples[ray, i, _S_RA, th] = prs[0]
-        samples[ray, i, _S_RB, th] = prs[1]
-        samples[ray, i, _S_ZA, th] = pzs[0]
-        samples[ray, i, _S_ZB, th] = pzs[1]
-        samples[ray, i, _S_Z, th] = pzs[2]
-        samples[ray, i, _S_OA, th] = float(pos[0])
-        samples[ray, i, _S_OB, th] = float(pos[1])
-        samples[ray, i, _S_O, th] = float(pos[2])
-        samples[ray, i, _S_BISECT, th] = float(bisect)
-        sampled[ray, th] = i
+        samples[i, _S_COUNT, scol] = float(count)
+        samples[i, _S_RA, scol] = prs[0]
+        samples[i, _S_RB, scol] = prs[1]
+        samples[i, _S_ZA, scol] = pzs[0]
+        samples[i, _S_ZB, scol] = pzs[1]
+        samples[i, _S_Z, scol] = pzs[2]
+        samples[i, _S_OA, scol] = float(pos[0])
+        samples[i, _S_OB, scol] = float(pos[1])
+        samples[i, _S_O, scol] = float(pos[2])
+        samples[i, _S_BISECT, scol] = float(bisect)
+        sampled[scol] = i
     return count, prs, pzs, pos
 
 
@@ -276,24 +306,23 @@ def _walk_ray(
     lift: float,
     target: int,
     reached: int,
-    chains: wp.array4d(dtype=wp.float32),
-    slot: int,
-    th: int,
-    samples: wp.array4d(dtype=wp.float32),
-    sampled: wp.array2d(dtype=wp.int32),
-    ray: int,
+    chains: wp.array3d(dtype=wp.float32),
+    ccol: int,
+    samples: wp.array3d(dtype=wp.float32),
+    sampled: wp.array(dtype=wp.int32),
+    scol: int,
     mode: int,
 ):
-    """The pad's vertex chain on one ray, the face `lift` above O, written to `chains[slot, _R/_Z, :, th]`
+    """The pad's vertex chain on one ray, the face `lift` above O, written to `chains[_R/_Z, :, ccol]`
     (radii and heights relative to the face centre); returns the vertex count, the index of the first
     vertex on the surface (contact is monotone along a chain), the end vertex's arc length; and from the
     samples under the head (taken on past the chain's end): the highest one (height above O, owner; 0 and
     the centre's owner if none is higher) and whether the face touches the centre's owner within δ_c of O
-    out to the seal lip. `samples`, `sampled`, `mode`: see `_cached_step`."""
+    out to the seal lip. `samples`, `sampled`, `scol`, `mode`: see `_cached_step`."""
     if mode == _WRITE:
-        sampled[ray, th] = 0
-    chains[slot, _R, 0, th] = 0.0  # vertex 0 is the face centre (r = 0, z = 0)
-    chains[slot, _Z, 0, th] = 0.0
+        sampled[scol] = 0
+    chains[_R, 0, ccol] = 0.0  # vertex 0 is the face centre (r = 0, z = 0)
+    chains[_Z, 0, ccol] = 0.0
     n = int(1)
     first_contact = _NONE
     if reached == 1:
@@ -315,7 +344,7 @@ def _walk_ray(
     for i in range(1, pad.samples + 1):
         if ended == 1 and float(i) * pad.r_step > pad.head_limit:
             break
-        count, prs, pzs, pos = _cached_step(f, pad, o, a, u, i, z1, z2, o1, 1 - ended, samples, sampled, ray, th, mode)
+        count, prs, pzs, pos = _cached_step(f, pad, o, a, u, i, z1, z2, o1, 1 - ended, samples, sampled, scol, mode)
         zi = pzs[2]
         oi = pos[2]
         if prs[2] <= pad.head_limit and zi > head_max:
@@ -387,8 +416,8 @@ def _walk_ray(
             # Vertices every d_step of arc inside the walked part (rule 7); one within 1e-9 m of the end merges into it.
             while next_arc < arc + reach - 1.0e-9 and n < MAX_VERTICES_PER_RAY - 1:
                 uu = (next_arc - arc) / seg
-                chains[slot, _R, n, th] = r0 + uu * dr
-                chains[slot, _Z, n, th] = z0 + uu * dz
+                chains[_R, n, ccol] = r0 + uu * dr
+                chains[_Z, n, ccol] = z0 + uu * dz
                 if contact == 1 and first_contact == _NONE:
                     first_contact = n
                 n += 1
@@ -398,8 +427,8 @@ def _walk_ray(
                 end_z = z0 + t * dz
                 end_arc = arc + t * seg
                 if end_r * end_r + end_z * end_z > 1.0e-18:
-                    chains[slot, _R, n, th] = end_r
-                    chains[slot, _Z, n, th] = end_z
+                    chains[_R, n, ccol] = end_r
+                    chains[_Z, n, ccol] = end_z
                     if contact == 1 and first_contact == _NONE:
                         first_contact = n
                     n += 1
@@ -415,10 +444,10 @@ def _walk_ray(
 
 
 @wp.func
-def _vertex(chains: wp.array4d(dtype=wp.float32), slot: int, k: int, th: int, c: float, s: float) -> wp.vec3:
-    """Vertex k of the chain in `slot`, in the pad frame of its ray (direction cos c, sin s)."""
-    r = chains[slot, _R, k, th]
-    return wp.vec3(r * c, r * s, chains[slot, _Z, k, th])
+def _vertex(chains: wp.array3d(dtype=wp.float32), col: int, k: int, c: float, s: float) -> wp.vec3:
+    """Vertex k of the chain in column `col`, in the pad frame of its ray (direction cos c, sin s)."""
+    r = chains[_R, k, col]
+    return wp.vec3(r * c, r * s, chains[_Z, k, col])
 
 
 @wp.func
@@ -475,30 +504,29 @@ def _arc_of(k: int, n: int, end_arc: float, d_step: float) -> float:
 def _join(
     acc: _Sums,
     pad: _Pad,
-    chains: wp.array4d(dtype=wp.float32),
-    th: int,
-    slot_a: int,
+    chains: wp.array3d(dtype=wp.float32),
+    col_a: int,
     na: int,
     fa: int,
     ea: float,
     ca: float,
     sa: float,
-    slot_b: int,
+    col_b: int,
     nb: int,
     fb: int,
     eb: float,
     cb: float,
     sb: float,
 ) -> _Sums:
-    """Add the triangles between two neighbouring chains (scratch slot, count, first contact, end arc,
+    """Add the triangles between two neighbouring chains (column, count, first contact, end arc,
     ray direction), in the reference's order. A triangle counts when its three vertices touch."""
     m = wp.min(na, nb)
     lim = pad.cap_limit
     for k in range(m - 1):
-        a0 = _vertex(chains, slot_a, k, th, ca, sa)
-        a1 = _vertex(chains, slot_a, k + 1, th, ca, sa)
-        b0 = _vertex(chains, slot_b, k, th, cb, sb)
-        b1 = _vertex(chains, slot_b, k + 1, th, cb, sb)
+        a0 = _vertex(chains, col_a, k, ca, sa)
+        a1 = _vertex(chains, col_a, k + 1, ca, sa)
+        b0 = _vertex(chains, col_b, k, cb, sb)
+        b1 = _vertex(chains, col_b, k + 1, cb, sb)
         contact1 = int(k >= fa and k + 1 >= fb)
         contact2 = int(k >= fa and k >= fb)
         arc_a0 = _arc_of(k, na, ea, pad.d_step)
@@ -511,90 +539,31 @@ def _join(
         acc = _add(acc, _triangle(a0, b1, b0), contact2, head2)
     if na > nb:
         kb = nb - 1
-        bl = _vertex(chains, slot_b, kb, th, cb, sb)
+        bl = _vertex(chains, col_b, kb, cb, sb)
         arc_bl = _arc_of(kb, nb, eb, pad.d_step)
         for k in range(nb - 1, na - 1):
             contact = int(k >= fa and kb >= fb)
             head = int(_arc_of(k, na, ea, pad.d_step) <= lim and _arc_of(k + 1, na, ea, pad.d_step) <= lim and arc_bl <= lim)
-            acc = _add(acc, _triangle(_vertex(chains, slot_a, k, th, ca, sa), _vertex(chains, slot_a, k + 1, th, ca, sa), bl), contact, head)
+            acc = _add(acc, _triangle(_vertex(chains, col_a, k, ca, sa), _vertex(chains, col_a, k + 1, ca, sa), bl), contact, head)
     if nb > na:
         ka = na - 1
-        al = _vertex(chains, slot_a, ka, th, ca, sa)
+        al = _vertex(chains, col_a, ka, ca, sa)
         arc_al = _arc_of(ka, na, ea, pad.d_step)
         for k in range(na - 1, nb - 1):
             contact = int(ka >= fa and k >= fb)
             head = int(arc_al <= lim and _arc_of(k + 1, nb, eb, pad.d_step) <= lim and _arc_of(k, nb, eb, pad.d_step) <= lim)
-            acc = _add(acc, _triangle(al, _vertex(chains, slot_b, k + 1, th, cb, sb), _vertex(chains, slot_b, k, th, cb, sb)), contact, head)
+            acc = _add(acc, _triangle(al, _vertex(chains, col_b, k + 1, cb, sb), _vertex(chains, col_b, k, cb, sb)), contact, head)
     return acc
 
 
 @wp.func
-def _lowest(chains: wp.array4d(dtype=wp.float32), slot: int, th: int, n: int, first_contact: int) -> float:
+def _lowest(chains: wp.array3d(dtype=wp.float32), col: int, n: int, first_contact: int) -> float:
     """Lowest z of the chain's contact vertices (0 if none)."""
     m = float(0.0)
     for k in range(n):
         if k >= first_contact:
-            m = wp.min(m, chains[slot, _Z, k, th])
+            m = wp.min(m, chains[_Z, k, col])
     return m
-
-
-@wp.func
-def _grasp_pass(
-    f: FieldArrays,
-    pad: _Pad,
-    o: wp.vec3,
-    a: wp.vec3,
-    x: wp.vec3,
-    y: wp.vec3,
-    dirs: wp.array(dtype=wp.vec2),
-    centre_owner: int,
-    lift: float,
-    target: int,
-    reached: int,
-    chains: wp.array4d(dtype=wp.float32),
-    th: int,
-    samples: wp.array4d(dtype=wp.float32),
-    sampled: wp.array2d(dtype=wp.int32),
-    mode: int,
-):
-    """Every ray's chain and the triangles between them, for one face level and target: the force sums,
-    the lowest contact vertex, and the first touch and seal lip over all rays (see `_walk_ray`). The first
-    ray's chain stays in slot 0; the previous and the current ray's take turns in slots 1 and 2. `samples`,
-    `sampled`, `mode`: see `_cached_step`."""
-    acc = _zero_sums()
-    low = float(0.0)
-    rays = dirs.shape[0]
-    c0 = dirs[0][0]
-    s0 = dirs[0][1]
-    n_first, f_first, e_first, head_max, head_owner, lip_ok = _walk_ray(f, pad, o, a, c0 * x + s0 * y, centre_owner, lift, target, reached, chains, 0, th, samples, sampled, 0, mode)
-    low = wp.min(low, _lowest(chains, 0, th, n_first, f_first))
-    prev = int(0)
-    n_prev = n_first
-    f_prev = f_first
-    e_prev = e_first
-    c_prev = c0
-    s_prev = s0
-    for j in range(1, rays):
-        c = dirs[j][0]
-        s = dirs[j][1]
-        cur = 1 + j % 2
-        n_cur, f_cur, e_cur, hm, ho, lip = _walk_ray(f, pad, o, a, c * x + s * y, centre_owner, lift, target, reached, chains, cur, th, samples, sampled, j, mode)
-        low = wp.min(low, _lowest(chains, cur, th, n_cur, f_cur))
-        if hm > head_max:
-            head_max = hm
-            head_owner = ho
-        lip_ok = lip_ok * lip
-        if target >= 1:
-            acc = _join(acc, pad, chains, th, prev, n_prev, f_prev, e_prev, c_prev, s_prev, cur, n_cur, f_cur, e_cur, c, s)
-        prev = cur
-        n_prev = n_cur
-        f_prev = f_cur
-        e_prev = e_cur
-        c_prev = c
-        s_prev = s
-    if target >= 1:
-        acc = _join(acc, pad, chains, th, prev, n_prev, f_prev, e_prev, c_prev, s_prev, 0, n_first, f_first, e_first, c0, s0)
-    return acc, low, head_max, head_owner, lip_ok
 
 
 @wp.func
@@ -610,6 +579,329 @@ def _frame_x(a: wp.vec3) -> wp.vec3:
     return wp.vec3(x[0] / n, x[1] / n, x[2] / n)
 
 
+@wp.struct
+class _Force:
+    p_air: float
+    p_in: float
+    mu: float
+    airtight: int
+    max_force: float
+
+
+@wp.struct
+class _Outputs:
+    """Per grasp of the whole call (see `GraspForces`)."""
+
+    vac: wp.array(dtype=float)
+    wrap: wp.array(dtype=float)
+    infl: wp.array(dtype=float)
+    fz: wp.array(dtype=float)
+    q: wp.array(dtype=float)
+    dir: wp.array(dtype=wp.vec3)
+    step: wp.array(dtype=float)
+    sealed: wp.array(dtype=wp.int32)
+    area: wp.array(dtype=float)
+    target: wp.array(dtype=wp.int32)
+    point: wp.array(dtype=wp.vec3)
+    reached: wp.array(dtype=wp.int32)
+    lift: wp.array(dtype=float)
+
+
+@wp.func
+def _write(out: _Outputs, g: int, force: _Force, acc: _Sums, low: float, a: wp.vec3, x: wp.vec3, y: wp.vec3, o: wp.vec3, target: int, reached: int, lip_ok: int, lift: float):
+    """The forces (eqs. 13-19) of grasp g from its sums, written to `out`."""
+    sealed = int(0)
+    if force.airtight == 1 and target >= 1 and reached == 1 and lip_ok == 1:
+        sealed = 1
+    vac = float(0.0)
+    if sealed == 1:
+        vac = force.p_air * float(acc.an[2])
+    wrap = force.mu * force.p_in * float(acc.wrap)
+    infl = -force.p_in * float(acc.infl)
+    fz = vac + wrap + infl
+    out.vac[g] = vac
+    out.wrap[g] = wrap
+    out.infl[g] = infl
+    out.fz[g] = fz
+    out.q[g] = wp.exp(-(1.0 - fz / force.max_force))
+    d = acc.an[0] * wp.vec3d(wp.float64(x[0]), wp.float64(x[1]), wp.float64(x[2]))
+    d = d + acc.an[1] * wp.vec3d(wp.float64(y[0]), wp.float64(y[1]), wp.float64(y[2]))
+    d = d + acc.an[2] * wp.vec3d(wp.float64(a[0]), wp.float64(a[1]), wp.float64(a[2]))
+    norm = wp.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    if norm > wp.float64(1.0e-12):
+        out.dir[g] = wp.vec3(float(d[0] / norm), float(d[1] / norm), float(d[2] / norm))
+    else:
+        out.dir[g] = a
+    step = float(0.0)
+    if target >= 1:
+        step = wp.max(0.0, -low)
+    out.step[g] = step
+    out.sealed[g] = sealed
+    out.area[g] = float(acc.area)
+    out.target[g] = target
+    out.point[g] = o
+    out.reached[g] = reached
+    out.lift[g] = lift
+
+
+# ---- The split launches: one thread per (grasp, ray) walks a chain, one per grasp joins them. ----
+#
+# A launch covers a chunk of C grasps starting at grasp `start`. Per-grasp state lives in `_Poses[g]`,
+# g = 0 .. C - 1; per-ray state in `_Rays[col]` with column col = j C + g for ray j, so that the threads of a
+# warp (consecutive g, one ray) read and write consecutive addresses and walk neighbouring pixels' rays.
+
+
+@wp.struct
+class _Poses:
+    """Per grasp of a chunk: the pad frame, the grasp point O and the face found from the first walk."""
+
+    x: wp.array(dtype=wp.vec3)
+    y: wp.array(dtype=wp.vec3)
+    o: wp.array(dtype=wp.vec3)
+    centre_owner: wp.array(dtype=wp.int32)
+    lift: wp.array(dtype=float)
+    target: wp.array(dtype=wp.int32)
+    reached: wp.array(dtype=wp.int32)
+    lip: wp.array(dtype=wp.int32)
+    walk: wp.array(dtype=wp.int32)  # 1: the chains are walked (again) from the face found
+
+
+@wp.struct
+class _Rays:
+    """Per ray of a chunk's grasps (column j C + g): its chain, what the walk found under the head, and
+    the samples of the first walk that the second reads back (when `keep` is 1)."""
+
+    chains: wp.array3d(dtype=wp.float32)
+    n: wp.array(dtype=wp.int32)
+    first: wp.array(dtype=wp.int32)
+    end_arc: wp.array(dtype=float)
+    low: wp.array(dtype=float)
+    head_max: wp.array(dtype=float)
+    head_owner: wp.array(dtype=wp.int32)
+    lip: wp.array(dtype=wp.int32)
+    samples: wp.array3d(dtype=wp.float32)
+    sampled: wp.array(dtype=wp.int32)
+    keep: int
+
+
+@wp.kernel
+def _centre_kernel(f: FieldArrays, pad: _Pad, points: wp.array(dtype=wp.vec3), approach: wp.array(dtype=wp.vec3), start: int, poses: _Poses):
+    """Per grasp: the pad frame (x, y), the grasp point O and the owner there."""
+    g = wp.tid()
+    a = approach[start + g]
+    x = _frame_x(a)
+    poses.x[g] = x
+    poses.y[g] = wp.vec3(a[1] * x[2] - a[2] * x[1], a[2] * x[0] - a[0] * x[2], a[0] * x[1] - a[1] * x[0])
+    t0, centre_owner = _surface(f, points[start + g], a, 0.0, pad.r_step)
+    poses.o[g] = points[start + g] + t0 * a
+    poses.centre_owner[g] = centre_owner
+
+
+@wp.kernel
+def _first_walk_kernel(f: FieldArrays, pad: _Pad, approach: wp.array(dtype=wp.vec3), dirs: wp.array(dtype=wp.vec2), start: int, count: int, poses: _Poses, rays: _Rays):
+    """Per (grasp, ray): straight down, the samples under the head only (`_head_scan`); tilted, the chain
+    with the face at O and the target the owner there, which is final where the face reaches O."""
+    col = wp.tid()
+    j = col // count
+    g = col - j * count
+    a = approach[start + g]
+    u = dirs[j][0] * poses.x[g] + dirs[j][1] * poses.y[g]
+    o = poses.o[g]
+    centre_owner = poses.centre_owner[g]
+    if a[0] == 0.0 and a[1] == 0.0:
+        hm, ho, lip = _head_scan(f, pad, o, u, centre_owner)
+    else:
+        n, fc, e, hm, ho, lip = _walk_ray(f, pad, o, a, u, centre_owner, 0.0, centre_owner, 1, rays.chains, col, rays.samples, rays.sampled, col, _WRITE * rays.keep)
+        rays.n[col] = n
+        rays.first[col] = fc
+        rays.end_arc[col] = e
+        rays.low[col] = _lowest(rays.chains, col, n, fc)
+    rays.head_max[col] = hm
+    rays.head_owner[col] = ho
+    rays.lip[col] = lip
+
+
+@wp.kernel
+def _face_kernel(pad: _Pad, approach: wp.array(dtype=wp.vec3), start: int, count: int, n_rays: int, poses: _Poses, rays: _Rays):
+    """Per grasp: the first touch over all rays (the first highest in ray order), so the face level, the
+    target and whether the chains must be walked again."""
+    g = wp.tid()
+    head_max = float(0.0)
+    head_owner = poses.centre_owner[g]
+    lip_ok = int(1)
+    for j in range(n_rays):
+        col = j * count + g
+        if rays.head_max[col] > head_max:
+            head_max = rays.head_max[col]
+            head_owner = rays.head_owner[col]
+        lip_ok = lip_ok * rays.lip[col]
+    reached = int(head_max <= pad.conform)
+    lift = float(0.0)
+    target = poses.centre_owner[g]
+    if reached == 0:
+        lift = head_max
+        target = head_owner
+    a = approach[start + g]
+    vertical = int(a[0] == 0.0 and a[1] == 0.0)
+    poses.reached[g] = reached
+    poses.lift[g] = lift
+    poses.target[g] = target
+    poses.lip[g] = lip_ok
+    poses.walk[g] = int(vertical == 1 or reached == 0)
+
+
+@wp.kernel
+def _second_walk_kernel(f: FieldArrays, pad: _Pad, approach: wp.array(dtype=wp.vec3), dirs: wp.array(dtype=wp.vec2), start: int, count: int, poses: _Poses, rays: _Rays):
+    """Per (grasp, ray) of the grasps whose chains are not final yet: the chain from the face found, tilted
+    ones reading back the first walk's samples."""
+    col = wp.tid()
+    j = col // count
+    g = col - j * count
+    if poses.walk[g] == 0:
+        return
+    a = approach[start + g]
+    u = dirs[j][0] * poses.x[g] + dirs[j][1] * poses.y[g]
+    mode = _READ * rays.keep
+    if a[0] == 0.0 and a[1] == 0.0:
+        mode = _NO_CACHE
+    n, fc, e, hm, ho, lip = _walk_ray(
+        f, pad, poses.o[g], a, u, poses.centre_owner[g], poses.lift[g], poses.target[g], poses.reached[g], rays.chains, col, rays.samples, rays.sampled, col, mode
+    )
+    rays.n[col] = n
+    rays.first[col] = fc
+    rays.end_arc[col] = e
+    rays.low[col] = _lowest(rays.chains, col, n, fc)
+
+
+@wp.kernel
+def _sum_kernel(pad: _Pad, approach: wp.array(dtype=wp.vec3), dirs: wp.array(dtype=wp.vec2), start: int, count: int, force: _Force, poses: _Poses, rays: _Rays, out: _Outputs):
+    """Per grasp: the triangles between neighbouring chains in the reference's order, and the forces."""
+    g = wp.tid()
+    target = poses.target[g]
+    n_rays = dirs.shape[0]
+    acc = _zero_sums()
+    low = float(0.0)
+    for j in range(n_rays):
+        low = wp.min(low, rays.low[j * count + g])
+    if target >= 1:
+        for j in range(n_rays):
+            ca = j * count + g
+            jb = j + 1
+            if jb == n_rays:
+                jb = 0
+            cb = jb * count + g
+            acc = _join(acc, pad, rays.chains, ca, rays.n[ca], rays.first[ca], rays.end_arc[ca], dirs[j][0], dirs[j][1], cb, rays.n[cb], rays.first[cb], rays.end_arc[cb], dirs[jb][0], dirs[jb][1])
+    _write(out, start + g, force, acc, low, approach[start + g], poses.x[g], poses.y[g], poses.o[g], target, poses.reached[g], poses.lip[g], poses.lift[g])
+
+
+# Grasps per chunk of the split launches. The CPU runs a launch's threads one after another, so a chunk whose
+# chains and samples (1.1 KB a ray) stay in its caches is best there. On CUDA a chunk is 1.3 M walking threads,
+# about 40 waves of an H100 (132 SMs at 256 threads each by registers), and its scratch takes 1.5 GB.
+CPU_CHUNK = 64
+CUDA_CHUNK = 65_536
+
+
+def _launch_split(field: FieldArrays, pad: _Pad, points: wp.array, approach: wp.array, dirs: wp.array, force: _Force, out: _Outputs, spec: ChameleonSpec, device: str) -> None:
+    """The five split launches over chunks of at most CPU_CHUNK / CUDA_CHUNK grasps."""
+    n = points.shape[0]
+    cpu = wp.get_device(device).is_cpu
+    chunk = min(n, CPU_CHUNK if cpu else CUDA_CHUNK)
+    cols = chunk * spec.rays
+    poses = _struct_of_arrays(
+        _Poses(), chunk, device, x=wp.vec3, y=wp.vec3, o=wp.vec3, centre_owner=wp.int32, lift=float, target=wp.int32, reached=wp.int32,
+        lip=wp.int32, walk=wp.int32,
+    )
+    rays = _struct_of_arrays(
+        _Rays(), cols, device, n=wp.int32, first=wp.int32, end_arc=float, low=float, head_max=float, head_owner=wp.int32, lip=wp.int32,
+        sampled=wp.int32,
+    )
+    rays.chains = wp.empty((2, MAX_VERTICES_PER_RAY, cols), dtype=wp.float32, device=device)
+    rays.samples = wp.empty((spec.profile_samples + 1, _SAMPLE_FIELDS, cols), dtype=wp.float32, device=device)
+    rays.keep = 1
+    # Recorded once, replayed per chunk with its start and size: CPU chunks are small, and packing every
+    # argument at each launch would show.
+    launches = [  # (threads per grasp, kernel, inputs)
+        (1, _centre_kernel, [field, pad, points, approach, 0, poses]),
+        (spec.rays, _first_walk_kernel, [field, pad, approach, dirs, 0, chunk, poses, rays]),
+        (1, _face_kernel, [pad, approach, 0, chunk, spec.rays, poses, rays]),
+        (spec.rays, _second_walk_kernel, [field, pad, approach, dirs, 0, chunk, poses, rays]),
+        (1, _sum_kernel, [pad, approach, dirs, 0, chunk, force, poses, rays, out]),
+    ]
+    recorded = [(per, kernel is not _centre_kernel, wp.launch(kernel, dim=chunk * per, inputs=args, device=device, record_cmd=True)) for per, kernel, args in launches]
+    for start in range(0, n, chunk):
+        count = min(chunk, n - start)
+        for per, counted, cmd in recorded:
+            cmd.set_param_by_name("start", start)
+            if count != chunk:
+                cmd.set_dim(count * per)
+                if counted:
+                    cmd.set_param_by_name("count", count)
+            cmd.launch()
+
+
+# ---- The fused launch: one thread per grasp walks all its rays and joins them as it goes. ----
+
+
+@wp.func
+def _grasp_pass(
+    f: FieldArrays,
+    pad: _Pad,
+    o: wp.vec3,
+    a: wp.vec3,
+    x: wp.vec3,
+    y: wp.vec3,
+    dirs: wp.array(dtype=wp.vec2),
+    centre_owner: int,
+    lift: float,
+    target: int,
+    reached: int,
+    chains: wp.array3d(dtype=wp.float32),
+    th: int,
+    threads: int,
+    samples: wp.array3d(dtype=wp.float32),
+    sampled: wp.array(dtype=wp.int32),
+    mode: int,
+):
+    """Every ray's chain and the triangles between them, for one face level and target: the force sums,
+    the lowest contact vertex, and the first touch and seal lip over all rays (see `_walk_ray`). Thread th
+    keeps three chains in columns s T + th (T threads): the first ray's in slot 0, the previous and the
+    current ray's taking turns in slots 1 and 2; ray j's samples are in column j T + th (see `_cached_step`)."""
+    acc = _zero_sums()
+    low = float(0.0)
+    rays = dirs.shape[0]
+    c0 = dirs[0][0]
+    s0 = dirs[0][1]
+    n_first, f_first, e_first, head_max, head_owner, lip_ok = _walk_ray(f, pad, o, a, c0 * x + s0 * y, centre_owner, lift, target, reached, chains, th, samples, sampled, th, mode)
+    low = wp.min(low, _lowest(chains, th, n_first, f_first))
+    prev = th
+    n_prev = n_first
+    f_prev = f_first
+    e_prev = e_first
+    c_prev = c0
+    s_prev = s0
+    for j in range(1, rays):
+        c = dirs[j][0]
+        s = dirs[j][1]
+        cur = (1 + j % 2) * threads + th
+        n_cur, f_cur, e_cur, hm, ho, lip = _walk_ray(f, pad, o, a, c * x + s * y, centre_owner, lift, target, reached, chains, cur, samples, sampled, j * threads + th, mode)
+        low = wp.min(low, _lowest(chains, cur, n_cur, f_cur))
+        if hm > head_max:
+            head_max = hm
+            head_owner = ho
+        lip_ok = lip_ok * lip
+        if target >= 1:
+            acc = _join(acc, pad, chains, prev, n_prev, f_prev, e_prev, c_prev, s_prev, cur, n_cur, f_cur, e_cur, c, s)
+        prev = cur
+        n_prev = n_cur
+        f_prev = f_cur
+        e_prev = e_cur
+        c_prev = c
+        s_prev = s
+    if target >= 1:
+        acc = _join(acc, pad, chains, prev, n_prev, f_prev, e_prev, c_prev, s_prev, th, n_first, f_first, e_first, c0, s0)
+    return acc, low, head_max, head_owner, lip_ok
+
+
 @wp.kernel
 def _grasp_kernel(
     f: FieldArrays,
@@ -617,33 +909,17 @@ def _grasp_kernel(
     points: wp.array(dtype=wp.vec3),
     approach: wp.array(dtype=wp.vec3),
     dirs: wp.array(dtype=wp.vec2),
-    p_air: float,
-    p_in: float,
-    mu: float,
-    airtight: int,
-    max_force: float,
-    out_vac: wp.array(dtype=float),
-    out_wrap: wp.array(dtype=float),
-    out_infl: wp.array(dtype=float),
-    out_fz: wp.array(dtype=float),
-    out_q: wp.array(dtype=float),
-    out_dir: wp.array(dtype=wp.vec3),
-    out_step: wp.array(dtype=float),
-    out_sealed: wp.array(dtype=wp.int32),
-    out_area: wp.array(dtype=float),
-    out_target: wp.array(dtype=wp.int32),
-    out_point: wp.array(dtype=wp.vec3),
-    out_reached: wp.array(dtype=wp.int32),
-    out_lift: wp.array(dtype=float),
-    chains: wp.array4d(dtype=wp.float32),
-    samples: wp.array4d(dtype=wp.float32),
-    sampled: wp.array2d(dtype=wp.int32),
+    force: _Force,
+    out: _Outputs,
+    chains: wp.array3d(dtype=wp.float32),
+    samples: wp.array3d(dtype=wp.float32),
+    sampled: wp.array(dtype=wp.int32),
     keep: int,
 ):
-    # Fewer threads than grasps on big batches: each thread's chains live in `chains[..., th]`, so the
-    # scratch array stays a fixed size; thread th takes grasps th, th + T, th + 2T, ...
+    # Fewer threads than grasps on big batches: thread th takes grasps th, th + T, th + 2T, ...
     th = wp.tid()
-    for g in range(th, points.shape[0], chains.shape[3]):
+    threads = chains.shape[2] // _CHAIN_SLOTS
+    for g in range(th, points.shape[0], threads):
         a = approach[g]
         x = _frame_x(a)
         y = wp.vec3(a[1] * x[2] - a[2] * x[1], a[2] * x[0] - a[0] * x[2], a[0] * x[1] - a[1] * x[0])
@@ -667,11 +943,11 @@ def _grasp_kernel(
             if reached == 0:
                 lift = head_max
                 target = head_owner
-            acc, low, hm2, ho2, lip2 = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, lift, target, reached, chains, th, samples, sampled, _NO_CACHE)
+            acc, low, hm2, ho2, lip2 = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, lift, target, reached, chains, th, threads, samples, sampled, _NO_CACHE)
         else:
             # Pass 1: the face at O, the target the owner there; it also finds the first touch, the highest
             # sample under the head, and the face reaches O if that is within δ_c of it.
-            acc, low, head_max, head_owner, lip_ok = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, 0.0, centre_owner, 1, chains, th, samples, sampled, _WRITE * keep)
+            acc, low, head_max, head_owner, lip_ok = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, 0.0, centre_owner, 1, chains, th, threads, samples, sampled, _WRITE * keep)
             reached = int(head_max <= pad.conform)
             lift = float(0.0)
             target = centre_owner
@@ -679,39 +955,27 @@ def _grasp_kernel(
                 # Pass 2: the face rests on the first touch; its owner is the target.
                 lift = head_max
                 target = head_owner
-                acc, low, hm, ho, lip = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, lift, target, 0, chains, th, samples, sampled, _READ * keep)
-        sealed = int(0)
-        if airtight == 1 and target >= 1 and reached == 1 and lip_ok == 1:
-            sealed = 1
-        vac = float(0.0)
-        if sealed == 1:
-            vac = p_air * float(acc.an[2])
-        wrap = mu * p_in * float(acc.wrap)
-        infl = -p_in * float(acc.infl)
-        fz = vac + wrap + infl
-        out_vac[g] = vac
-        out_wrap[g] = wrap
-        out_infl[g] = infl
-        out_fz[g] = fz
-        out_q[g] = wp.exp(-(1.0 - fz / max_force))
-        d = acc.an[0] * wp.vec3d(wp.float64(x[0]), wp.float64(x[1]), wp.float64(x[2]))
-        d = d + acc.an[1] * wp.vec3d(wp.float64(y[0]), wp.float64(y[1]), wp.float64(y[2]))
-        d = d + acc.an[2] * wp.vec3d(wp.float64(a[0]), wp.float64(a[1]), wp.float64(a[2]))
-        norm = wp.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-        if norm > wp.float64(1.0e-12):
-            out_dir[g] = wp.vec3(float(d[0] / norm), float(d[1] / norm), float(d[2] / norm))
-        else:
-            out_dir[g] = a
-        step = float(0.0)
-        if target >= 1:
-            step = wp.max(0.0, -low)
-        out_step[g] = step
-        out_sealed[g] = sealed
-        out_area[g] = float(acc.area)
-        out_target[g] = target
-        out_point[g] = o
-        out_reached[g] = reached
-        out_lift[g] = lift
+                acc, low, hm, ho, lip = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, lift, target, 0, chains, th, threads, samples, sampled, _READ * keep)
+        _write(out, g, force, acc, low, a, x, y, o, target, reached, lip_ok, lift)
+
+
+# Threads of the fused launch. The CPU runs a launch's threads one after another, so one thread whose chains
+# stay in cache is best there; on CUDA (before the split layout) more threads hid more latency.
+CPU_THREADS = 1
+CUDA_THREADS = 262_144
+
+
+def _launch_fused(field: FieldArrays, pad: _Pad, points: wp.array, approach: wp.array, dirs: wp.array, force: _Force, out: _Outputs, spec: ChameleonSpec, device: str) -> None:
+    """The fused launch: CPU_THREADS / CUDA_THREADS threads in a grid-stride loop over the grasps."""
+    n = points.shape[0]
+    cpu = wp.get_device(device).is_cpu
+    threads = min(n, CPU_THREADS if cpu else CUDA_THREADS)
+    chains = wp.empty((2, MAX_VERTICES_PER_RAY, _CHAIN_SLOTS * threads), dtype=wp.float32, device=device)
+    keep = int(cpu)
+    cols = spec.rays * threads if keep else 1
+    samples = wp.empty((spec.profile_samples + 1 if keep else 1, _SAMPLE_FIELDS, cols), dtype=wp.float32, device=device)
+    sampled = wp.empty(cols, dtype=wp.int32, device=device)
+    wp.launch(_grasp_kernel, dim=threads, inputs=[field, pad, points, approach, dirs, force, out, chains, samples, sampled, keep], device=device)
 
 
 def _check_poses(points: np.ndarray, approach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -745,14 +1009,25 @@ def _pad_struct(spec: ChameleonSpec) -> _Pad:
     return pad
 
 
-# Threads per launch. The CPU runs a launch's threads one after another, so one thread whose 1.1 KB of
-# chains stays in cache is best there. On CUDA more threads hide more latency (H100, 1 M grasps along the
-# normal: 16 k threads 286 k grasps/s, 262 k 436 k/s, 1 M 467 k/s); 262 k threads' chains take 302 MB.
-CPU_THREADS = 1
-CUDA_THREADS = 262_144
+def _force_struct(spec: ChameleonSpec) -> _Force:
+    force = _Force()
+    force.p_air = spec.p_air_pa
+    force.p_in = spec.p_in_pa
+    force.mu = spec.friction
+    force.airtight = int(spec.airtight)
+    force.max_force = spec.max_force_n
+    return force
 
 
-def evaluate_grasps(heightfield: HeightField, points: np.ndarray, approach: np.ndarray, spec: ChameleonSpec, device: str = "cpu") -> GraspForces:
+def _struct_of_arrays(struct, count: int, device: str, **dtypes):
+    """`struct` with a new (count,) array of each named dtype (contents undefined)."""
+    for name, dtype in dtypes.items():
+        setattr(struct, name, wp.empty(count, dtype=dtype, device=device))
+    return struct
+
+def evaluate_grasps(
+    heightfield: HeightField, points: np.ndarray, approach: np.ndarray, spec: ChameleonSpec, device: str = "cpu", layout: Layout | None = None
+) -> GraspForces:
     """Evaluate chameleon grasps at world poses over a height field.
 
     Parameters
@@ -762,54 +1037,43 @@ def evaluate_grasps(heightfield: HeightField, points: np.ndarray, approach: np.n
     approach : (G, 3) unit approach axes a, world frame, a_z > 0 (the pad moves along -a).
     spec : gripper and model parameters.
     device : Warp device, ``"cpu"`` or ``"cuda[:N]"``.
+    layout : ``"split"`` (threads per grasp and ray walk the chains, threads per grasp join them) or
+        ``"fused"`` (a thread per grasp does all); None picks the device's `DEFAULT_LAYOUT`. Both give
+        the same results bit for bit.
     """
     points, approach = _check_poses(points, approach)
     wp.init()
+    if layout is None:
+        layout = DEFAULT_LAYOUT["cpu" if wp.get_device(device).is_cpu else "cuda"]
+    if layout not in LAYOUTS:
+        raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
     n = len(points)
-    outs = {name: wp.zeros(n, dtype=float, device=device) for name in ("vac", "wrap", "infl", "fz", "q", "step", "area", "lift")}
-    vec_outs = {name: wp.zeros(n, dtype=wp.vec3, device=device) for name in ("dir", "point")}
-    int_outs = {name: wp.zeros(n, dtype=wp.int32, device=device) for name in ("sealed", "target", "reached")}
+    out = _struct_of_arrays(
+        _Outputs(), n, device, vac=float, wrap=float, infl=float, fz=float, q=float, dir=wp.vec3, step=float, sealed=wp.int32,
+        area=float, target=wp.int32, point=wp.vec3, reached=wp.int32, lift=float,
+    )
     if n:
-        threads = min(n, CPU_THREADS if wp.get_device(device).is_cpu else CUDA_THREADS)
-        chains = wp.empty((_CHAIN_SLOTS, 2, MAX_VERTICES_PER_RAY, threads), dtype=wp.float32, device=device)
-        keep = int(wp.get_device(device).is_cpu)
-        shape = (spec.rays, spec.profile_samples + 1, _SAMPLE_FIELDS, threads) if keep else (1, 1, 1, 1)
-        samples = wp.empty(shape, dtype=wp.float32, device=device)
-        sampled = wp.empty(shape[:1] + shape[3:], dtype=wp.int32, device=device)
-        wp.launch(
-            _grasp_kernel,
-            dim=threads,
-            inputs=[
-                heightfield.kernel_arrays(device),
-                _pad_struct(spec),
-                wp.array(points, dtype=wp.vec3, device=device),
-                wp.array(approach, dtype=wp.vec3, device=device),
-                wp.array(ray_directions(spec.rays, spec.rotation_step_rad), dtype=wp.vec2, device=device),
-                spec.p_air_pa,
-                spec.p_in_pa,
-                spec.friction,
-                int(spec.airtight),
-                spec.max_force_n,
-            ],
-            outputs=[
-                outs["vac"], outs["wrap"], outs["infl"], outs["fz"], outs["q"], vec_outs["dir"], outs["step"], int_outs["sealed"],
-                outs["area"], int_outs["target"], vec_outs["point"], int_outs["reached"], outs["lift"], chains, samples, sampled, keep,
-            ],
-            device=device,
-        )
+        field = heightfield.kernel_arrays(device)
+        pad = _pad_struct(spec)
+        force = _force_struct(spec)
+        wp_points = wp.array(points, dtype=wp.vec3, device=device)
+        wp_approach = wp.array(approach, dtype=wp.vec3, device=device)
+        dirs = wp.array(ray_directions(spec.rays, spec.rotation_step_rad), dtype=wp.vec2, device=device)
+        launch = _launch_fused if layout == "fused" else _launch_split
+        launch(field, pad, wp_points, wp_approach, dirs, force, out, spec, device)
     return GraspForces(
-        force_vac_n=outs["vac"].numpy(),
-        force_wrap_n=outs["wrap"].numpy(),
-        force_infl_n=outs["infl"].numpy(),
-        force_z_n=outs["fz"].numpy(),
-        quality=outs["q"].numpy(),
-        direction=vec_outs["dir"].numpy(),
-        step_m=outs["step"].numpy(),
-        sealed=int_outs["sealed"].numpy().astype(bool),
-        contact_area_m2=outs["area"].numpy(),
-        target=int_outs["target"].numpy(),
-        grasp_point=vec_outs["point"].numpy(),
+        force_vac_n=out.vac.numpy(),
+        force_wrap_n=out.wrap.numpy(),
+        force_infl_n=out.infl.numpy(),
+        force_z_n=out.fz.numpy(),
+        quality=out.q.numpy(),
+        direction=out.dir.numpy(),
+        step_m=out.step.numpy(),
+        sealed=out.sealed.numpy().astype(bool),
+        contact_area_m2=out.area.numpy(),
+        target=out.target.numpy(),
+        grasp_point=out.point.numpy(),
         approach=approach.copy(),
-        reached=int_outs["reached"].numpy().astype(bool),
-        lift_m=outs["lift"].numpy(),
+        reached=out.reached.numpy().astype(bool),
+        lift_m=out.lift.numpy(),
     )
