@@ -12,7 +12,8 @@ on this machine's CPU (Warp launches are single-threaded there, so this is one c
 and prints grasps/s and the kernel/reference ratio side by side, with the CPU's default (fused) layout
 and, beside it, the split one. With CUDA it also times the kernel there in its default (split) layout, for the
 scene's pixels and for a batch of 1 M grasps drawn from them, and the kernels alone on that batch in both
-layouts, checking that the two give the same results bit for bit; then the registers and local memory
+layouts, checking that the two give the same results bit for bit; the split kernels alone with each of
+--chunks grasps per chunk, and each split kernel's share of the time; then the registers and local memory
 of each CUDA kernel.
 
     python benchmarks/bench_chameleon.py --device cuda --scenes 1 --settle none --reference-grasps 100
@@ -30,6 +31,22 @@ import time
 import numpy as np
 from timing import kernel_s, wall_s
 
+_SPLIT_KERNELS = ("_centre_kernel", "_first_walk_kernel", "_face_kernel", "_second_walk_kernel", "_sum_kernel")
+
+
+def _kernel_shares(fn) -> dict[str, float]:
+    """Seconds each split kernel ran during `fn()` (CUDA events)."""
+    import warp as wp
+
+    wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
+    fn()
+    shares = dict.fromkeys(_SPLIT_KERNELS, 0.0)
+    for record in wp.timing_end():
+        for name in _SPLIT_KERNELS:
+            if name in record.name:
+                shares[name] += record.elapsed / 1000.0
+    return shares
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -38,6 +55,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--settle", choices=("physx", "none"), default="physx")
     parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto", help="auto: CUDA too where there is one")
+    parser.add_argument("--chunks", default="16384,65536,262144", help="CUDA: grasps per chunk of the split layout to time the 1 M batch with")
     args = parser.parse_args()
 
     import warp as wp
@@ -63,6 +81,8 @@ def main() -> None:
     print(f"{'seed':>4} {'objects':>7} {'grasps':>7} {'field ms':>8} {'axes ms':>7} {'mode':>8} {'warp cpu grasps/s':>17} {'cpu split/s':>11} {'numpy grasps/s':>14} {'warp/numpy':>10}"
           + (f" {'cuda scene/s':>13} {'cuda 1M/s':>13} {'split kern 1M/s':>15} {'fused kern 1M/s':>15} {'split/fused':>11} {'same':>4}" if "cuda" in devices else ""))
     totals = {"normal": [0, 0.0], "vertical": [0, 0.0]}
+    chunks = [int(c) for c in args.chunks.split(",")]
+    sweeps = []
     for seed in range(args.scenes):
         scene = pipeline.scene(seed)
         view = pipeline.render(scene)
@@ -100,9 +120,18 @@ def main() -> None:
                 a = evaluate_grasps(field, points[batch], axes[batch], spec, "cuda", "split")
                 b = evaluate_grasps(field, points[batch], axes[batch], spec, "cuda", "fused")
                 same = all(np.array_equal(v, getattr(b, k)) for k, v in vars(a).items())
+                per_chunk = {c: statistics.median(kernel_s(lambda: evaluate_grasps(field, points[batch], axes[batch], spec, "cuda", "split", c)) for _ in range(args.repeats))
+                             for c in chunks}
+                shares = _kernel_shares(lambda: evaluate_grasps(field, points[batch], axes[batch], spec, "cuda", "split"))
+                total = sum(shares.values())
+                sweeps.append(f"seed {seed} {mode:>8}, split kernels alone on 1 M grasps: "
+                              + ", ".join(f"chunk {c:,} {1_000_000 / t:,.0f}/s" for c, t in per_chunk.items())
+                              + "; time per kernel (default chunk): " + ", ".join(f"{k.strip('_')} {100 * v / total:.1f} %" for k, v in shares.items()))
                 line += (f" {len(points) / scene_s:13,.0f} {1_000_000 / batch_s:13,.0f} {1_000_000 / split_k:15,.0f} {1_000_000 / fused_k:15,.0f}"
                          f" {fused_k / split_k:10.2f}x {'yes' if same else 'NO':>4}")
             print(line)
+    for sweep in sweeps:
+        print(sweep)
     for mode, (n, s) in totals.items():
         print(f"all scenes, {mode}: {n:,} grasps in {s:.3f} s on one CPU core: {n / s:,.0f} grasps/s")
     print("field ms: the height field with its walls, ray-cast on the CPU once per scene; axes ms: the smoothed normals of the view;")
@@ -111,7 +140,7 @@ def main() -> None:
     print("cuda scene/s and 1M/s: the default (split) layout, including the copies of points, axes and results; split/fused kern 1M/s")
     print("time the kernels alone (CUDA events) in each layout; split/fused: how many times faster split is; same: bit-for-bit equal results.")
     if "cuda" in devices:
-        for name in ("_centre_kernel", "_first_walk_kernel", "_face_kernel", "_second_walk_kernel", "_sum_kernel", "_grasp_kernel"):
+        for name in (*_SPLIT_KERNELS, "_grasp_kernel"):
             k = getattr(chameleon_kernel, name)
             props = wp.get_cuda_kernel_properties(k, "cuda")
             block, _grid = wp.get_suggested_block_size(k, "cuda")

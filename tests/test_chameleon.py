@@ -159,16 +159,20 @@ def test_split_and_fused_layouts_give_the_same_labels_bit_for_bit(scene_field) -
     # both passes and both approaches are exercised
     assert split.reached.any() and not split.reached.all()
     assert (split.force_z_n != 0).any() and split.sealed.any()
-    for name, value in vars(fused).items():
-        np.testing.assert_array_equal(getattr(split, name), value, err_msg=name)
+    # nor do they depend on the grasps per launch (a chunk of 7 grasps, 5 fused threads striding over them)
+    for other in (evaluate_grasps(field, points, axes, spec, layout="split", chunk=7), evaluate_grasps(field, points, axes, spec, layout="fused", chunk=5), split):
+        for name, value in vars(fused).items():
+            np.testing.assert_array_equal(getattr(other, name), value, err_msg=name)
 
 
-def test_unknown_layout_is_refused() -> None:
+def test_unknown_layout_and_empty_chunks_are_refused() -> None:
     from biggrasp.render.heightfield import HeightField
 
     field = HeightField(np.zeros((8, 8), np.float32), np.ones((8, 8), np.int32), np.zeros(2), 0.01)
     with pytest.raises(ValueError, match="layout"):
         evaluate_grasps(field, np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), ChameleonSpec(), layout="tiles")
+    with pytest.raises(ValueError, match="chunk"):
+        evaluate_grasps(field, np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), ChameleonSpec(), chunk=0)
 
 
 def test_poses_must_be_g_by_3_unit_and_pointing_up() -> None:

@@ -801,11 +801,12 @@ CPU_CHUNK = 64
 CUDA_CHUNK = 65_536
 
 
-def _launch_split(field: FieldArrays, pad: _Pad, points: wp.array, approach: wp.array, dirs: wp.array, force: _Force, out: _Outputs, spec: ChameleonSpec, device: str) -> None:
-    """The five split launches over chunks of at most CPU_CHUNK / CUDA_CHUNK grasps."""
+def _launch_split(
+    field: FieldArrays, pad: _Pad, points: wp.array, approach: wp.array, dirs: wp.array, force: _Force, out: _Outputs, spec: ChameleonSpec, device: str, chunk: int
+) -> None:
+    """The five split launches over chunks of at most `chunk` grasps."""
     n = points.shape[0]
-    cpu = wp.get_device(device).is_cpu
-    chunk = min(n, CPU_CHUNK if cpu else CUDA_CHUNK)
+    chunk = min(n, chunk)
     cols = chunk * spec.rays
     poses = _struct_of_arrays(
         _Poses(), chunk, device, x=wp.vec3, y=wp.vec3, o=wp.vec3, centre_owner=wp.int32, lift=float, target=wp.int32, reached=wp.int32,
@@ -965,11 +966,13 @@ CPU_THREADS = 1
 CUDA_THREADS = 262_144
 
 
-def _launch_fused(field: FieldArrays, pad: _Pad, points: wp.array, approach: wp.array, dirs: wp.array, force: _Force, out: _Outputs, spec: ChameleonSpec, device: str) -> None:
-    """The fused launch: CPU_THREADS / CUDA_THREADS threads in a grid-stride loop over the grasps."""
+def _launch_fused(
+    field: FieldArrays, pad: _Pad, points: wp.array, approach: wp.array, dirs: wp.array, force: _Force, out: _Outputs, spec: ChameleonSpec, device: str, threads: int
+) -> None:
+    """The fused launch: `threads` threads in a grid-stride loop over the grasps."""
     n = points.shape[0]
     cpu = wp.get_device(device).is_cpu
-    threads = min(n, CPU_THREADS if cpu else CUDA_THREADS)
+    threads = min(n, threads)
     chains = wp.empty((2, MAX_VERTICES_PER_RAY, _CHAIN_SLOTS * threads), dtype=wp.float32, device=device)
     keep = int(cpu)
     cols = spec.rays * threads if keep else 1
@@ -1025,8 +1028,15 @@ def _struct_of_arrays(struct, count: int, device: str, **dtypes):
         setattr(struct, name, wp.empty(count, dtype=dtype, device=device))
     return struct
 
+
 def evaluate_grasps(
-    heightfield: HeightField, points: np.ndarray, approach: np.ndarray, spec: ChameleonSpec, device: str = "cpu", layout: Layout | None = None
+    heightfield: HeightField,
+    points: np.ndarray,
+    approach: np.ndarray,
+    spec: ChameleonSpec,
+    device: str = "cpu",
+    layout: Layout | None = None,
+    chunk: int | None = None,
 ) -> GraspForces:
     """Evaluate chameleon grasps at world poses over a height field.
 
@@ -1040,6 +1050,8 @@ def evaluate_grasps(
     layout : ``"split"`` (threads per grasp and ray walk the chains, threads per grasp join them) or
         ``"fused"`` (a thread per grasp does all); None picks the device's `DEFAULT_LAYOUT`. Both give
         the same results bit for bit.
+    chunk : grasps per launch: of a chunk of the split layout, or threads of the fused one; None picks
+        the device's (CPU_CHUNK / CUDA_CHUNK, CPU_THREADS / CUDA_THREADS). The results do not depend on it.
     """
     points, approach = _check_poses(points, approach)
     wp.init()
@@ -1047,6 +1059,8 @@ def evaluate_grasps(
         layout = DEFAULT_LAYOUT["cpu" if wp.get_device(device).is_cpu else "cuda"]
     if layout not in LAYOUTS:
         raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
+    if chunk is not None and chunk < 1:
+        raise ValueError(f"chunk must be at least 1, got {chunk}")
     n = len(points)
     out = _struct_of_arrays(
         _Outputs(), n, device, vac=float, wrap=float, infl=float, fz=float, q=float, dir=wp.vec3, step=float, sealed=wp.int32,
@@ -1059,8 +1073,11 @@ def evaluate_grasps(
         wp_points = wp.array(points, dtype=wp.vec3, device=device)
         wp_approach = wp.array(approach, dtype=wp.vec3, device=device)
         dirs = wp.array(ray_directions(spec.rays, spec.rotation_step_rad), dtype=wp.vec2, device=device)
-        launch = _launch_fused if layout == "fused" else _launch_split
-        launch(field, pad, wp_points, wp_approach, dirs, force, out, spec, device)
+        cpu = wp.get_device(device).is_cpu
+        if layout == "fused":
+            _launch_fused(field, pad, wp_points, wp_approach, dirs, force, out, spec, device, chunk or (CPU_THREADS if cpu else CUDA_THREADS))
+        else:
+            _launch_split(field, pad, wp_points, wp_approach, dirs, force, out, spec, device, chunk or (CPU_CHUNK if cpu else CUDA_CHUNK))
     return GraspForces(
         force_vac_n=out.vac.numpy(),
         force_wrap_n=out.wrap.numpy(),
