@@ -18,7 +18,9 @@ Each latency is the median (and minimum) over ``--repeats`` calls after warm-up,
 RTX 2080 Ti). Training images/s: optimizer steps of the paper's loss on 240 x 240 batches of random depth
 and labels (``--train-batch``, default 4 on the CPU and 80 on CUDA; CUDA in bf16 autocast, channels-last, eager and
 compiled), after warm-up. Depth to pose: from the noisy depth of a built-in s1 scene to 5 ranked grasps
-(`biggrasp.network.plan.plan_network`: the network, then the head's decoding on the CPU). With ``--data DIR`` the benchmark also reads that dataset's scenes through
+(`biggrasp.network.plan.plan_network`) with the fastest network variant that ran on the device (on CUDA the
+CUDA graph one), the network and the decoding (on the network's device) also timed apart, and the decoding
+beside its NumPy reference (`depth_to_pose`). With ``--data DIR`` the benchmark also reads that dataset's scenes through
 the DataLoader with 0, 2 and 8 workers, and through ``train --preload`` (the bulk read into tensors with 1, 2
 and 8 threads, then batches gathered from them with the step's noise), and reports scenes/s of each (what
 keeps a GPU fed; ``--loader-only`` skips the rest).
@@ -72,27 +74,37 @@ def _model(gripper: str, device):
     return model.eval().to(device)
 
 
-def autotuned(fn):
-    """`fn` called with cuDNN autotuning on (for that call only)."""
-    from biggrasp.network.train import cudnn_autotune
+class autotuned:
+    """`fn` called with cuDNN autotuning on (for that call only); its other attributes (a module's ``head``,
+    ``parameters``) are `fn`'s, so that `biggrasp.network.plan.plan_network` takes it as the module."""
 
-    def call(*args, **kwargs):
+    def __init__(self, fn):
+        self.fn = fn
+
+    def __call__(self, *args, **kwargs):
+        from biggrasp.network.train import cudnn_autotune
+
         with cudnn_autotune(True):
-            return fn(*args, **kwargs)
+            return self.fn(*args, **kwargs)
 
-    return call
+    def __getattr__(self, name: str):
+        return getattr(self.fn, name)
 
 
-def latency_rows(gripper: str, device, repeats: int) -> list[dict]:
+def latency_rows(gripper: str, device, repeats: int, sizes: tuple[int, ...] = (240, 480)) -> tuple[list[dict], dict[str, object]]:
+    """The latency rows at `sizes`, and the variants that ran at 240 x 240 (name -> module, or a compiled or
+    autotuned wrapper of one), for the depth-to-pose figures to reuse (compiling a CUDA graph variant again
+    would take another minute)."""
     import torch
 
     from biggrasp.network.inference import for_inference
 
     model = _model(gripper, device)
+    at_240: dict[str, object] = {}
     fused = for_inference(model, device=device)
     fused_bf16 = for_inference(model, device=device).to(torch.bfloat16)
     rows = []
-    for size in (240, 480):
+    for size in sizes:
         # compiled variants are built per size with static shapes: one compiled function called at a second
         # size recompiled with dynamic shapes, and torch 2.11's inductor failed an assertion doing so (H100)
         variants = [("fp32 eager", model, torch.float32, False), ("fp32 fused", fused, torch.float32, True), ("bf16 fused", fused_bf16, torch.bfloat16, True)]
@@ -115,6 +127,8 @@ def latency_rows(gripper: str, device, repeats: int) -> list[dict]:
             try:
                 _latency(fn, inputs[name], device, repeats=1, warmup=3)  # warm-up (and compilation)
                 usable.append((name, fn))
+                if size == 240:
+                    at_240[name] = fn
             except Exception as err:  # noqa: BLE001 - e.g. inductor without a working compiler
                 errors[name] = f"{type(err).__name__}: {str(err).splitlines()[0][:120]}"
         times: dict[str, list[float]] = {name: [] for name, _ in usable}
@@ -130,16 +144,38 @@ def latency_rows(gripper: str, device, repeats: int) -> list[dict]:
             rows.append({"device": str(device), "size": size, "variant": name, "median_ms": median, "min_ms": best,
                          "speedup_vs_eager": base / median if base else None})
             print(f"  {device} {size} px {name:16s} median {median:9.2f} ms  min {best:9.2f} ms", file=sys.stderr)
-    return rows
+    return rows, at_240
 
 
-def depth_to_pose(gripper: str, device, repeats: int) -> list[dict]:
-    """Median ms from a 240 x 240 depth image (a built-in s1 scene, rendered once) to ranked grasp poses:
-    the network (BatchNorm folded, bf16 where the CPU or GPU has it) and the head's decoding on the CPU."""
+def _fastest(rows: list[dict], variants: dict[str, object], device) -> tuple[str, object]:
+    """The variant with the lowest median latency at 240 x 240 on `device` among those that ran (the training
+    module in eval mode, "fp32 eager", only when nothing else did)."""
+    timed = [r for r in rows if r["device"] == str(device) and r["size"] == 240 and "error" not in r and r["variant"] in variants]
+    fused = [r for r in timed if r["variant"] != "fp32 eager"] or timed
+    best = min(fused, key=lambda r: r["median_ms"])["variant"]
+    return best, variants[best]
+
+
+def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants: dict[str, object]) -> list[dict]:
+    """Milliseconds from a 240 x 240 depth image (a built-in s1 scene, rendered once, with the camera's noise)
+    to 5 ranked grasp poses, with the fastest network variant of `latency_rows` on `device`:
+
+    * ``network``: depth to the maps on the device (the input's copy, the network; synchronised);
+    * ``decode``: those maps to the poses as `plan_network` decodes them (`biggrasp.network.plan.decode`: the
+      top-layer mask on the host, the smoothing, peaks and ranking on the device, the best candidates copied
+      back, posed in the four frames);
+    * ``decode, NumPy reference``: the decoding before it ran on the device, timed beside it: the maps copied
+      to the host, then `biggrasp.grasp_picking_reference` (SciPy) and the same top-layer mask and posing;
+    * ``depth to pose``: `plan_network` itself, depth to poses in one call (on a GPU the host's top-layer
+      mask runs while the network computes, so this may be less than network + decode).
+
+    The four are called in turn every repeat, so a shared machine's load weighs on all alike; the medians and
+    minima are reported, and whether both decodings gave the same grasps."""
     import torch
 
-    from biggrasp.network.inference import for_inference
-    from biggrasp.network.plan import network_maps, plan_network
+    from biggrasp import grasp_picking_reference
+    from biggrasp.layers import top_layer_mask
+    from biggrasp.network.plan import decode, network_outputs, plan_network, planned_grasps
     from biggrasp.pipeline import PipelineConfig, ScenePipeline
     from biggrasp.plugin_manager import load_registry
     from biggrasp.robots.iiwa14 import RobotPlacement
@@ -148,24 +184,50 @@ def depth_to_pose(gripper: str, device, repeats: int) -> list[dict]:
     view = pipeline.render(pipeline.scene(0))
     depth = pipeline.noisy_depth(view, 0)
     base = RobotPlacement().base_T()
-    rows = []
-    model = _model(gripper, device)
-    for name, net in (("fp32 fused", for_inference(model, device=device)), ("bf16 fused", for_inference(model, device=device).to(torch.bfloat16))):
-        plan_network(net, view, base, top=5, depth=depth)
-        network, total = [], []
+    name, net = _fastest(rows, variants, device)  # a module, or torch.compile's wrapper of one (its .head, its parameters)
+    decoding = net.head.decoding.with_updates(max_grasps=5)
+
+    def maps_on_device():
+        maps = network_outputs(net, depth)
+        _sync(device)
+        return maps
+
+    def new(maps):
+        return decode(maps, view.mask, view, decoding, base, 5)
+
+    def old(maps):
+        host = {k: v.cpu().numpy() for k, v in maps.items()}
+        preferred = top_layer_mask(view) if decoding.prefer_top_layer else None
+        return planned_grasps(grasp_picking_reference.pick_grasps(host, view.mask, view, decoding, preferred, extra_maps=("step",)),
+                              view, decoding, base)
+
+    times: dict[str, list[float]] = {"network": [], "decode": [], "decode, NumPy reference": [], "depth to pose": []}
+    with torch.no_grad():
+        for _ in range(3):  # warm-up
+            maps = maps_on_device()
+            new(maps), old(maps), plan_network(net, view, base, top=5, depth=depth)
         for _ in range(repeats):
             t0 = time.perf_counter()
-            network_maps(net, depth)
-            _sync(device)
+            maps = maps_on_device()
             t1 = time.perf_counter()
-            grasps = plan_network(net, view, base, top=5, depth=depth)
+            grasps = new(maps)
             t2 = time.perf_counter()
-            network.append(t1 - t0)
-            total.append(t2 - t1)
-        rows.append({"device": str(device), "variant": name, "network_and_copy_ms": 1e3 * statistics.median(network),
-                     "depth_to_pose_ms": 1e3 * statistics.median(total), "grasps": len(grasps), "foreground_px": int(view.mask.sum())})
-        print(f"  {device} depth to pose {name}: {rows[-1]['depth_to_pose_ms']:.2f} ms (network and copies {rows[-1]['network_and_copy_ms']:.2f} ms)", file=sys.stderr)
-    return rows
+            reference = old(maps)
+            t3 = time.perf_counter()
+            whole = plan_network(net, view, base, top=5, depth=depth)
+            t4 = time.perf_counter()
+            for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
+                times[key].append(1e3 * dt)
+    same = [g.pixel for g in grasps] == [g.pixel for g in reference] == [g.pixel for g in whole]
+    row = {"device": str(device), "network_variant": name, "grasps": len(grasps), "foreground_px": int(view.mask.sum()),
+           "same_grasps_as_reference": same, "repeats": repeats}
+    for key, values in times.items():
+        slug = key.replace(", NumPy reference", "_reference").replace(" ", "_")
+        row[f"{slug}_ms"], row[f"{slug}_min_ms"] = statistics.median(values), min(values)
+    row["decode_speedup_vs_reference"] = row["decode_reference_ms"] / row["decode_ms"]
+    print(f"  {device} depth to pose ({name}): {row['depth_to_pose_ms']:.2f} ms; network {row['network_ms']:.2f} ms, decode {row['decode_ms']:.2f} ms "
+          f"(NumPy reference {row['decode_reference_ms']:.2f} ms)", file=sys.stderr)
+    return [row]
 
 
 def training_rate(gripper: str, device, batch: int, steps: int, compiled: bool, autotune: bool = False) -> dict:
@@ -297,10 +359,14 @@ def main() -> None:
                           "torch": torch.__version__, "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None},
               "latency": [], "depth_to_pose": [], "training": [], "loader": []}
     for device in ([] if args.loader_only else devices):
-        if args.only in (None, "latency"):
-            report["latency"] += latency_rows(args.gripper, device, args.repeats)
+        if args.only in (None, "latency", "depth-to-pose"):
+            # depth to pose runs the fastest variant at 240 x 240: with --only depth-to-pose the variants are
+            # timed at that size alone to find it, and those rows are not reported
+            rows, variants = latency_rows(args.gripper, device, args.repeats, (240, 480) if args.only != "depth-to-pose" else (240,))
+            if args.only != "depth-to-pose":
+                report["latency"] += rows
         if args.only in (None, "depth-to-pose"):
-            report["depth_to_pose"] += depth_to_pose(args.gripper, device, max(3, args.repeats // 2))
+            report["depth_to_pose"] += depth_to_pose(args.gripper, device, args.repeats, rows, variants)
         if args.only not in (None, "training"):
             continue
         cuda = device.type == "cuda"
@@ -329,7 +395,11 @@ def main() -> None:
         else:
             print(f"{r['device']:8s} {r['size']:5d} {r['variant']:16s} {r['median_ms']:10.2f} {r['min_ms']:10.2f} {r['speedup_vs_eager']:8.2f}")
     for r in report["depth_to_pose"]:
-        print(f"depth to pose {r['device']} {r['variant']}: {r['depth_to_pose_ms']:.2f} ms at 240 x 240 ({r['grasps']} grasps; network and copies {r['network_and_copy_ms']:.2f} ms)")
+        print(f"depth to pose {r['device']} ({r['network_variant']}, 240 x 240, {r['grasps']} grasps, median / min of {r['repeats']}): "
+              f"{r['depth_to_pose_ms']:.2f} / {r['depth_to_pose_min_ms']:.2f} ms; network {r['network_ms']:.2f} / {r['network_min_ms']:.2f} ms, "
+              f"decode {r['decode_ms']:.2f} / {r['decode_min_ms']:.2f} ms")
+        print(f"decode {r['device']}: on the device {r['decode_ms']:.2f} ms, NumPy reference {r['decode_reference_ms']:.2f} ms: "
+              f"reference / device {r['decode_speedup_vs_reference']:.2f}x; same grasps: {'yes' if r['same_grasps_as_reference'] else 'NO'}")
     for r in report["training"]:
         if "error" in r:
             print(f"training {r['device']}: compiled {r['compiled']}: {r['error']}")

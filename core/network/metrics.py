@@ -164,15 +164,15 @@ class TopGraspMeter:
         self.plain_scenes = self.plain_held = 0
 
     def add(self, outputs: Mapping[str, torch.Tensor], batch: Mapping[str, torch.Tensor]) -> None:
-        def plane(t: torch.Tensor, i: int) -> np.ndarray:
-            a = t[i].detach().float().cpu().numpy()
+        def plane(t: torch.Tensor, i: int) -> torch.Tensor:
+            a = t[i].detach().float()
             return a[0] if a.ndim == 3 else a
 
         names = {self.decoding.quality_map, self.decoding.holds_map} & set(outputs)
         for i in range(batch["mask"].shape[0]):
-            maps = {name: plane(outputs[name], i) for name in names}
-            mask = batch["mask"][i].cpu().numpy().astype(bool)
-            held = plane(batch[self.decoding.holds_map], i) >= 0.5
+            maps = {name: plane(outputs[name], i) for name in names}  # decoded on their device
+            mask = batch["mask"][i].to(torch.bool)
+            held = plane(batch[self.decoding.holds_map], i).cpu().numpy() >= 0.5
             self.scenes += 1
             picked, _ = ranked_pixels(maps, mask, self.decoding)
             if len(picked):

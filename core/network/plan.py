@@ -116,11 +116,23 @@ def _holds_at(maps, decoding, vs: np.ndarray, us: np.ndarray) -> np.ndarray | No
     return np.asarray(maps[name], dtype=np.float64)[vs, us]
 
 
-def decode(maps: dict[str, np.ndarray], mask: np.ndarray, view: RenderedView, decoding, T_world_robot: np.ndarray, top: int,
+def planned_grasps(ranked, view: RenderedView, decoding, T_world_robot: np.ndarray) -> list[PlannedGrasp]:
+    """`PlannedGrasp`s of a decoding's `RankedGrasps` (`biggrasp.grasp_picking.pick_grasps` with the
+    ``step`` map among its extra maps): the step there (0 where the maps have none) and the holds map there."""
+    if len(ranked.pixels) == 0:
+        return []
+    values = ranked.values
+    step = values[STEP_MAP] if STEP_MAP in values else np.zeros(len(ranked.pixels))
+    holds = values.get(decoding.holds_map) if decoding.holds_map is not None else None
+    return _planned(view, T_world_robot, ranked.pixels, ranked.poses.position, ranked.poses.approach, ranked.quality, ranked.scores, step, holds)
+
+
+def decode(maps: dict[str, Any], mask: np.ndarray, view: RenderedView, decoding, T_world_robot: np.ndarray, top: int,
            scene=None) -> list[PlannedGrasp]:
-    """The head's decoding (`pick_grasps`) of `maps` ((H, W) or (C, H, W) arrays) into at most `top` grasps.
-    A decoding that prefers top-layer objects finds them in `scene` when given (the pile the view shows),
-    else in the view itself (`biggrasp.layers.top_layer_mask`)."""
+    """The head's decoding (`pick_grasps`) of `maps` ((H, W) or (C, H, W) arrays, or tensors on one device:
+    decoded there) into at most `top` grasps. A decoding that prefers top-layer objects finds them in
+    `scene` when given (the pile the view shows), else in the view itself (`biggrasp.layers.top_layer_mask`,
+    on the host: with maps on a GPU it runs while the GPU still computes them)."""
     from biggrasp.grasp_picking import pick_grasps
 
     decoding = decoding.with_updates(max_grasps=min(top, decoding.max_grasps) if top else decoding.max_grasps)
@@ -129,31 +141,32 @@ def decode(maps: dict[str, np.ndarray], mask: np.ndarray, view: RenderedView, de
         from biggrasp.layers import top_layer_mask
 
         preferred = top_layer_mask(view, scene)
-    ranked = pick_grasps(maps, mask, view, decoding, preferred)
-    if len(ranked.pixels) == 0:
-        return []
-    us, vs = ranked.pixels[:, 0], ranked.pixels[:, 1]
-    step = np.asarray(maps[STEP_MAP], dtype=np.float64)[vs, us] if STEP_MAP in maps else np.zeros(len(us))
-    return _planned(view, T_world_robot, ranked.pixels, ranked.poses.position, ranked.poses.approach, ranked.quality, ranked.scores, step,
-                    _holds_at(maps, decoding, vs, us))
+    return planned_grasps(pick_grasps(maps, mask, view, decoding, preferred, extra_maps=(STEP_MAP,)), view, decoding, T_world_robot)
+
+
+def network_outputs(model, depth: np.ndarray) -> dict[str, Any]:
+    """The model's maps of one (H, W) depth image, as (H, W) / (C, H, W) float32 tensors on the model's device
+    (the model may sit on any device, in any float dtype); nothing waits for them to be computed."""
+    import torch
+
+    from biggrasp.grasp_picking import device_tensor
+
+    weight = next(model.parameters())
+    x = device_tensor(np.ascontiguousarray(depth, dtype=np.float32), weight.device, weight.dtype)[None, None]
+    with torch.no_grad():
+        out = model(x.contiguous(memory_format=torch.channels_last))
+    return {k: (v[0, 0] if v.shape[1] == 1 else v[0]).float() for k, v in out.items()}
 
 
 def network_maps(model, depth: np.ndarray) -> dict[str, np.ndarray]:
-    """The model's maps of one (H, W) depth image, as (H, W) / (C, H, W) float32 arrays (the model may sit on
-    any device, in any float dtype)."""
-    import torch
-
-    weight = next(model.parameters())
-    x = torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))[None, None].to(device=weight.device, dtype=weight.dtype)
-    with torch.no_grad():
-        out = model(x.contiguous(memory_format=torch.channels_last))
-    return {k: (v[0, 0] if v.shape[1] == 1 else v[0]).float().cpu().numpy() for k, v in out.items()}
+    """`network_outputs` as NumPy arrays on the host."""
+    return {k: v.cpu().numpy() for k, v in network_outputs(model, depth).items()}
 
 
 def plan_network(model, view: RenderedView, T_world_robot: np.ndarray, *, top: int, depth: np.ndarray | None = None, scene=None) -> list[PlannedGrasp]:
-    """Grasps from the network's maps of `depth` (default the view's), decoded inside the view's foreground
-    (`scene`: the pile the view shows, when known, for the top-layer preference)."""
-    maps = network_maps(model, view.depth if depth is None else depth)
+    """Grasps from the network's maps of `depth` (default the view's), decoded on the model's device inside
+    the view's foreground (`scene`: the pile the view shows, when known, for the top-layer preference)."""
+    maps = network_outputs(model, view.depth if depth is None else depth)
     return decode(maps, view.mask, view, model.head.decoding, T_world_robot, top, scene)
 
 

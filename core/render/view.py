@@ -38,12 +38,18 @@ class RenderedView:
         """(H, W, 3) float64 world coordinates of every pixel's surface point, metres (NaN where no hit)."""
         h, w = self.depth.shape
         v, u = np.mgrid[0:h, 0:w]
+        return self.points_world_at(v, u)
+
+    def points_world_at(self, v: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """(..., 3) float64 world coordinates of the surface points of the pixels (v, u) (int arrays of one
+        shape: rows, columns), metres (NaN where no hit)."""
         K = self.camera.K
-        z = self.depth.astype(np.float64)
+        depth = self.depth[v, u]
+        z = depth.astype(np.float64)
         p_cam = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=-1)
         T = self.camera.T_world_camera
         p = p_cam @ T[:3, :3].T + T[:3, 3]
-        p[self.depth <= 0] = np.nan
+        p[depth <= 0] = np.nan
         return p
 
 

@@ -183,23 +183,23 @@ class BigNetPlanner:
 
     def choose(self, view, scene, model, executor, rng) -> Choice:
         from biggrasp.grasp_picking import pick_grasps
-        from biggrasp.network.plan import STEP_MAP, network_maps
+        from biggrasp.network.plan import STEP_MAP, network_outputs
 
         if not view.mask.any():
             return Choice(None, 0)
-        maps = network_maps(self.network, view.depth)
+        maps = network_outputs(self.network, view.depth)
         decoding = self.network.head.decoding
         preferred = None
         if decoding.prefer_top_layer:
             from biggrasp.layers import top_layer_mask
 
             preferred = top_layer_mask(view, scene)
-        ranked = pick_grasps(maps, view.mask, view, decoding.with_updates(max_grasps=1), preferred)
+        ranked = pick_grasps(maps, view.mask, view, decoding.with_updates(max_grasps=1), preferred, extra_maps=(STEP_MAP,))
         if len(ranked.pixels) == 0:
             return Choice(None, 0)
         u, v = (int(x) for x in ranked.pixels[0])
         grasp = executor.grasp(model.evaluate(scene, ranked.poses.take(np.arange(1))), 0)
-        depth = max(float(maps[STEP_MAP][v, u]), 0.0) if STEP_MAP in maps else grasp.depth_m
+        depth = max(float(ranked.values[STEP_MAP][0]), 0.0) if STEP_MAP in ranked.values else grasp.depth_m
         return Choice(dataclasses.replace(grasp, object_id=int(view.object_ids[v, u]), pixel=(u, v), quality=float(ranked.quality[0]), depth_m=depth), 1)
 
 
