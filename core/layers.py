@@ -84,7 +84,7 @@ def depth_segments(view: RenderedView, *, jump_m: float = JUMP_M, smoothing_px: 
     from scipy.ndimage import distance_transform_edt, gaussian_filter, label
 
     mask = view.mask
-    height = np.nan_to_num(view.points_world()[..., 2], nan=0.0)
+    height = np.nan_to_num(view.heights_world(), nan=0.0)
     if smoothing_px > 0:
         weight = gaussian_filter(mask.astype(np.float64), smoothing_px)
         height = np.where(mask, gaussian_filter(np.where(mask, height, 0.0), smoothing_px) / np.maximum(weight, 1e-9), 0.0)
@@ -135,6 +135,6 @@ def top_layer_mask(view: RenderedView, scene=None) -> np.ndarray:
         segments = np.where(view.mask, view.object_ids, 0)
     else:
         segments = depth_segments(view)
-    height = np.nan_to_num(view.points_world()[..., 2], nan=0.0)
+    height = np.nan_to_num(view.heights_world(), nan=0.0)
     covered = covered_segments(segments, height)
     return view.mask & (segments > 0) & ~np.isin(segments, sorted(covered))

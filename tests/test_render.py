@@ -3,6 +3,7 @@ rotated instances, sensor noise, input checks and determinism."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -553,3 +554,21 @@ def test_rendering_twice_gives_identical_arrays(builtin_scene, camera) -> None:
         np.testing.assert_array_equal(a.object_ids, other.object_ids)
         np.testing.assert_array_equal(a.normals, other.normals)
         np.testing.assert_array_equal(a.mask, other.mask)
+
+
+def test_world_points_of_some_pixels_and_heights_are_those_of_every_pixels_points(builtin_scene) -> None:
+    scene, bank = builtin_scene
+    # a tilted camera, so that the height mixes all three camera axes
+    tilted = overhead_camera(CameraConfig(), TABLE_M)
+    T = tilted.T_world_camera.copy()
+    c, s = np.cos(0.3), np.sin(0.3)
+    T[:3, :3] = T[:3, :3] @ np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    view = render_view(scene.geometry(bank), dataclasses.replace(tilted, T_world_camera=T))
+    points = view.points_world()
+    assert (view.depth <= 0).any() and np.isnan(points[view.depth <= 0]).all()  # it sees past the table
+    v, u = np.nonzero(np.ones(view.depth.shape, bool))
+    v, u = v[::37], u[::37]
+    np.testing.assert_array_equal(view.points_world_at(v, u), points[v, u])
+    height = view.heights_world()
+    np.testing.assert_array_equal(np.isnan(height), np.isnan(points[..., 2]))
+    np.testing.assert_allclose(height, points[..., 2], rtol=0, atol=1e-12)

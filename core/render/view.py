@@ -38,13 +38,26 @@ class RenderedView:
         """(H, W, 3) float64 world coordinates of every pixel's surface point, metres (NaN where no hit)."""
         h, w = self.depth.shape
         v, u = np.mgrid[0:h, 0:w]
-        return self.points_world_at(v, u)
+        return self._points(v, u, self.depth)
 
     def points_world_at(self, v: np.ndarray, u: np.ndarray) -> np.ndarray:
         """(..., 3) float64 world coordinates of the surface points of the pixels (v, u) (int arrays of one
         shape: rows, columns), metres (NaN where no hit)."""
+        return self._points(v, u, self.depth[v, u])
+
+    def heights_world(self) -> np.ndarray:
+        """(H, W) float64 world z of every pixel's surface point (height above the table plane), metres (NaN
+        where no hit): `points_world`'s third coordinate, without computing the other two."""
+        h, w = self.depth.shape
+        v, u = np.mgrid[0:h, 0:w]
+        K, T = self.camera.K, self.camera.T_world_camera
+        z = self.depth.astype(np.float64)
+        height = ((u - K[0, 2]) / K[0, 0] * T[2, 0] + (v - K[1, 2]) / K[1, 1] * T[2, 1] + T[2, 2]) * z + T[2, 3]
+        height[self.depth <= 0] = np.nan
+        return height
+
+    def _points(self, v: np.ndarray, u: np.ndarray, depth: np.ndarray) -> np.ndarray:
         K = self.camera.K
-        depth = self.depth[v, u]
         z = depth.astype(np.float64)
         p_cam = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=-1)
         T = self.camera.T_world_camera
