@@ -3,6 +3,7 @@ present, on CUDA. Nothing is asserted; every figure is measured in this run.
 
     python benchmarks/bench_network.py [--threads 2] [--repeats 15] [--gripper chameleon_dhef] [--json PATH]
                                        [--device cpu|cuda|all] [--train-batch N] [--data DIR]
+                                       [--only latency|depth-to-pose|training]
 
 Latency variants (the chameleon head, the paper's backbone, random weights with BatchNorm statistics
 moved off their initial values):
@@ -12,6 +13,8 @@ moved off their initial values):
 * ``bf16 fused``      the fused network with bfloat16 weights and input (AMX / tensor cores where present)
 * ``bf16 compiled``   the same through ``torch.compile`` (inductor; CPU needs a C++ compiler)
 * ``bf16 cuda graph`` CUDA only: ``torch.compile(mode="reduce-overhead")``, which replays CUDA graphs
+* ``bf16 fused autotuned``, ``bf16 graph autotuned``  CUDA only: ``bf16 fused`` and ``bf16 cuda graph`` called
+  with cuDNN autotuning on (the graph captured inside it, so it keeps its choice)
 
 Each latency is the median (and minimum) over ``--repeats`` calls after warm-up, the variants called in turn
 (so that the load of a shared machine weighs on all alike), synchronising CUDA around every call. The target of the project: <= 150 ms on 2 CPU cores, <= 1 ms on one H100 (paper: 6.34 ms on an
