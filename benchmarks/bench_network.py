@@ -21,9 +21,10 @@ Each latency is the median (and minimum) over ``--repeats`` calls after warm-up,
 RTX 2080 Ti). Training images/s: optimizer steps of the paper's loss on 240 x 240 batches of random depth
 and labels (``--train-batch``, default 4 on the CPU and 80 on CUDA; CUDA in bf16 autocast, channels-last, eager and
 compiled), after warm-up. Depth to pose: from the noisy depth of a built-in s1 scene to 5 ranked grasps
-(`biggrasp.network.plan.plan_network`) with the fastest network variant that ran on the device (on CUDA the
-CUDA graph one), the network and the decoding (on the network's device) also timed apart, and the decoding
-beside its NumPy reference (`depth_to_pose`). With ``--data DIR`` the benchmark also reads that dataset's scenes through
+(`biggrasp.network.plan.plan_network`) with the fastest network variant that ran on the device (the lowest
+median latency at 240 x 240; with ``--only depth-to-pose`` the variants are timed at that size to find it),
+the network and the decoding (on the network's device) also timed apart, and the decoding beside its NumPy
+reference (`depth_to_pose`). With ``--data DIR`` the benchmark also reads that dataset's scenes through
 the DataLoader with 0, 2 and 8 workers, and through ``train --preload`` (the bulk read into tensors with 1, 2
 and 8 threads, then batches gathered from them with the step's noise), and reports scenes/s of each (what
 keeps a GPU fed; ``--loader-only`` skips the rest).
