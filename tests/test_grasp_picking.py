@@ -140,7 +140,7 @@ def test_network_outputs_on_their_device_give_the_references_ranked_grasps(scene
 @pytest.mark.parametrize("device", DEVICES)
 def test_planning_decodes_tensors_as_the_reference_does(scene_maps, device):
     scene, view, per_gripper = scene_maps
-    decoding, _, net, outputs = per_gripper["chameleon_dhef"]
+    decoding, _, _, outputs = per_gripper["chameleon_dhef"]
     base = RobotPlacement().base_T()
     got = decode({name: t.to(device) for name, t in outputs.items()}, view.mask, view, decoding, base, 5, scene)
     top5 = decoding.with_updates(max_grasps=5)
