@@ -18,10 +18,10 @@ from biggrasp.layers import top_layer_mask
 from biggrasp.network import BigNetConfig, bignet
 from biggrasp.network.plan import decode, network_outputs, planned_grasps
 from biggrasp.robots.iiwa14 import RobotPlacement
+from small_scenes import SIZE_PX, small_scene_pipeline
 
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
 GRIPPERS = ("chameleon_dhef", "jaw", "suction")
-SIZE_PX = 120
 SLIM = BigNetConfig(encoder_channels=(16, 8, 8))
 
 
@@ -75,15 +75,7 @@ def scene_maps(registry, tmp_path_factory):
     """A 4-6-object built-in scene (seed 4, as dropped) at 120 x 120, its view, and per gripper its decoding,
     its labels and an untrained slim network's outputs of the view's depth (CPU tensors)."""
     from biggrasp.labelling import label_view, make_contact_model
-    from biggrasp.pipeline import PipelineConfig, ScenePipeline
-
-    config = PipelineConfig.parse({
-        "objects": {"kind": "builtin", "cache_dir": str(tmp_path_factory.mktemp("poses"))},
-        "clutter": {"min_objects": 4, "max_objects": 6},
-        "camera": {"width_px": SIZE_PX, "height_px": SIZE_PX, "focal_px": 525.0 * SIZE_PX / 240},
-        "settle": {"engine": "none"},
-    })
-    pipeline = ScenePipeline(config, registry)
+    pipeline, _ = small_scene_pipeline(registry, tmp_path_factory.mktemp("poses"))
     scene = pipeline.scene(4)
     view = pipeline.render(scene)
     per_gripper = {}

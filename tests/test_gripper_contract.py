@@ -17,6 +17,7 @@ import pytest
 import warp as wp
 
 from biggrasp.plugin_manager import load_registry
+from small_scenes import SIZE_PX, small_scene_pipeline
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "plugins" / "gecko_pad"
 REGISTRY = load_registry()
@@ -28,7 +29,6 @@ if "gecko_pad" not in REGISTRY.grippers:  # not pip-installed here: register the
 GRIPPERS = sorted(REGISTRY.grippers)
 wp.init()
 DEVICES = ["cpu"] + (["cuda"] if wp.is_cuda_available() else [])
-SIZE_PX = 120  # half the paper's image over the same table: every gripper labels it in seconds
 
 
 @pytest.fixture(scope="module")
@@ -40,15 +40,7 @@ def registry():
 @pytest.fixture(scope="module")
 def small_scene(registry, tmp_path_factory):
     """A 4-6-object built-in scene (seed 4, as dropped), its 120 x 120 view and its pipeline config."""
-    from biggrasp.pipeline import PipelineConfig, ScenePipeline
-
-    config = PipelineConfig.parse({
-        "objects": {"kind": "builtin", "cache_dir": str(tmp_path_factory.mktemp("poses"))},
-        "clutter": {"min_objects": 4, "max_objects": 6},
-        "camera": {"width_px": SIZE_PX, "height_px": SIZE_PX, "focal_px": 525.0 * SIZE_PX / 240},
-        "settle": {"engine": "none"},
-    })
-    pipeline = ScenePipeline(config, registry)
+    pipeline, config = small_scene_pipeline(registry, tmp_path_factory.mktemp("poses"))
     scene = pipeline.scene(4)
     return scene, pipeline.render(scene), config
 
