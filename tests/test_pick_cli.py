@@ -115,10 +115,15 @@ def test_demo_ends_with_every_gripper_picking_the_same_pile(tmp_path):
     start = next(k for k, line in enumerate(lines) if line.startswith("picking the same 1 stacked pile(s) of "))
     assert "from seed 4" in lines[start]
     assert lines[start + 1].split()[:5] == ["gripper", "planner", "attempts", "success", "removed"]
-    rows = [line.split() for line in lines[start + 2 : start + 8]]
-    assert sorted((r[0], r[1]) for r in rows) == sorted((g, p) for g in ("chameleon_dhef", "jaw", "suction") for p in ("centroid", "oracle"))
+    # bignet runs where a model of the gripper ships (the chameleon's), and only there
+    from biggrasp.models import shipped_models
+
+    cells = sorted((g, p) for g in ("chameleon_dhef", "jaw", "suction") for p in ("centroid", "oracle", "bignet") if p != "bignet" or g in shipped_models())
+    assert ("chameleon_dhef", "bignet") in cells
+    rows = [line.split() for line in lines[start + 2 : start + 2 + len(cells)]]
+    assert sorted((r[0], r[1]) for r in rows) == cells
     summaries = {(m.data["gripper"], m.data["planner"]): m.data for m in RunRecord(tmp_path / "demo.mcap").messages(["/demo/pick_summary"])}
-    assert len(summaries) == 6
+    assert len(summaries) == len(cells)
     assert len({s["objects"] for s in summaries.values()}) == 1  # the same pile for every cell
     for r in rows:
         s = summaries[(r[0], r[1])]

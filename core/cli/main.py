@@ -370,7 +370,7 @@ def demo(
     grippers: Annotated[Optional[str], typer.Option("--grippers", help="comma-separated grippers to label with (default: every registered one)")] = None,
     settle: SettleOpt = None,
     pick_piles: Annotated[int, typer.Option("--pick-piles", help="piles the closing pick comparison clears (0: none)", min=0, max=20)] = 1,
-    pick_planners: Annotated[str, typer.Option("--pick-planners", help="comma-separated planners of the pick comparison")] = "centroid,oracle",
+    pick_planners: Annotated[str, typer.Option("--pick-planners", help="comma-separated planners of the pick comparison; a plain 'bignet' runs for the grippers with a shipped model and is skipped for the others")] = "centroid,oracle,bignet",
 ) -> None:
     """The main job on the embedded default: stacked scenes from the built-in objects, rendered, labelled and
     recorded; then every gripper clears the same small piles in the picking simulation (a table)."""
@@ -397,7 +397,8 @@ def demo(
         from biggrasp.sim.planners import make_planner
 
         for p in planners:
-            make_planner(p)  # an unknown planner is refused before any work
+            if p != "bignet":
+                make_planner(p)  # an unknown planner, or a checkpoint that does not load, is refused before any work
     models, specs, failed = {}, {}, {}
     for name in names:
         definition = registry.gripper(name)
@@ -486,7 +487,7 @@ DEMO_PILE_OBJECTS = 5  # objects per pile of the demo's pick comparison: a short
 
 
 def _demo_picks(cfg, registry, grippers: list[str], planners: list[str], piles: int, seed: int, device: str, rec) -> list[dict]:
-    """The demo's closing comparison: every gripper with an executor x planner clears the same `piles` stacked
+    """The demo's closing comparison: every gripper with an executor x its `demo_planners` clears the same `piles` stacked
     piles of the demo's objects (seeds seed, seed + 1, ...); one summary row per cell, logged to `rec`."""
     from biggrasp.pipeline import ScenePipeline
     from biggrasp.sim.benchmark import pile_pipeline_config, same_clutter
@@ -494,10 +495,17 @@ def _demo_picks(cfg, registry, grippers: list[str], planners: list[str], piles: 
     pipeline = ScenePipeline(pile_pipeline_config(cfg.objects.model_dump(mode="json"), "stacked", DEMO_PILE_OBJECTS, device), registry)
     with err.status("picking: the same piles for every gripper"):
         scenes = [pipeline.scene(seed + k) for k in range(piles)]
-        rows = same_clutter(pipeline, scenes, grippers, planners, seed, registry, device)
+        rows = [row for g in grippers for row in same_clutter(pipeline, scenes, [g], demo_planners(planners, g), seed, registry, device)]
     for row in rows:
         rec.log_json("/demo/pick_summary", row, schema_name="biggrasp.PickSummary")
     return rows
+
+
+def demo_planners(planners: list[str], gripper: str) -> list[str]:
+    """The demo's planners for `gripper`: `planners` less a plain ``bignet`` where no model of the gripper ships."""
+    from biggrasp.models import default_checkpoint
+
+    return [p for p in planners if p != "bignet" or default_checkpoint(gripper) is not None]
 
 
 def _demo_pick_table(rows: list[dict], piles: int, seed: int) -> str:

@@ -1,0 +1,64 @@
+"""The chameleon model shipped in biggrasp.models: its files agree with its card, it loads as the card says,
+and on household scenes it never saw it predicts better than the training means the card records."""
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import pytest
+
+from biggrasp.models import CARD_SUFFIX, MODELS_DIR, shipped_models
+
+GRIPPER = "chameleon_dhef"
+
+
+@pytest.fixture()
+def card(monkeypatch) -> dict:
+    monkeypatch.delenv("BIGGRASP_MODELS_DIR", raising=False)
+    assert GRIPPER in shipped_models(), f"no {GRIPPER} model in {MODELS_DIR}"
+    return json.loads((MODELS_DIR / f"{GRIPPER}{CARD_SUFFIX}").read_text())
+
+
+def test_the_shipped_weights_are_those_the_card_describes(card):
+    from biggrasp.network.checkpoint import load_model, load_tensors
+
+    weights = MODELS_DIR / card["files"]["weights"]
+    assert weights == shipped_models()[GRIPPER]
+    data = weights.read_bytes()
+    assert len(data) == card["files"]["weights_bytes"] <= 10 * 2**20  # the package stays small
+    assert hashlib.sha256(data).hexdigest() == card["files"]["weights_sha256"]
+    assert {t.dtype for t in load_tensors(weights).values() if t.is_floating_point()} == {__import__("torch").float16}
+    model = load_model(weights)
+    assert model.gripper == card["gripper"] == GRIPPER
+    assert sum(p.numel() for p in model.parameters()) == card["parameters"]
+    # the card's own figures: float16 as good as float32 on the held-out scenes, both far from the training means
+    (evaluation,) = card["metrics"]["evaluations"]
+    for key, value in evaluation["errors"].items():
+        assert value == pytest.approx(evaluation["errors_float32"][key], rel=0.03), key
+        assert value < 0.9 * evaluation["baseline_errors"][key], key
+
+
+@pytest.mark.slow
+def test_on_unseen_household_scenes_it_beats_the_training_means(card, shared_meshes, tmp_path):
+    """Two s1 piles of the household meshes from seeds far from the training scenes' (dropped, not settled:
+    no collision pieces needed), labelled here; the shipped model's eq. 25 errors on them below those of
+    predicting the training means."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "BIGGRASP_MESH_ROOT": str(shared_meshes), "OMP_NUM_THREADS": "2"}
+    env.pop("BIGGRASP_MODELS_DIR", None)
+    data = tmp_path / "unseen"
+    run = lambda *args: subprocess.run([sys.executable, "-m", "biggrasp.cli", *args], capture_output=True, text=True, env=env, timeout=900)  # noqa: E731
+    made = run("generate", "--out", str(data), "--scenes", "2", "--grippers", GRIPPER, "--scenario", "s1", "--objects", "household",
+               "--settle", "none", "--seed", "700000000", "--workers", "1", "--shard-size", "2")
+    assert made.returncode == 0, made.stderr[-2000:]
+    checked = run("evaluate", "--data", str(data), "--checkpoint", str(shipped_models()[GRIPPER]), "--split", "all", "--json",
+                  "--record", str(tmp_path / "evaluate.mcap"))
+    assert checked.returncode == 0, checked.stderr[-2000:]
+    (entry,) = json.loads(checked.stdout.strip().splitlines()[-1])["datasets"]
+    assert entry["scenes"] == 2 and entry["pixels"] > 10_000
+    for key in ("eps_q", "eps_d_deg", "eps_s_mm"):
+        assert entry["errors"][key] < entry["baseline_errors"][key], (key, entry["errors"], entry["baseline_errors"])
