@@ -39,10 +39,10 @@ class Case:
     argv: tuple[str, ...]
     expect: int = 2
     fresh: bool = False  # run as its own process
-    contains: str | None = None  # a text the error line must hold
+    contains: str | tuple[str, ...] | None = None  # a text the error line must hold (a tuple: one of them)
 
 
-def c(*argv: str, expect: int = 2, fresh: bool = False, contains: str | None = None) -> Case:
+def c(*argv: str, expect: int = 2, fresh: bool = False, contains: str | tuple[str, ...] | None = None) -> Case:
     return Case(tuple(argv), expect, fresh, contains)
 
 
@@ -282,7 +282,8 @@ CASES: list[Case] = [
     c("generate", "--out", "{o}/ds", "--scenes", "2", "--ray-address", "host:99999"),
     c("generate", "--out", "{o}/ds", "--scenes", "2", "--ray-address", "127.0.0.1:1", "--config", "{d}/small.yaml", fresh=True, contains="cannot reach 127.0.0.1:1"),
     c("generate", "--out", "{o}/ds", "--scenes", "2", "--ray-address", "127.0.0.1:{port}", "--ray-timeout", "3", "--config", "{d}/small.yaml", fresh=True,
-      contains="no Ray cluster answered within 3 s"),
+      # a Ray client that authenticates by token (Ray 2.61) refuses the silent port at once, an older one times out
+      contains=("no Ray cluster answered within 3 s", "cannot connect to Ray (AuthenticationError")),
     c("generate", "--out", "{o}/ds", "--scenes", "2", "--ray-timeout", "0"),
     c("generate", "--out", "{o}/ds", "--scenes", "2", "--ray-timeout", "nan"),
     c("generate", "--out", "{o}/ds", "--scenes", "2", GRIPPER_OPTION_NONE, contains="Missing option '--grippers'"),
@@ -620,6 +621,10 @@ def fill(argv: tuple[str, ...], d: Path, o: Path, port: int) -> list[str]:
     return [a.replace("{d}", str(d)).replace("{o}", str(o)).replace("{port}", str(port)) for a in argv]
 
 
+def _holds(text: str, contains: str | tuple[str, ...] | None) -> bool:
+    return contains is None or any(c in text for c in ((contains,) if isinstance(contains, str) else contains))
+
+
 def classify(case: Case, reply: dict | None) -> str:
     """clean, traceback, silently accepted, hang or other (wrong status or not one error line)."""
     if reply is None:
@@ -633,9 +638,9 @@ def classify(case: Case, reply: dict | None) -> str:
         return "other"
     if case.expect == 2:
         lines = [line for line in reply["stderr"].splitlines() if line.startswith("error:")]
-        if len(lines) != 1 or (case.contains is not None and case.contains not in lines[0]):
+        if len(lines) != 1 or not _holds(lines[0], case.contains):
             return "other"
-    if case.expect == 1 and ("problem(s)" not in reply["stderr"] or (case.contains is not None and case.contains not in reply["stderr"])):
+    if case.expect == 1 and ("problem(s)" not in reply["stderr"] or not _holds(reply["stderr"], case.contains)):
         return "other"
     return "clean"
 
