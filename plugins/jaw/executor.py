@@ -81,6 +81,14 @@ class FingerConfig(Config):
     # this mass, which it resolves (0.1-0.45 mm deep at 8-92 g). Scaled from 10 g: 1 of 65 (a 0.74 g cube 1.8 mm
     # deep during the lift); from 20 g: 0 of 65 (docs/picking.md).
     scale_below_kg: float | None = Field(0.020, gt=0.0, le=10.0, description="objects lighter than this are gripped by fingers scaled down with them (masses and forces by m / this), kilograms (None: never)")
+    # A sub-gram ball (13.2 mm across, 0.6 g) squeezed at two vertices of its convex hull that lie at different heights
+    # (1.2 mm above and below its centre: a couple of F times 2.5 mm) rolled between the fingers as soon as the table no
+    # longer held it, turning past slip_tolerance_rad during the lift (47 of 180 grasps: 18 yaws, 10 start offsets of
+    # 0-1 um), although the contacts' friction could hold that couple 2.6 times over. Which grasps rolled changed with
+    # a 1e-11 m offset of the start. Neither more solver iterations, a torsional patch radius, smaller contact or rest
+    # offsets, a slower depenetration, a shorter step nor weaker forces ended it; angular damping of the held object,
+    # the rolling resistance real finger pads give and PhysX lacks, does (docs/picking.md).
+    held_angular_damping_per_s: float | None = Field(20.0, ge=0.0, le=1000.0, description="angular damping of an object lighter than scale_below_kg while the fingers squeeze it, 1/s (None: the pile's own)")
     slip_tolerance_m: float = Field(0.01, gt=0.0, le=0.2, description="the object has slipped once it lags this far from its gripped pose, metres")
     slip_tolerance_rad: float = Field(0.35, gt=0.0, le=math.pi, description="... or has turned this far, radians")
 
@@ -324,6 +332,7 @@ class JawExecutor:
         self.model = JawContactModel(spec, device)
         self.tool = jaw_tool(spec)
         self.fingers: JawFingers | None = None
+        self._damped: tuple[int, float] | None = None  # (object id, its own angular damping) while squeezed
 
     def grasp(self, results: GraspResults, index: int) -> Grasp:
         """The label's grasp point and axis, the fingertips its depth below the point, x its closing axis."""
@@ -383,7 +392,9 @@ class JawExecutor:
             touching = self.fingers.touching()
             both = sorted(touching[0] & touching[1] - {0})
             if both:
-                self.fingers.set_scale(self.finger_scale(world, [min(both, key=off_axis)]))
+                held = min(both, key=off_axis)
+                self.fingers.set_scale(self.finger_scale(world, [held]))
+                self.damp(world, held)
             self.fingers.squeeze()
 
         # The fingers close gently and become springs squeezing with F once both have stopped on one object
@@ -411,6 +422,25 @@ class JawExecutor:
         # The fingers squeeze with F times their scale: their friction holds at most 2 mu F times it.
         return Grip(target, pose, result, force_limit_n=self.spec.pull_force_n * self.fingers.scale, weight_n=weight, evaluation=row, handle=relative)
 
+    def damp(self, world, object_id: int) -> None:
+        """Give a light object (under `FingerConfig.scale_below_kg`) the fingers squeeze
+        `FingerConfig.held_angular_damping_per_s` until `release`."""
+        rate, limit = self.config.held_angular_damping_per_s, self.config.scale_below_kg
+        self.undamp(world)
+        if rate is None or limit is None or object_id not in world.bodies or world.bodies[object_id].model.mass_kg >= limit:
+            return
+        body = world.bodies[object_id].body
+        self._damped = (object_id, float(body.angular_damping))
+        body.angular_damping = rate
+
+    def undamp(self, world) -> None:
+        """The damped object (if any, and still in the world) back to its own angular damping."""
+        if self._damped is not None:
+            object_id, rate = self._damped
+            if object_id in world.bodies:
+                world.bodies[object_id].body.angular_damping = rate
+            self._damped = None
+
     def holding(self, world, grip: Grip) -> bool:
         if grip.target not in world.bodies:
             return False
@@ -423,6 +453,7 @@ class JawExecutor:
 
     def release(self, world, grip: Grip | None) -> None:
         if self.fingers is not None and self.fingers.world is world:
+            self.undamp(world)
             self.fingers.place_open()
             self.fingers.set_scale(1.0)
 
