@@ -172,3 +172,55 @@ def test_a_sub_gram_ball_is_squeezed_on_its_surface_not_inside_it(cache, yaw_ind
     # squeezed with F scaled by m / 20 g: its friction still holds hundreds of times its weight
     assert result.grip.force_limit_n == pytest.approx(spec.pull_force_n * ball.mass_kg / FingerConfig().scale_below_kg, rel=1e-6)
     assert result.grip.force_limit_n > 100 * result.grip.weight_n
+
+
+def test_a_sub_gram_ball_keeps_its_grip_when_the_start_moves_by_far_below_a_micrometre(cache):
+    # Squeezed at two vertices of its hull at different heights, this 0.6 g ball rolled out of the fingers during
+    # the lift at some yaws, and which ones changed with a 1e-11 m shift of its start (47 of 180 grasps of 18 yaws
+    # and 10 offsets dropped; yaws 5, 11 and 15 unshifted). Damped while held, like a real pad's rolling resistance,
+    # it is lifted and held at each of them.
+    from biggrasp.grasps import GraspPoses
+    from biggrasp.plugins.jaw.model import JawContactModel
+    from biggrasp.plugins.jaw.rules import yaw_angles
+    from biggrasp.render.heightfield import surface_above
+    from biggrasp.render.raycast import MeshBank
+
+    scene, objects = builtin_objects_scene([("ball", (0.0, 0.0))], scale=BALL_SCALE, cache_dir=cache)
+    parts = lambda model: collision_parts(objects, model, DecompositionConfig())  # noqa: E731
+    spec = JawSpec()
+    _, top, _ = surface_above(scene.geometry(MeshBank("cpu")), np.zeros(2), spec.field_margin_m, spec.heightfield_cell_m)
+    obj = scene.document.objects[0]
+    outcomes = {}
+    for yaw_index in (4, 5, 11, 15):
+        results = JawContactModel(spec).evaluate(scene, GraspPoses.from_approach(top, UP[None], yaw_angles(spec.angles)[yaw_index]))
+        assert bool(results.contact[0])
+        for d in (0.0, 1e-11, 1e-9, 1e-7):
+            T = np.asarray(obj.pose, dtype=np.float64).copy()
+            T[0, 3] += d
+            T[1, 3] += 0.7 * d
+            shifted = type(scene)(document=scene.document.model_copy(update={"objects": [obj.model_copy(update={"pose": T.tolist()})]}), models=scene.models)
+            executor = JawExecutor(spec)
+            result = pick_once(shifted, executor.grasp(results, 0), executor, parts)
+            outcomes[(yaw_index, d)] = (result.reason, round(result.lifted_m, 3))
+    assert all(reason == SUCCESS for reason, _ in outcomes.values()), outcomes
+
+
+@pytest.mark.parametrize("light", [True, False])
+def test_only_a_light_object_squeezed_by_the_fingers_is_damped_and_only_until_released(cache, light):
+    if light:
+        scene, objects = builtin_objects_scene([("ball", (0.0, 0.0))], scale=BALL_SCALE, cache_dir=cache)
+        parts = lambda model: collision_parts(objects, model, DecompositionConfig())  # noqa: E731
+    else:
+        scene, parts = cube_scene(cache, 2000.0)  # 0.37 kg, above FingerConfig.scale_below_kg
+    config = FingerConfig()
+    sim = PickSimulation(scene, parts, JawExecutor(JawSpec(), config))
+    body = sim.world.bodies[1].body
+    own = float(body.angular_damping)
+    assert own == pytest.approx(0.05)  # the pile's
+    sim.executor.damp(sim.world, 1)
+    assert float(body.angular_damping) == pytest.approx(config.held_angular_damping_per_s if light else own)
+    sim.executor.release(sim.world, None)
+    assert float(body.angular_damping) == pytest.approx(own)
+    off = PickSimulation(scene, parts, JawExecutor(JawSpec(), FingerConfig(held_angular_damping_per_s=None)))
+    off.executor.damp(off.world, 1)
+    assert float(off.world.bodies[1].body.angular_damping) == pytest.approx(own)
