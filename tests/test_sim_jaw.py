@@ -176,7 +176,7 @@ def test_a_sub_gram_ball_is_squeezed_on_its_surface_not_inside_it(cache, yaw_ind
 
 def test_a_sub_gram_ball_keeps_its_grip_when_the_start_moves_by_far_below_a_micrometre(cache):
     # Squeezed at two vertices of its hull at different heights, this 0.6 g ball rolled out of the fingers during
-    # the lift at some yaws, and which ones changed with a 1e-11 m shift of its start (47 of 180 grasps of 18 yaws
+    # the lift at some yaws, and which ones changed with a 1e-11 m shift of its start (47 of 180 picks at 18 yaws
     # and 10 offsets dropped; yaws 5, 11 and 15 unshifted). Damped while held, like a real pad's rolling resistance,
     # it is lifted and held at each of them.
     from biggrasp.grasps import GraspPoses

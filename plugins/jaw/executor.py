@@ -20,7 +20,10 @@ Objects lighter than ``FingerConfig.scale_below_kg`` are gripped by fingers scal
 fingers' mass, inertia and turning spring and their closing and squeezing forces times m / scale_below_kg
 (the lightest object in their path while closing, the object both rest on for the squeeze). Every
 acceleration stays as it was, so PhysX integrates what it resolves for an object of that mass; such an object
-is held by at most 2 μ F m / scale_below_kg.
+is held by at most 2 μ F m / scale_below_kg. While squeezed it is given the angular damping
+``FingerConfig.held_angular_damping_per_s``: the rolling resistance of real pads, which PhysX's point contacts
+lack (without it a sub-gram ball rolled out of the fingers at some yaws, and which ones changed with a 1e-11 m
+shift of its start).
 
 The TCP is the fingertips' centre: the palm is D above it. A grasp of the labels puts the fingertips the
 label's ``depth_m`` below its grasp point with the TCP's x along the label's closing axis.
@@ -83,9 +86,9 @@ class FingerConfig(Config):
     scale_below_kg: float | None = Field(0.020, gt=0.0, le=10.0, description="objects lighter than this are gripped by fingers scaled down with them (masses and forces by m / this), kilograms (None: never)")
     # A sub-gram ball (13.2 mm across, 0.6 g) squeezed at two vertices of its convex hull that lie at different heights
     # (1.2 mm above and below its centre: a couple of F times 2.5 mm) rolled between the fingers as soon as the table no
-    # longer held it, turning past slip_tolerance_rad during the lift (47 of 180 grasps: 18 yaws, 10 start offsets of
-    # 0-1 um), although the contacts' friction could hold that couple 2.6 times over. Which grasps rolled changed with
-    # a 1e-11 m offset of the start. Neither more solver iterations, a torsional patch radius, smaller contact or rest
+    # longer held it, turning past slip_tolerance_rad during the lift (47 of 180 picks: 18 yaws, 10 start offsets of
+    # 0-1 um), although holding that couple needs about 0.2 N of the 0.55 N of friction mu F allows. Which picks rolled
+    # changed with a 1e-11 m offset of the start. Neither more solver iterations, a torsional patch radius, smaller contact or rest
     # offsets, a slower depenetration, a shorter step nor weaker forces ended it; angular damping of the held object,
     # the rolling resistance real finger pads give and PhysX lacks, does (docs/picking.md).
     held_angular_damping_per_s: float | None = Field(20.0, ge=0.0, le=1000.0, description="angular damping of an object lighter than scale_below_kg while the fingers squeeze it, 1/s (None: the pile's own)")
