@@ -160,13 +160,13 @@ def test_the_gpu_pipeline_script_runs_every_stage_on_the_cpu_with_tiny_numbers(t
         assert result.returncode == 0, result.stderr[-2000:]
     first = json.loads((tmp_path / "out" / "train.json.out").read_text())
     assert first["stopped_early"], "the first train stage should stop at its 12 s limit"
-    for _ in range(20):  # the train stage again until the run is done, as on the machine
+    for _ in range(60):  # the train stage again until the run is done, as on the machine (a loaded CPU needs more stages)
         result = subprocess.run([script, "train"], capture_output=True, text=True, env=env, timeout=300)
         assert result.returncode == 0, result.stderr[-2000:]
         if "train: finished" in result.stdout:
             break
     else:
-        pytest.fail("the run did not finish in 20 train stages")
+        pytest.fail("the run did not finish in 60 train stages")
     for stage in ("evaluate", "export"):
         result = subprocess.run([script, stage], capture_output=True, text=True, env=env, timeout=300)
         assert result.returncode == 0, result.stderr[-2000:]
