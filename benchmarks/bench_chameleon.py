@@ -31,7 +31,7 @@ import time
 import numpy as np
 from timing import kernel_s, wall_s
 
-_SPLIT_KERNELS = ("_centre_kernel", "_first_walk_kernel", "_face_kernel", "_second_walk_kernel", "_sum_kernel")
+_SPLIT_KERNELS = ("_centre_kernel", "_sample_kernel", "_first_walk_kernel", "_face_kernel", "_second_walk_kernel", "_sum_kernel")
 
 
 def _kernel_shares(fn) -> dict[str, float]:

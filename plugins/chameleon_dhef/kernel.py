@@ -7,19 +7,22 @@ chains are walked again from the raised face, reading back the surface samples o
 not depend on the face level). Two launch layouts do this with the same functions and give the same
 results bit for bit:
 
-- ``split`` (the default on CUDA), five launches over chunks of grasps, none keeping an array per thread:
-  a thread per grasp finds the pad frame and O (`_centre_kernel`); a thread per (grasp, ray) walks that
-  ray's chain from O, or for a vertical approach only scans the samples under the head
-  (`_first_walk_kernel`); a thread per grasp takes the first touch over its rays, so the face level and
-  the target (`_face_kernel`); a thread per (grasp, ray) walks again where the face does not reach O, or
-  walks a vertical grasp's chain from its face (`_second_walk_kernel`); a thread per grasp joins the
-  chains and sums the forces in the reference's order (`_sum_kernel`). Chains, samples and per-ray
-  results live in scratch arrays whose last index is the column j C + g (ray j, grasp g of a chunk of C),
-  so the 32 threads of a warp walk one ray of 32 neighbouring grasps and touch consecutive words. A
-  walking thread keeps only the walk's scalars: built for sm_90 the two walk kernels take 204 and 234
-  registers, 40 bytes of stack (the points one sample adds, indexed at run time) and spill nothing, where
-  the single kernel this replaces on CUDA took 255 registers and 5,208 bytes of stack with 3,100 bytes of
-  spill stores (`benchmarks/cuda_build.py` prints these without a GPU).
+- ``split`` (the default on CUDA), six launches over chunks of grasps, none keeping an array per thread:
+  a thread per grasp finds the pad frame and O (`_centre_kernel`); a thread per (grasp, ray) takes every
+  sample of that ray out to the rim, bisecting every drop (`_sample_kernel`: the samples depend neither
+  on the face level nor on where the chain ends, so taking them all up front gives the values the walks
+  would take, at the cost of the samples past a chain's end and beyond the head); a thread per (grasp,
+  ray) walks that ray's chain from O over those samples (`_first_walk_kernel`); a thread per grasp takes
+  the first touch over its rays, so the face level and the target (`_face_kernel`); a thread per (grasp,
+  ray) walks again from that face where it does not reach O (`_second_walk_kernel`); a thread per grasp
+  joins the chains and sums the forces in the reference's order (`_sum_kernel`). Chains, samples and
+  per-ray results live in scratch arrays whose last index is the column j C + g (ray j, grasp g of a
+  chunk of C), so the 32 threads of a warp walk one ray of 32 neighbouring grasps and touch consecutive
+  words. Only `_sample_kernel` looks the height field up, and the walks keep only the chain's scalars:
+  built for sm_90 (ptxas, `benchmarks/cuda_build.py`, no GPU needed) the sampling kernel takes 122
+  registers and the two walks 64 and 80, none spilling, where the walks that also took their samples took
+  204 and 234, and the single kernel before the split layout 255 registers and 5,208 bytes of stack with
+  3,100 bytes of spill stores.
 - ``fused`` (the default on the CPU, whose launches run their threads one after another), one thread per
   grasp walking its rays in turn and joining each pair of chains as soon as the second exists; it keeps
   three chains (the first, the previous and the current ray's), so they stay in cache.
@@ -62,8 +65,8 @@ DEFAULT_LAYOUT: dict[str, Layout] = {"cpu": "fused", "cuda": "split"}
 # across devices to float32 rounding instead of differing where a rule sits on a threshold.
 # Nothing here is differentiated, so no adjoint code is generated (it halved the compile time).
 # No loop is unrolled: Warp copies the body of every loop over a constant range of up to 16, and the root
-# search's 16 steps and a drop's 6 halvings each inline the height-field sampler. Unrolled, the walk kernels
-# built for sm_90 take 255 registers and about 2 KB of stack with spills; not, 204 and 234 and 40 B.
+# search's 16 steps and a drop's 6 halvings each inline the height-field sampler (unrolled, the walk kernels
+# that took their own samples took 255 registers for sm_90 and about 2 KB of stack with spills).
 wp.set_module_options({"fuse_fp": False, "enable_backward": False, "max_unroll": 1})
 
 _CHAIN_SLOTS = 3  # the first ray's chain, the previous ray's, the current ray's
@@ -227,7 +230,23 @@ def _profile_step(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3,
 # pass 2 (the samples along a ray do not depend on the face level, only the chain built from them does).
 _S_COUNT, _S_RA, _S_ZA, _S_OA, _S_RB, _S_ZB, _S_OB, _S_Z, _S_O, _S_BISECT = 0, 1, 2, 3, 4, 5, 6, 7, 8, 9
 _SAMPLE_FIELDS = 10
-_NO_CACHE, _WRITE, _READ = 0, 1, 2
+_NO_CACHE, _WRITE, _READ, _CACHED = 0, 1, 2, 3
+
+
+@wp.func
+def _keep_sample(samples: wp.array3d(dtype=wp.float32), sampled: wp.array(dtype=wp.int32), scol: int, i: int, bisect: int, count: int, prs: wp.vec3, pzs: wp.vec3, pos: wp.vec3i):
+    """Sample i as `_profile_step` returned it, into column `scol` of `samples`."""
+    samples[i, _S_COUNT, scol] = float(count)
+    samples[i, _S_RA, scol] = prs[0]
+    samples[i, _S_RB, scol] = prs[1]
+    samples[i, _S_ZA, scol] = pzs[0]
+    samples[i, _S_ZB, scol] = pzs[1]
+    samples[i, _S_Z, scol] = pzs[2]
+    samples[i, _S_OA, scol] = float(pos[0])
+    samples[i, _S_OB, scol] = float(pos[1])
+    samples[i, _S_O, scol] = float(pos[2])
+    samples[i, _S_BISECT, scol] = float(bisect)
+    sampled[scol] = i
 
 
 @wp.func
@@ -249,26 +268,16 @@ def _cached_step(
 ):
     """`_profile_step`, kept in column `scol` of `samples` (mode _WRITE) or read back from it (mode _READ)
     where pass 1 took that sample with at least the bisection asked for now; `sampled[scol]` is the last
-    sample pass 1 took."""
-    if mode == _READ:
-        if i <= sampled[scol] and samples[i, _S_BISECT, scol] >= float(bisect):
+    sample pass 1 took; mode _CACHED reads every sample back (`_sample_kernel` took them all)."""
+    if mode == _CACHED or mode == _READ:
+        if mode == _CACHED or (i <= sampled[scol] and samples[i, _S_BISECT, scol] >= float(bisect)):
             prs = wp.vec3(samples[i, _S_RA, scol], samples[i, _S_RB, scol], float(i) * pad.r_step)
             pzs = wp.vec3(samples[i, _S_ZA, scol], samples[i, _S_ZB, scol], samples[i, _S_Z, scol])
             pos = wp.vec3i(int(samples[i, _S_OA, scol]), int(samples[i, _S_OB, scol]), int(samples[i, _S_O, scol]))
             return int(samples[i, _S_COUNT, scol]), prs, pzs, pos
     count, prs, pzs, pos = _profile_step(f, pad, o, a, u, i, z1, z2, o1, bisect)
     if mode == _WRITE:
-        samples[i, _S_COUNT, scol] = float(count)
-        samples[i, _S_RA, scol] = prs[0]
-        samples[i, _S_RB, scol] = prs[1]
-        samples[i, _S_ZA, scol] = pzs[0]
-        samples[i, _S_ZB, scol] = pzs[1]
-        samples[i, _S_Z, scol] = pzs[2]
-        samples[i, _S_OA, scol] = float(pos[0])
-        samples[i, _S_OB, scol] = float(pos[1])
-        samples[i, _S_O, scol] = float(pos[2])
-        samples[i, _S_BISECT, scol] = float(bisect)
-        sampled[scol] = i
+        _keep_sample(samples, sampled, scol, i, bisect, count, prs, pzs, pos)
     return count, prs, pzs, pos
 
 
@@ -651,6 +660,119 @@ def _write(out: _Outputs, g: int, force: _Force, acc: _Sums, low: float, a: wp.v
 # warp (consecutive g, one ray) read and write consecutive addresses and walk neighbouring pixels' rays.
 
 
+# The split layout's own search and sample step: the same operations as `_surface` and `_profile_step`
+# (the layouts agree bit for bit), laid out with one look-up site each so that `_sample_kernel` stays at or
+# under 128 registers for sm_90 without spilling (with `_surface` and `_profile_step` it takes 194). The fused
+# layout keeps the others: on the CPU these run a few per cent slower.
+
+
+@wp.func
+def _search(f: FieldArrays, q: wp.vec3, a: wp.vec3, guess: float, r_step: float):
+    """`_surface` (the same operations, so the same bits) with one height-field look-up site for the vertical
+    case, the search's first evaluation and its steps: every inlined copy of the sampler costs registers."""
+    vertical = a[0] == 0.0 and a[1] == 0.0
+    t = guess
+    t_lo = float(0.0)
+    t_hi = float(0.0)
+    o_lo = int(0)
+    has_lo = int(0)
+    has_hi = int(0)
+    reach = _NEWTON_REACH * r_step
+    o = int(0)
+    for k in range(_ROOT_STEPS + 1):
+        x = q[0]
+        y = q[1]
+        if not vertical:
+            x = q[0] + t * a[0]
+            y = q[1] + t * a[1]
+        h, o, gx, gy = sample_field_slope(f, x, y)
+        if vertical:
+            return h - q[2], o
+        d = a[2] - (gx * a[0] + gy * a[1])
+        if not (d >= _NEWTON_MIN * a[2]):
+            d = a[2]
+        ft = q[2] + t * a[2] - h
+        if ft > 0.0:
+            t_hi = t
+            has_hi = 1
+        else:
+            t_lo = t
+            o_lo = o
+            has_lo = 1
+        if wp.abs(ft) <= _TOL:
+            return t, o
+        if k == _ROOT_STEPS:
+            break
+        bracket = has_lo * has_hi
+        if bracket == 1 and wp.abs(t_hi - t_lo) <= _BRACKET_TOL:
+            return t_lo, o_lo
+        tn = t + wp.clamp(-ft / d, -reach, reach)
+        if bracket == 1:
+            if not (tn > wp.min(t_lo, t_hi) and tn < wp.max(t_lo, t_hi)):
+                tn = (t_lo + t_hi) * 0.5
+        else:
+            reach = reach * 2.0
+        t = tn
+    if has_lo * has_hi == 0:
+        return t, -1
+    return t, o
+
+
+@wp.func
+def _halve_drop(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3, i: int, z1: float, z2: float, zi: float):
+    """The halvings of `_bisect_drop`: the innermost radii on either side of the drop (ra, rb) and the
+    height guessed at ra, for `_search` to refine."""
+    slope = wp.clamp((z1 - z2) / pad.r_step, -_JUMP_SLOPE, _JUMP_SLOPE)
+    half = (z1 - zi) * 0.5 * a[2]
+    ra = float(i - 1) * pad.r_step
+    za = z1
+    rb = float(i) * pad.r_step
+    for _k in range(_BISECT):
+        rm = (ra + rb) * 0.5
+        t = za + (rm - ra) * slope
+        fm, om, dm = _gap(f, o + rm * u, a, t)
+        if fm <= half:
+            ra = rm
+            za = t
+        else:
+            rb = rm
+    return ra, za, rb
+
+
+@wp.func
+def _sample_step(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3, i: int, z1: float, z2: float):
+    """`_profile_step` with the drop bisected (the same operations, so the same bits), its three searches
+    (the sample, then the innermost points on the drop's two sides) made in turn by one `_search` site."""
+    r = float(i) * pad.r_step
+    rq = r
+    gq = z1 + wp.clamp(z1 - z2, -pad.jump, pad.jump)
+    ra = float(0.0)
+    rb = float(0.0)
+    zi = float(0.0)
+    oi = int(0)
+    za = float(0.0)
+    oa = int(0)
+    count = int(1)
+    for step in range(3):
+        zq, oq = _search(f, o + rq * u, a, gq, pad.r_step)
+        if step == 0:
+            zi = zq
+            oi = oq
+            if not (z1 - zi > pad.jump):
+                break
+            ra, gq, rb = _halve_drop(f, pad, o, a, u, i, z1, z2, zi)
+            rq = ra
+            count = 3
+        elif step == 1:
+            za = zq
+            oa = oq
+            rq = rb
+            gq = zi
+        else:
+            return count, wp.vec3(ra, rb, r), wp.vec3(za, zq, zi), wp.vec3i(oa, oq, oi)
+    return count, wp.vec3(0.0, 0.0, r), wp.vec3(0.0, 0.0, zi), wp.vec3i(0, 0, oi)
+
+
 @wp.struct
 class _Poses:
     """Per grasp of a chunk: the pad frame, the grasp point O and the face found from the first walk."""
@@ -663,13 +785,12 @@ class _Poses:
     target: wp.array(dtype=wp.int32)
     reached: wp.array(dtype=wp.int32)
     lip: wp.array(dtype=wp.int32)
-    walk: wp.array(dtype=wp.int32)  # 1: the chains are walked (again) from the face found
 
 
 @wp.struct
 class _Rays:
     """Per ray of a chunk's grasps (column j C + g): its chain, what the walk found under the head, and
-    the samples of the first walk that the second reads back (when `keep` is 1)."""
+    the ray's samples (`_sample_kernel`), which both walks read back."""
 
     chains: wp.array3d(dtype=wp.float32)
     n: wp.array(dtype=wp.int32)
@@ -681,7 +802,6 @@ class _Rays:
     lip: wp.array(dtype=wp.int32)
     samples: wp.array3d(dtype=wp.float32)
     sampled: wp.array(dtype=wp.int32)
-    keep: int
 
 
 @wp.kernel
@@ -692,37 +812,62 @@ def _centre_kernel(f: FieldArrays, pad: _Pad, points: wp.array(dtype=wp.vec3), a
     x = _frame_x(a)
     poses.x[g] = x
     poses.y[g] = wp.vec3(a[1] * x[2] - a[2] * x[1], a[2] * x[0] - a[0] * x[2], a[0] * x[1] - a[1] * x[0])
-    t0, centre_owner = _surface(f, points[start + g], a, 0.0, pad.r_step)
+    t0, centre_owner = _search(f, points[start + g], a, 0.0, pad.r_step)
     poses.o[g] = points[start + g] + t0 * a
     poses.centre_owner[g] = centre_owner
 
 
 @wp.kernel
-def _first_walk_kernel(f: FieldArrays, pad: _Pad, approach: wp.array(dtype=wp.vec3), dirs: wp.array(dtype=wp.vec2), start: int, count: int, poses: _Poses, rays: _Rays):
-    """Per (grasp, ray): straight down, the samples under the head only (`_head_scan`); tilted, the chain
-    with the face at O and the target the owner there, which is final where the face reaches O."""
+def _sample_kernel(f: FieldArrays, pad: _Pad, approach: wp.array(dtype=wp.vec3), dirs: wp.array(dtype=wp.vec2), start: int, count: int, poses: _Poses, rays: _Rays):
+    """Per (grasp, ray): every sample of the ray out to the rim, each drop bisected, into `rays.samples`.
+    The samples do not depend on the face level or on where a chain ends (a walk reads no more than it
+    needs), so the walks take none themselves and keep no height-field look-up live."""
     col = wp.tid()
     j = col // count
     g = col - j * count
     a = approach[start + g]
     u = dirs[j][0] * poses.x[g] + dirs[j][1] * poses.y[g]
     o = poses.o[g]
+    z1 = float(0.0)
+    z2 = float(0.0)
+    for i in range(1, pad.samples + 1):
+        n, prs, pzs, pos = _sample_step(f, pad, o, a, u, i, z1, z2)
+        _keep_sample(rays.samples, rays.sampled, col, i, 1, n, prs, pzs, pos)
+        z2 = z1
+        z1 = pzs[2]
+
+
+@wp.func
+def _walk_cached(pad: _Pad, col: int, centre_owner: int, lift: float, target: int, reached: int, rays: _Rays):
+    """`_walk_ray` for column `col` over the samples `_sample_kernel` took (so no look-up, no pose); the
+    chain, its count, first contact, end arc and lowest contact go to `rays`. Returns the highest sample
+    under the head, its owner and the seal lip (see `_walk_ray`)."""
+    f = FieldArrays()
+    zero = wp.vec3(0.0, 0.0, 0.0)
+    n, fc, e, hm, ho, lip = _walk_ray(f, pad, zero, zero, zero, centre_owner, lift, target, reached, rays.chains, col, rays.samples, rays.sampled, col, _CACHED)
+    rays.n[col] = n
+    rays.first[col] = fc
+    rays.end_arc[col] = e
+    rays.low[col] = _lowest(rays.chains, col, n, fc)
+    return hm, ho, lip
+
+
+@wp.kernel
+def _first_walk_kernel(count: int, pad: _Pad, poses: _Poses, rays: _Rays):
+    """Per (grasp, ray): the chain with the face at O and the target the owner there, which is final where
+    the face reaches O, and the samples under the head that decide that."""
+    col = wp.tid()
+    j = col // count
+    g = col - j * count
     centre_owner = poses.centre_owner[g]
-    if a[0] == 0.0 and a[1] == 0.0:
-        hm, ho, lip = _head_scan(f, pad, o, u, centre_owner)
-    else:
-        n, fc, e, hm, ho, lip = _walk_ray(f, pad, o, a, u, centre_owner, 0.0, centre_owner, 1, rays.chains, col, rays.samples, rays.sampled, col, _WRITE * rays.keep)
-        rays.n[col] = n
-        rays.first[col] = fc
-        rays.end_arc[col] = e
-        rays.low[col] = _lowest(rays.chains, col, n, fc)
+    hm, ho, lip = _walk_cached(pad, col, centre_owner, 0.0, centre_owner, 1, rays)
     rays.head_max[col] = hm
     rays.head_owner[col] = ho
     rays.lip[col] = lip
 
 
 @wp.kernel
-def _face_kernel(pad: _Pad, approach: wp.array(dtype=wp.vec3), start: int, count: int, n_rays: int, poses: _Poses, rays: _Rays):
+def _face_kernel(pad: _Pad, count: int, n_rays: int, poses: _Poses, rays: _Rays):
     """Per grasp: the first touch over all rays (the first highest in ray order), so the face level, the
     target and whether the chains must be walked again."""
     g = wp.tid()
@@ -741,36 +886,20 @@ def _face_kernel(pad: _Pad, approach: wp.array(dtype=wp.vec3), start: int, count
     if reached == 0:
         lift = head_max
         target = head_owner
-    a = approach[start + g]
-    vertical = int(a[0] == 0.0 and a[1] == 0.0)
     poses.reached[g] = reached
     poses.lift[g] = lift
     poses.target[g] = target
     poses.lip[g] = lip_ok
-    poses.walk[g] = int(vertical == 1 or reached == 0)
 
 
 @wp.kernel
-def _second_walk_kernel(f: FieldArrays, pad: _Pad, approach: wp.array(dtype=wp.vec3), dirs: wp.array(dtype=wp.vec2), start: int, count: int, poses: _Poses, rays: _Rays):
-    """Per (grasp, ray) of the grasps whose chains are not final yet: the chain from the face found, tilted
-    ones reading back the first walk's samples."""
+def _second_walk_kernel(count: int, pad: _Pad, poses: _Poses, rays: _Rays):
+    """Per (grasp, ray) of the grasps whose face does not reach O: the chain from the face found."""
     col = wp.tid()
-    j = col // count
-    g = col - j * count
-    if poses.walk[g] == 0:
+    g = col - (col // count) * count
+    if poses.reached[g] == 1:
         return
-    a = approach[start + g]
-    u = dirs[j][0] * poses.x[g] + dirs[j][1] * poses.y[g]
-    mode = _READ * rays.keep
-    if a[0] == 0.0 and a[1] == 0.0:
-        mode = _NO_CACHE
-    n, fc, e, hm, ho, lip = _walk_ray(
-        f, pad, poses.o[g], a, u, poses.centre_owner[g], poses.lift[g], poses.target[g], poses.reached[g], rays.chains, col, rays.samples, rays.sampled, col, mode
-    )
-    rays.n[col] = n
-    rays.first[col] = fc
-    rays.end_arc[col] = e
-    rays.low[col] = _lowest(rays.chains, col, n, fc)
+    _walk_cached(pad, col, poses.centre_owner[g], poses.lift[g], poses.target[g], 0, rays)
 
 
 @wp.kernel
@@ -795,8 +924,8 @@ def _sum_kernel(pad: _Pad, approach: wp.array(dtype=wp.vec3), dirs: wp.array(dty
 
 
 # Grasps per chunk of the split launches. The CPU runs a launch's threads one after another, so a chunk whose
-# chains and samples (1.1 KB a ray) stay in its caches is best there. On CUDA a chunk is 1.3 M walking threads,
-# about 40 waves of an H100 (132 SMs at 256 threads each by registers), and its scratch takes 1.5 GB.
+# chains and samples (1.1 KB a ray) stay in its caches is best there. On CUDA a chunk is 1.3 M threads per
+# (grasp, ray) launch, many waves of an H100's 132 SMs, and its scratch takes 1.5 GB.
 CPU_CHUNK = 64
 CUDA_CHUNK = 65_536
 
@@ -810,7 +939,7 @@ def _launch_split(
     cols = chunk * spec.rays
     poses = _struct_of_arrays(
         _Poses(), chunk, device, x=wp.vec3, y=wp.vec3, o=wp.vec3, centre_owner=wp.int32, lift=float, target=wp.int32, reached=wp.int32,
-        lip=wp.int32, walk=wp.int32,
+        lip=wp.int32,
     )
     rays = _struct_of_arrays(
         _Rays(), cols, device, n=wp.int32, first=wp.int32, end_arc=float, low=float, head_max=float, head_owner=wp.int32, lip=wp.int32,
@@ -818,24 +947,28 @@ def _launch_split(
     )
     rays.chains = wp.empty((2, MAX_VERTICES_PER_RAY, cols), dtype=wp.float32, device=device)
     rays.samples = wp.empty((spec.profile_samples + 1, _SAMPLE_FIELDS, cols), dtype=wp.float32, device=device)
-    rays.keep = 1
     # Recorded once, replayed per chunk with its start and size: CPU chunks are small, and packing every
     # argument at each launch would show.
     launches = [  # (threads per grasp, kernel, inputs)
         (1, _centre_kernel, [field, pad, points, approach, 0, poses]),
-        (spec.rays, _first_walk_kernel, [field, pad, approach, dirs, 0, chunk, poses, rays]),
-        (1, _face_kernel, [pad, approach, 0, chunk, spec.rays, poses, rays]),
-        (spec.rays, _second_walk_kernel, [field, pad, approach, dirs, 0, chunk, poses, rays]),
+        (spec.rays, _sample_kernel, [field, pad, approach, dirs, 0, chunk, poses, rays]),
+        (spec.rays, _first_walk_kernel, [chunk, pad, poses, rays]),
+        (1, _face_kernel, [pad, chunk, spec.rays, poses, rays]),
+        (spec.rays, _second_walk_kernel, [chunk, pad, poses, rays]),
         (1, _sum_kernel, [pad, approach, dirs, 0, chunk, force, poses, rays, out]),
     ]
-    recorded = [(per, kernel is not _centre_kernel, wp.launch(kernel, dim=chunk * per, inputs=args, device=device, record_cmd=True)) for per, kernel, args in launches]
+    recorded = []
+    for per, kernel, args in launches:
+        names = {arg.label for arg in kernel.adj.args}
+        recorded.append((per, "start" in names, "count" in names, wp.launch(kernel, dim=chunk * per, inputs=args, device=device, record_cmd=True)))
     for start in range(0, n, chunk):
         count = min(chunk, n - start)
-        for per, counted, cmd in recorded:
-            cmd.set_param_by_name("start", start)
+        for per, has_start, has_count, cmd in recorded:
+            if has_start:
+                cmd.set_param_by_name("start", start)
             if count != chunk:
                 cmd.set_dim(count * per)
-                if counted:
+                if has_count:
                     cmd.set_param_by_name("count", count)
             cmd.launch()
 
