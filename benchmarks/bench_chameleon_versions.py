@@ -1,0 +1,105 @@
+"""Two versions of the chameleon kernel module side by side in one run: grasps/s, the ratio, and bit-for-bit checks.
+
+    git show REV:plugins/chameleon_dhef/kernel.py > /tmp/old_kernel.py
+    python benchmarks/bench_chameleon_versions.py --baseline /tmp/old_kernel.py --device cuda [--grasps 1000000] [--layout split]
+
+The baseline module is built from the file (as `cuda_build.py --source` does), beside this checkout's
+`biggrasp.plugins.chameleon_dhef.kernel`. Both label the same batch: `--grasps` foreground pixels of one unsettled
+s1 scene drawn with replacement, along the smoothed normal and straight down, in `--layout` (each device's default
+if omitted). The two are timed alternately, so that both see the same clocks: on CUDA the kernels alone (CUDA events),
+on the CPU the whole call. It prints grasps/s of each, how many times faster this checkout is, whether the results
+are the same bit for bit, and on CUDA each kernel's time per million grasps in each version.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import re
+import statistics
+import sys
+from pathlib import Path
+
+import numpy as np
+from timing import kernel_s, wall_s
+
+_KERNEL_NAME = re.compile(r"^forward kernel (\w+)_[0-9a-f]{8}$")
+
+
+def _load(path: str):
+    spec = importlib.util.spec_from_file_location(f"baseline_{Path(path).stem}", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def _per_kernel_s(fn) -> dict[str, float]:
+    """Seconds each CUDA kernel launched by `fn()` ran, by kernel name (CUDA events)."""
+    import warp as wp
+
+    wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
+    fn()
+    seconds: dict[str, float] = {}
+    for record in wp.timing_end():
+        m = _KERNEL_NAME.match(record.name)
+        name = m.group(1) if m else record.name
+        seconds[name] = seconds.get(name, 0.0) + record.elapsed / 1000.0
+    return seconds
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--baseline", required=True, help="the other version's kernel.py")
+    parser.add_argument("--device", default="cuda")
+    parser.add_argument("--grasps", type=int, default=1_000_000)
+    parser.add_argument("--layout", choices=("split", "fused"), default=None)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--seed", type=int, default=0, help="the scene's seed")
+    args = parser.parse_args()
+
+    import warp as wp
+
+    from biggrasp.pipeline import PipelineConfig, ScenePipeline
+    from biggrasp.plugin_manager import load_registry
+    from biggrasp.plugins.chameleon_dhef import kernel as this
+    from biggrasp.plugins.chameleon_dhef.model import ChameleonContactModel, scene_heightfield
+    from biggrasp.plugins.chameleon_dhef.spec import ChameleonSpec
+
+    wp.init()
+    cuda = not wp.get_device(args.device).is_cpu
+    baseline = _load(args.baseline)
+    versions = {"baseline": baseline, "this": this}
+    spec = ChameleonSpec()
+    pipeline = ScenePipeline(PipelineConfig.for_scenario("s1", settle={"engine": "none"}), load_registry())
+    scene = pipeline.scene(args.seed)
+    view = pipeline.render(scene)
+    field = scene_heightfield(scene.geometry(pipeline.bank), scene.table_size_m, spec)
+    points = view.points_world()[view.mask]
+    normal = ChameleonContactModel(spec).approach(view, points, view.object_ids[view.mask])
+    batch = np.random.default_rng(0).integers(len(points), size=args.grasps)
+    points = points[batch]
+    modes = {"normal": normal[batch], "vertical": np.tile(np.float32([0.0, 0.0, 1.0]), (args.grasps, 1))}
+    timer = kernel_s if cuda else wall_s
+    what = "kernels alone (CUDA events)" if cuda else "whole call (wall clock)"
+    print(f"# warp {wp.__version__}, {wp.get_device(args.device).name}; {args.grasps:,} grasps of an unsettled s1 scene (seed {args.seed}, "
+          f"{len(view.points_world()[view.mask]):,} pixels); layout {args.layout or 'default'}; {what}, medians of {args.repeats}; baseline {args.baseline}")
+    for mode, axes in modes.items():
+        run = {name: (lambda m=m: m.evaluate_grasps(field, points, axes, spec, args.device, args.layout)) for name, m in versions.items()}
+        results = {name: fn() for name, fn in run.items()}  # compile, load, warm up
+        seconds: dict[str, list[float]] = {name: [] for name in run}
+        for _ in range(args.repeats):
+            for name, fn in run.items():
+                seconds[name].append(timer(fn))
+        base_s, this_s = (statistics.median(seconds[name]) for name in ("baseline", "this"))
+        same = all(np.array_equal(v, getattr(results["this"], k)) for k, v in vars(results["baseline"]).items())
+        print(f"{mode:>8}: baseline {args.grasps / base_s:,.0f} grasps/s, this {args.grasps / this_s:,.0f} grasps/s, "
+              f"this/baseline {base_s / this_s:.3f}x, same bit for bit: {'yes' if same else 'NO'}")
+        if cuda:
+            for name, fn in run.items():
+                per = _per_kernel_s(fn)
+                print(f"{'':>10}{name} ms per 1 M grasps: " + ", ".join(f"{k.strip('_')} {1e9 * v / args.grasps:.1f}" for k, v in per.items()))
+
+
+if __name__ == "__main__":
+    main()
