@@ -176,12 +176,10 @@ def _flare_gap(pad: _Pad, r: float, z: float) -> float:
     return r - (pad.r_head + wp.max(-z, 0.0) * (pad.r_rim - pad.r_head) / pad.height)
 
 
-# Inlined (it was a call): the registers a call must save left each walk kernel at 255 registers and about
-# 600 B of stack with spills for sm_90; inlined they take 204 and 234 registers and 40 B.
 @wp.func
-def _bisect_drop(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3, i: int, z1: float, z2: float, zi: float):
-    """`reference._bisect_jumps` for one drop from sample i - 1 (height z1, z2 the one before) to i (zi):
-    one look-up per halving, then the two innermost points on their own sides (r, z, owner of each)."""
+def _halve_drop(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3, i: int, z1: float, z2: float, zi: float):
+    """The halvings of a drop from sample i - 1 (height z1, z2 the one before) to i (zi), one look-up each:
+    the innermost radii on either side of the drop (ra, rb) and the height guessed at ra."""
     slope = wp.clamp((z1 - z2) / pad.r_step, -_JUMP_SLOPE, _JUMP_SLOPE)
     half = (z1 - zi) * 0.5 * a[2]
     ra = float(i - 1) * pad.r_step
@@ -196,6 +194,14 @@ def _bisect_drop(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3, 
             za = t
         else:
             rb = rm
+    return ra, za, rb
+
+
+@wp.func
+def _bisect_drop(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3, i: int, z1: float, z2: float, zi: float):
+    """`reference._bisect_jumps` for one drop: `_halve_drop`, then the two innermost points on their own
+    sides (r, z, owner of each)."""
+    ra, za, rb = _halve_drop(f, pad, o, a, u, i, z1, z2, zi)
     za2, oa = _surface(f, o + ra * u, a, za, pad.r_step)
     zb, ob = _surface(f, o + rb * u, a, zi, pad.r_step)
     return ra, za2, oa, rb, zb, ob
@@ -716,27 +722,6 @@ def _search(f: FieldArrays, q: wp.vec3, a: wp.vec3, guess: float, r_step: float)
     if has_lo * has_hi == 0:
         return t, -1
     return t, o
-
-
-@wp.func
-def _halve_drop(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3, i: int, z1: float, z2: float, zi: float):
-    """The halvings of `_bisect_drop`: the innermost radii on either side of the drop (ra, rb) and the
-    height guessed at ra, for `_search` to refine."""
-    slope = wp.clamp((z1 - z2) / pad.r_step, -_JUMP_SLOPE, _JUMP_SLOPE)
-    half = (z1 - zi) * 0.5 * a[2]
-    ra = float(i - 1) * pad.r_step
-    za = z1
-    rb = float(i) * pad.r_step
-    for _k in range(_BISECT):
-        rm = (ra + rb) * 0.5
-        t = za + (rm - ra) * slope
-        fm, om, dm = _gap(f, o + rm * u, a, t)
-        if fm <= half:
-            ra = rm
-            za = t
-        else:
-            rb = rm
-    return ra, za, rb
 
 
 @wp.func
