@@ -14,13 +14,13 @@ run alternately on the same poses; each stage's median over the repeats is repor
 from __future__ import annotations
 
 import statistics
-import time
 
 import numpy as np
 import warp as wp
 
 from biggrasp.grasps import GraspPoses, frame_arrays, orthonormality_error
 from biggrasp.stage_times import StageTimes
+from timing import wall_s
 
 STAGES = ("pose checks", "poses in", "outputs", "field in", "kernel", "results out")
 OUTPUTS = {"suction": (wp.int32, wp.vec3, float, wp.int32), "jaw": (wp.int32, wp.int32, float, float, wp.vec3, float, float)}
@@ -68,18 +68,10 @@ def compare(name: str, field, poses: GraspPoses, spec, device: str, launcher, as
         result = launcher(field, poses.position, poses.rotation, spec, device, stages=stages)
         new.append(stages.seconds)
         wp.synchronize_device(device)
-        t0 = time.perf_counter()
-        launcher(field, poses.position, poses.rotation, spec, device)
-        whole.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        assemble(result, poses, spec)
-        assembly.append(time.perf_counter() - t0)
-    t0 = time.perf_counter()
-    old_orthonormality_error(poses.rotation)
-    ortho_old = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    orthonormality_error(poses.rotation)
-    ortho_new = time.perf_counter() - t0
+        whole.append(wall_s(lambda: launcher(field, poses.position, poses.rotation, spec, device)))
+        assembly.append(wall_s(lambda: assemble(result, poses, spec)))
+    ortho_old = wall_s(lambda: old_orthonormality_error(poses.rotation))
+    ortho_new = wall_s(lambda: orthonormality_error(poses.rotation))
 
     def median(runs: list[dict[str, float]], stage: str) -> float | None:
         values = [r[stage] for r in runs if stage in r]
