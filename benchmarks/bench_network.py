@@ -15,6 +15,9 @@ moved off their initial values):
 * ``bf16 cuda graph`` CUDA only: ``torch.compile(mode="reduce-overhead")``, which replays CUDA graphs
 * ``bf16 fused autotuned``, ``bf16 graph autotuned``  CUDA only: ``bf16 fused`` and ``bf16 cuda graph`` called
   with cuDNN autotuning on (the graph captured inside it, so it keeps its choice)
+* ``bf16 fused subpixel`` ``bf16 fused`` with each decoder's last stride-2 transposed conv computed as one conv
+  and a pixel shuffle (`biggrasp.network.subpixel`: the same sums in another order); ``bf16 graph subpixel``
+  (CUDA) the same as an autotuned CUDA graph. Training is also timed with the sub-pixel decoders.
 
 Each latency is the median (and minimum) over ``--repeats`` calls after warm-up, the variants called in turn
 (so that the load of a shared machine weighs on all alike), synchronising CUDA around every call. The target of the project: <= 150 ms on 2 CPU cores, <= 1 ms on one H100 (paper: 6.34 ms on an
@@ -102,16 +105,22 @@ def latency_rows(gripper: str, device, repeats: int, sizes: tuple[int, ...] = (2
     import torch
 
     from biggrasp.network.inference import for_inference
+    from biggrasp.network.subpixel import subpixel_decoders
 
     model = _model(gripper, device)
     at_240: dict[str, object] = {}
     fused = for_inference(model, device=device)
     fused_bf16 = for_inference(model, device=device).to(torch.bfloat16)
+
+    def subpixel_bf16():  # the fused network with its decoders' transposed convs as conv + pixel shuffle
+        return subpixel_decoders(for_inference(model, device=device), copy_model=False, fixed=True).to(torch.bfloat16)
+
     rows = []
     for size in sizes:
         # compiled variants are built per size with static shapes: one compiled function called at a second
         # size recompiled with dynamic shapes, and torch 2.11's inductor failed an assertion doing so (H100)
-        variants = [("fp32 eager", model, torch.float32, False), ("fp32 fused", fused, torch.float32, True), ("bf16 fused", fused_bf16, torch.bfloat16, True)]
+        variants = [("fp32 eager", model, torch.float32, False), ("fp32 fused", fused, torch.float32, True), ("bf16 fused", fused_bf16, torch.bfloat16, True),
+                    ("bf16 fused subpixel", subpixel_bf16(), torch.bfloat16, True)]
         try:
             variants.append(("bf16 compiled", torch.compile(fused_bf16, dynamic=False), torch.bfloat16, True))
         except Exception as err:  # noqa: BLE001 - reported, the other variants still run
@@ -123,6 +132,7 @@ def latency_rows(gripper: str, device, repeats: int, sizes: tuple[int, ...] = (2
             variants.append(("bf16 fused autotuned", autotuned(fused_bf16), torch.bfloat16, True))
             variants.append(("bf16 graph autotuned", autotuned(torch.compile(for_inference(model, device=device).to(torch.bfloat16), mode="reduce-overhead",
                                                                             dynamic=False)), torch.bfloat16, True))
+            variants.append(("bf16 graph subpixel", autotuned(torch.compile(subpixel_bf16(), mode="reduce-overhead", dynamic=False)), torch.bfloat16, True))
         x = (0.7 + 0.05 * torch.rand(1, 1, size, size)).to(device)
         inputs, usable, errors = {}, [], {}
         for name, fn, dtype, channels_last in variants:
@@ -234,14 +244,17 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
     return [row]
 
 
-def training_rate(gripper: str, device, batch: int, steps: int, compiled: bool, autotune: bool = False) -> dict:
+def training_rate(gripper: str, device, batch: int, steps: int, compiled: bool, autotune: bool = False, subpixel: bool = False) -> dict:
     import torch
 
     from biggrasp.network import bignet
     from biggrasp.network.losses import head_loss
+    from biggrasp.network.subpixel import subpixel_decoders
     from biggrasp.network.train import cudnn_autotune
 
     model = bignet(gripper, seed=0).to(device)
+    if subpixel:
+        model = subpixel_decoders(model, copy_model=False)
     cuda = device.type == "cuda"
     if cuda:
         model = model.to(memory_format=torch.channels_last)
@@ -274,7 +287,8 @@ def training_rate(gripper: str, device, batch: int, steps: int, compiled: bool, 
             step()
         _sync(device)
         elapsed = time.perf_counter() - t0
-    precision = ("bf16 autocast, channels-last" if cuda else "fp32") + (", compiled" if compiled else ", eager") + (", cuDNN autotuned" if autotune else "")
+    precision = (("bf16 autocast, channels-last" if cuda else "fp32") + (", compiled" if compiled else ", eager") + (", cuDNN autotuned" if autotune else "")
+                 + (", sub-pixel decoders" if subpixel else ""))
     return {"device": str(device), "batch": batch, "steps": steps, "seconds": elapsed, "images_per_s": batch * steps / elapsed, "precision": precision}
 
 
@@ -378,9 +392,10 @@ def main() -> None:
         steps = args.train_steps or (20 if cuda else 3)
         # `biggrasp train`'s step (uncompiled; on CUDA cuDNN-autotuned) and on CUDA also without autotuning and
         # compiled: each reported alone when it fails (torch 2.11's inductor failed compiling the step on an H100)
-        for compiled, autotune in (((False, False), (False, True), (True, True)) if cuda else ((False, False),)):
+        for compiled, autotune, subpixel in (((False, False, False), (False, True, False), (False, True, True), (True, True, False)) if cuda
+                                             else ((False, False, False), (False, False, True))):
             try:
-                report["training"].append(training_rate(args.gripper, device, batch, steps, compiled, autotune))
+                report["training"].append(training_rate(args.gripper, device, batch, steps, compiled, autotune, subpixel))
             except Exception as err:  # noqa: BLE001 - reported, the other figures still print
                 report["training"].append({"device": str(device), "batch": batch, "compiled": compiled, "autotune": autotune,
                                            "error": f"{type(err).__name__}: {str(err).splitlines()[0][:160] if str(err) else ''}"})

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The GPU machine's pipeline: BIG-Net trained on chameleon-labelled settled scenes, evaluated, exported.
+# The GPU machine's pipeline: BIG-Net trained on a gripper's labels of settled scenes, evaluated, exported.
 #
 # Each stage is one command that ends inside a bounded call (the limits below leave about a minute of the
 # 10-minute budget for start-up and writing); run them in order, each as its own call. State lives in $WORK
@@ -8,8 +8,8 @@
 #
 #   scripts/gpu_pipeline.sh generate   settled s1 scenes for --time-limit $GEN_LIMIT s (whole shards; again: more)
 #   scripts/gpu_pipeline.sh train      train --preload device --time-limit $TRAIN_LIMIT (again: resumes, until done)
-#   scripts/gpu_pipeline.sh evaluate   small s2 and s3 test sets (other seeds), then eq. 25 errors on s1's held-out
-#                                      scenes and on s2 / s3, beside the paper's Table II
+#   scripts/gpu_pipeline.sh evaluate   small s1 (stacked), s2 and s3 test sets (other seeds), then eq. 25 errors on
+#                                      s1's held-out scenes and on the test sets, beside the paper's Table II
 #   scripts/gpu_pipeline.sh export     the run's network as the shipped model (core/models, float16) and its card
 #   scripts/gpu_pipeline.sh all        every stage in turn (the CPU dry run)
 #
@@ -28,11 +28,21 @@
 #   VAL_EVERY     validate every N steps               (200)
 #   S2_SCENES, S3_SCENES  test scenes of s2 and s3; 0 skips one (16 each)
 #   EVAL_LIMIT    generate's --time-limit for each of them, s  (150)
+#   EVAL_SHARD    their scenes per shard (a worker each)  (4)
 #   TEST_SEED     seed of the s2 / s3 test scenes      (1000000000: never a training seed)
 #   CONFIG        a PipelineConfig for s1 instead of --scenario s1 (the dry run's small scenes)
 #   EVAL_CONFIG   a PipelineConfig for s2 and s3 instead of their scenarios
 #   NETWORK       a BigNetConfig file (the dry run's narrow network; default: the paper's)
 #   SETTLE        physx or none                        (physx)
+#   GRIPPER       the gripper the network learns (train, evaluate, export)  (chameleon_dhef)
+#   GRIPPERS      generate's --grippers: every gripper labelling the s1 scenes  ($GRIPPER)
+#   LAYOUT        stacked (the scenario's clutter) or isolated (every object on the free table: the paper's
+#                 BIG-Net I data)  (stacked)
+#   S1            the s1 dataset folder                ($WORK/s1)
+#   RUN           the training run folder              ($WORK/run for chameleon_dhef, else $WORK/run-$GRIPPER)
+#   CHECKPOINT    what evaluate measures               ($RUN; e.g. a shipped core/models/NAME.safetensors)
+#   TAG           suffix of the files a stage writes in $WORK and $OUT  (empty for chameleon_dhef, else -$GRIPPER)
+#   S1_TEST_SCENES  stacked s1 test scenes from TEST_SEED, evaluated like s2 / s3; 0 skips them  (0)
 #   OBJECTS       generate's --objects (builtin, household, adversarial or a mesh folder; household and
 #                 adversarial read $BIGGRASP_MESH_ROOT)  (the scenario's: builtin)
 #   EXPORT_DIR    where export writes the model        (core/models of this checkout: the shipped models)
@@ -53,9 +63,13 @@ VAL_EVERY="${VAL_EVERY:-200}"
 S2_SCENES="${S2_SCENES:-16}"
 S3_SCENES="${S3_SCENES:-16}"
 EVAL_LIMIT="${EVAL_LIMIT:-150}"
+EVAL_SHARD="${EVAL_SHARD:-4}"
 TEST_SEED="${TEST_SEED:-1000000000}"
 SETTLE="${SETTLE:-physx}"
-GRIPPER=chameleon_dhef
+GRIPPER="${GRIPPER:-chameleon_dhef}"
+GRIPPERS="${GRIPPERS:-$GRIPPER}"
+LAYOUT="${LAYOUT:-stacked}"
+S1_TEST_SCENES="${S1_TEST_SCENES:-0}"
 OBJECT_SET=()
 [[ -n "${OBJECTS:-}" ]] && OBJECT_SET=(--objects "$OBJECTS")
 export NCCL_NVLS_ENABLE=0 TORCH_SYMM_MEM_DISABLE_MULTICAST=1 NVSHMEM_DISABLE_NVLS=1  # NVLink multicast stays off
@@ -66,23 +80,44 @@ if [[ -z "${BIGGRASP:-}" ]]; then
 fi
 read -r -a BG <<<"$BIGGRASP"
 
-S1="$WORK/s1" S2="$WORK/s2" S3="$WORK/s3" RUN="$WORK/run"
+S1="${S1:-$WORK/s1}" S1T="$WORK/s1-test" S2="$WORK/s2" S3="$WORK/s3"
+if [[ "$GRIPPER" == chameleon_dhef ]]; then RUN="${RUN:-$WORK/run}"; else RUN="${RUN:-$WORK/run-$GRIPPER}"; fi
+CHECKPOINT="${CHECKPOINT:-$RUN}"
+if [[ "$GRIPPER" == chameleon_dhef ]]; then TAG="${TAG:-}"; else TAG="${TAG:--$GRIPPER}"; fi
+case "$LAYOUT" in stacked|isolated) ;; *) echo "LAYOUT must be stacked or isolated, not '$LAYOUT'" >&2; exit 2 ;; esac
 mkdir -p "$WORK"
 
 keep() {  # copy files worth keeping to $OUT (when set)
     if [[ -n "${OUT:-}" ]]; then cp -f "$@" "$OUT"/ 2>/dev/null || true; fi
 }
 
+labelled_by() {  # true when dataset folder $1 holds labels of gripper $2
+    [[ -f "$1/dataset.json" ]] && python3 -c "import json, sys; sys.exit(0 if sys.argv[2] in json.load(open(sys.argv[1]))['grippers'] else 1)" "$1/dataset.json" "$2"
+}
+
 log() { printf '[gpu_pipeline %s] %s\n' "$(date -u +%H:%M:%S)" "$*" >&2; }
+
+isolated_config() {  # $CONFIG (or scenario s1) with every object on the free table, as a PipelineConfig file
+    python3 - "${CONFIG:-}" "$WORK/isolated.json" <<'EOF'
+import json, sys
+from biggrasp.pipeline import PipelineConfig
+base = PipelineConfig.from_file(sys.argv[1]) if sys.argv[1] else PipelineConfig.for_scenario("s1")
+data = base.model_dump(mode="json")
+data["clutter"]["first_layer_fraction"] = 1.0
+open(sys.argv[2], "w").write(json.dumps(data))
+EOF
+    echo "$WORK/isolated.json"
+}
 
 do_generate() {
     local scenario=(--scenario s1)
     [[ -n "${CONFIG:-}" ]] && scenario=(--config "$CONFIG")
-    log "generate: up to $SCENES s1 scenes, --time-limit $GEN_LIMIT"
-    "${BG[@]}" generate --out "$S1" --scenes "$SCENES" --grippers "$GRIPPER" "${scenario[@]}" "${OBJECT_SET[@]}" --settle "$SETTLE" --seed "$SEED" \
+    [[ "$LAYOUT" == isolated ]] && scenario=(--config "$(isolated_config)")
+    log "generate: up to $SCENES $LAYOUT s1 scenes labelled by $GRIPPERS in $S1, --time-limit $GEN_LIMIT"
+    "${BG[@]}" generate --out "$S1" --scenes "$SCENES" --grippers "$GRIPPERS" "${scenario[@]}" "${OBJECT_SET[@]}" --settle "$SETTLE" --seed "$SEED" \
         --device "$DEVICE" --workers "$WORKERS" --shard-size "$SHARD" --time-limit "$GEN_LIMIT" | tee "$WORK/generate.txt"
-    "${BG[@]}" dataset info "$S1" --json >"$WORK/s1-info.json" 2>/dev/null || true
-    keep "$WORK/generate.txt" "$WORK/s1-info.json"
+    "${BG[@]}" dataset info "$S1" --json >"$WORK/$(basename "$S1")-info.json" 2>/dev/null || true
+    keep "$WORK/generate.txt" "$WORK/$(basename "$S1")-info.json"
 }
 
 do_train() {
@@ -91,8 +126,8 @@ do_train() {
     log "train: $EPOCHS epochs of batch $BATCH on $S1, --preload device, --time-limit $TRAIN_LIMIT"
     "${BG[@]}" train --data "$S1" --gripper "$GRIPPER" --out "$RUN" --epochs "$EPOCHS" --batch "$BATCH" --seed "$SEED" \
         --device "$DEVICE" --preload device --workers 8 --val-every "$VAL_EVERY" --time-limit "$TRAIN_LIMIT" "${network[@]}" --json \
-        >"$WORK/train.json.out"
-    python3 - "$WORK/train.json.out" <<'EOF'
+        >"$WORK/train$TAG.json.out"
+    python3 - "$WORK/train$TAG.json.out" <<'EOF'
 import json, sys
 s = json.loads(open(sys.argv[1]).read().strip().splitlines()[-1])
 v = s.get("validation") or {}
@@ -100,40 +135,49 @@ state = "stopped early (run the train stage again)" if s.get("stopped_early") el
 print(f"train: {state}: step {s.get('step', s['steps'])} of {s['steps']}, {s.get('images_per_s', 0):.1f} images/s, "
       f"data wait {100 * s.get('data_wait_share', 0):.1f} %, validation {v.get('errors')}, training means {s.get('baseline_errors')}, preload {s.get('preload')}")
 EOF
-    keep "$WORK/train.json.out"
+    keep "$WORK/train$TAG.json.out"
 }
 
 do_evaluate() {
     local n scen dir
-    for scen in s2 s3; do
-        if [[ "$scen" == s2 ]]; then n="$S2_SCENES" dir="$S2"; else n="$S3_SCENES" dir="$S3"; fi
+    for scen in s1 s2 s3; do
+        case "$scen" in s1) n="$S1_TEST_SCENES" dir="$S1T" ;; s2) n="$S2_SCENES" dir="$S2" ;; s3) n="$S3_SCENES" dir="$S3" ;; esac
         [[ "$n" -gt 0 ]] || continue
         local scenario=(--scenario "$scen")
         [[ -n "${EVAL_CONFIG:-}" ]] && scenario=(--config "$EVAL_CONFIG")
+        [[ "$scen" == s1 && -n "${CONFIG:-}" ]] && scenario=(--config "$CONFIG")
+        local append=()  # a test set made for another gripper gets this one's labels of the same scenes
+        [[ -f "$dir/dataset.json" ]] && ! labelled_by "$dir" "$GRIPPER" && append=(--append-gripper)
         log "evaluate: $n $scen test scenes (seeds from $TEST_SEED), --time-limit $EVAL_LIMIT"
         "${BG[@]}" generate --out "$dir" --scenes "$n" --grippers "$GRIPPER" "${scenario[@]}" "${OBJECT_SET[@]}" --settle "$SETTLE" --seed "$TEST_SEED" \
-            --device "$DEVICE" --workers "$WORKERS" --shard-size 4 --time-limit "$EVAL_LIMIT"
+            --device "$DEVICE" --workers "$WORKERS" --shard-size "$EVAL_SHARD" --time-limit "$EVAL_LIMIT" "${append[@]}"
     done
-    log "evaluate: s1 held-out scenes of the run's split"
-    "${BG[@]}" evaluate --data "$S1" --checkpoint "$RUN" --split test --device "$DEVICE" --batch 16 --png "$WORK/fig8-s1.png" --json >"$WORK/evaluate-s1.json"
-    show_errors "$WORK/evaluate-s1.json"
+    if labelled_by "$S1" "$GRIPPER"; then
+        log "evaluate: $CHECKPOINT on the s1 held-out scenes of $S1"
+        "${BG[@]}" evaluate --data "$S1" --checkpoint "$CHECKPOINT" --split test --device "$DEVICE" --batch 16 --png "$WORK/fig8-s1$TAG.png" --json >"$WORK/evaluate-s1$TAG.json"
+        show_errors "$WORK/evaluate-s1$TAG.json"
+    fi
     local others=()
-    [[ "$S2_SCENES" -gt 0 && -f "$S2/dataset.json" ]] && others+=(--data "$S2")
-    [[ "$S3_SCENES" -gt 0 && -f "$S3/dataset.json" ]] && others+=(--data "$S3")
+    [[ "$S1_TEST_SCENES" -gt 0 ]] && labelled_by "$S1T" "$GRIPPER" && others+=(--data "$S1T")
+    [[ "$S2_SCENES" -gt 0 ]] && labelled_by "$S2" "$GRIPPER" && others+=(--data "$S2")
+    [[ "$S3_SCENES" -gt 0 ]] && labelled_by "$S3" "$GRIPPER" && others+=(--data "$S3")
     if [[ ${#others[@]} -gt 0 ]]; then
         log "evaluate: every scene of ${others[*]}"
-        "${BG[@]}" evaluate "${others[@]}" --checkpoint "$RUN" --split all --device "$DEVICE" --batch 4 --json >"$WORK/evaluate-s2s3.json"
-        show_errors "$WORK/evaluate-s2s3.json"
+        "${BG[@]}" evaluate "${others[@]}" --checkpoint "$CHECKPOINT" --split all --device "$DEVICE" --batch 4 --json >"$WORK/evaluate-tests$TAG.json"
+        show_errors "$WORK/evaluate-tests$TAG.json"
     fi
-    keep "$WORK"/evaluate-*.json "$WORK/fig8-s1.png"
+    keep "$WORK"/evaluate-*"$TAG".json "$WORK/fig8-s1$TAG.png"
 }
 
-show_errors() {  # one line per dataset: its scenario, scenes, and this model's errors beside the paper's BIG-Net II
-    python3 - "$1" <<'EOF'
+show_errors() {  # one line per dataset: its scenario, scenes, and this model's errors beside the paper's BIG-Net I
+    # (a network trained on isolated objects: LAYOUT=isolated) or BIG-Net II (stacked)
+    local row="BIG-Net II"
+    [[ "$LAYOUT" == isolated ]] && row="BIG-Net I"
+    python3 - "$1" "$row" <<'EOF'
 import json, sys
 r = json.loads(open(sys.argv[1]).read().strip().splitlines()[-1])
 for d in r["datasets"]:
-    paper = r["paper_table_ii"]["BIG-Net II"].get(d["scenario"] or "", {})
+    paper = r["paper_table_ii"][sys.argv[2]].get(d["scenario"] or "", {})
     base = d.get("baseline_errors") or {}
     print(f"evaluate: {d['data']} ({d['scenario'] or 'custom'}, {d['split']}, {d['scenes']} scenes, {d['pixels']:,} px): "
           + ", ".join(f"{k} {v:.4g} (paper {paper.get(k, '-')}, training means {base.get(k, float('nan')):.4g})" for k, v in d["errors"].items()))
@@ -142,12 +186,12 @@ EOF
 
 do_export() {
     local data=(--data "$S1")
-    [[ -f "$S2/dataset.json" ]] && data+=(--data "$S2")
-    [[ -f "$S3/dataset.json" ]] && data+=(--data "$S3")
+    local d
+    for d in "$S1T" "$S2" "$S3"; do labelled_by "$d" "$GRIPPER" && data+=(--data "$d"); done
     local dir="${EXPORT_DIR:-$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)/core/models}"
     log "export: $RUN as the shipped $GRIPPER model (float16) in $dir, measured on ${data[*]}"
-    "${BG[@]}" export-model "$RUN" --out "$dir" "${data[@]}" --scenes 64 --device "$DEVICE" --card-md "$WORK/model-card.md" --json >"$WORK/card.json.out"
-    keep "$dir/$GRIPPER.safetensors" "$dir/$GRIPPER.json" "$dir/$GRIPPER.card.json" "$WORK/model-card.md"
+    "${BG[@]}" export-model "$RUN" --out "$dir" "${data[@]}" --scenes 64 --device "$DEVICE" --card-md "$WORK/model-card$TAG.md" --json >"$WORK/card$TAG.json.out"
+    keep "$dir/$GRIPPER.safetensors" "$dir/$GRIPPER.json" "$dir/$GRIPPER.card.json" "$WORK/model-card$TAG.md"
     log "export: $(ls -l "$dir/$GRIPPER.safetensors")"
 }
 

@@ -174,3 +174,50 @@ def test_the_gpu_pipeline_script_runs_every_stage_on_the_cpu_with_tiny_numbers(t
     assert {"chameleon_dhef.safetensors", "chameleon_dhef.json", "chameleon_dhef.card.json", "model-card.md", "evaluate-s1.json", "fig8-s1.png"} <= kept
     card = json.loads((tmp_path / "out" / "chameleon_dhef.card.json").read_text())
     assert card["training"]["step"] == card["training"]["total_steps"] and card["data"]["finished_scenes"] >= 8
+
+
+@pytest.mark.slow
+def test_the_gpu_pipeline_trains_another_grippers_head_and_a_network_on_isolated_objects(tmp_path):
+    """GRIPPERS label the same scenes with several grippers and GRIPPER trains one of them (its own run and
+    files); LAYOUT=isolated writes scenes with every object on the free table (the paper's BIG-Net I data);
+    the test sets a second gripper evaluates on get its labels appended to the same scenes."""
+    import subprocess
+    import sys
+
+    from biggrasp.data import DatasetReader
+
+    repo = Path(__file__).resolve().parents[1]
+    (tmp_path / "slim.json").write_text(json.dumps(SLIM))
+    (tmp_path / "out").mkdir()
+    work = tmp_path / "work"
+    env = {**os.environ, "BIGGRASP": f"{sys.executable} -m biggrasp.cli", "WORK": str(work), "OUT": str(tmp_path / "out"),
+           "DEVICE": "cpu", "WORKERS": "1", "SCENES": "8", "SHARD": "8", "GEN_LIMIT": "120", "EPOCHS": "1", "BATCH": "4", "TRAIN_LIMIT": "120",
+           "VAL_EVERY": "1000", "S1_TEST_SCENES": "2", "S2_SCENES": "0", "S3_SCENES": "0", "EVAL_SHARD": "1", "SETTLE": "none",
+           "CONFIG": str(_pipeline_config(tmp_path)), "NETWORK": str(tmp_path / "slim.json"), "OMP_NUM_THREADS": "1",
+           "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}"}
+    script = str(repo / "scripts" / "gpu_pipeline.sh")
+
+    def stage(name: str, **extra: str) -> str:
+        result = subprocess.run([script, name], capture_output=True, text=True, env={**env, **extra}, timeout=300)
+        assert result.returncode == 0, result.stderr[-2000:]
+        return result.stdout
+
+    stage("generate", GRIPPERS="suction,chameleon_dhef")
+    assert "train: finished" in stage("train", GRIPPER="suction")
+    assert (work / "run-suction" / "model.safetensors").is_file() and not (work / "run").exists()
+    said = stage("evaluate", GRIPPER="suction")
+    assert "s1-test" in said and "eps_sealed" in said
+    shipped = repo / "core" / "models" / "chameleon_dhef.safetensors"  # another gripper's network on the same test scenes
+    assert "eps_d_deg" in stage("evaluate", GRIPPER="chameleon_dhef", CHECKPOINT=str(shipped), TAG="-shipped")
+    assert set(json.loads((work / "s1-test" / "dataset.json").read_text())["grippers"]) == {"suction", "chameleon_dhef"}
+    kept = {p.name for p in (tmp_path / "out").iterdir()}
+    assert {"train-suction.json.out", "evaluate-s1-suction.json", "evaluate-tests-suction.json", "evaluate-tests-shipped.json"} <= kept
+
+    stage("generate", LAYOUT="isolated", S1=str(work / "iso"), SCENES="2", SHARD="2")
+    config = json.loads((work / "isolated.json").read_text())
+    assert config["clutter"]["first_layer_fraction"] == 1.0 and config["camera"]["width_px"] == 64  # CONFIG's, all on the table
+    for i in range(2):
+        objects = DatasetReader(work / "iso").read_scene(i).document.objects
+        assert len(objects) >= 3 and {o.layer for o in objects} == {1}
+    bad = subprocess.run([script, "generate"], capture_output=True, text=True, env={**env, "LAYOUT": "piled"}, timeout=60)
+    assert bad.returncode == 2 and "LAYOUT must be stacked or isolated" in bad.stderr
