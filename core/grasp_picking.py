@@ -7,8 +7,10 @@ rounded to float32), its local maxima inside the mask above the threshold are th
 to the maximum of its (2 min_distance + 1)² neighbourhood, a max-pool, as ``skimage.feature.peak_local_max``
 finds them), best first, ties in row-major order; each is posed at its pixel's surface point with the
 approach and yaw the `GraspDecoding` names. Maps that are tensors are decoded on their device (a network's
-outputs on its GPU), NumPy arrays on the CPU; only the best `max_grasps` candidates of each group and the
-maps' values there come back to the host, in one copy. `biggrasp.grasp_picking_reference` is the same
+outputs on its GPU), NumPy arrays on the CPU, by `ranked_rows`, whose shapes depend on the maps' shapes
+alone and which never waits for the device (so that it can be captured in a CUDA graph:
+`biggrasp.network.graphed_plan`); only the best `max_grasps` candidates and the maps' values there come
+back to the host, in one copy. `biggrasp.grasp_picking_reference` is the same
 ranking in NumPy and SciPy, for tests and benchmarks.
 
 Two refinements a decoding may declare: a ``holds_map`` (pixels the maps flag as not holding, below 0.5,
@@ -205,9 +207,48 @@ def _channels(t: "torch.Tensor", name: str, shape: tuple[int, int]) -> "torch.Te
     return t
 
 
+def ranked_rows(quality: "torch.Tensor", mask: "torch.Tensor", decoding: GraspDecoding, *, preferred: "torch.Tensor | None" = None,
+                holds: "torch.Tensor | None" = None, values: Sequence["torch.Tensor"] = ()) -> "torch.Tensor":
+    """The decoding's ranking with static shapes, on the tensors' device, with no host sync (so that it can be
+    captured in a CUDA graph): every shape depends on the inputs' shapes alone, never on their values.
+
+    quality : (H, W) float32, the map that ranks grasps.
+    mask : (H, W) bool, the candidate pixels.
+    preferred : (H, W) bool or None, e.g. the top-layer objects' pixels: their peaks are ranked first.
+    holds : (H, W) float32 or None, the decoding's holds map: pixels below `HOLDS_THRESHOLD` are never proposed.
+    values : (C_i, H, W) float32 maps to read at the picked pixels.
+
+    Returns (K, 3 + sum C_i) float64, K = min(max_grasps, G min(max_grasps, H W)) for G groups (2 with
+    `preferred`, else 1), rows as `rank_on_device`'s: the peaks of the preferred group best first, then
+    those of the others, then filler rows (second column 0; all of them when there is no peak)."""
+    import torch
+
+    allowed = mask if holds is None else mask & (holds.reshape(mask.shape) >= HOLDS_THRESHOLD)
+    groups = allowed[None] if preferred is None else torch.stack([allowed & preferred, allowed & ~preferred])
+    packed = rank_on_device(quality, groups, decoding, values)
+    rows = packed.reshape(-1, packed.shape[-1])
+    # the peaks first, in group order and each group's order, the filler after them: a stable sort on "is filler"
+    order = torch.sort((rows[:, 1] == 0).to(torch.int32), stable=True).indices
+    return rows[order[: min(decoding.max_grasps, rows.shape[0])]]
+
+
+def unpack_rows(rows: np.ndarray, width: int, channels: Mapping[str, int]) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """`ranked_rows`' result copied to the host ((K, 3 + sum C) float64) -> its peaks: ((N, 2) int64 (v, u),
+    (N,) float32 smoothed quality, {name: (N,) or (N, C) float64}), `channels` naming the value maps in
+    their order with their channel counts; `width` is the image's, W."""
+    rows = rows[rows[:, 1] > 0]
+    flat = rows[:, 0].astype(np.int64)
+    picked = np.stack([flat // width, flat % width], axis=-1)
+    values, column = {}, _PACKED
+    for name, c in channels.items():
+        values[name] = rows[:, column] if c == 1 else rows[:, column : column + c]
+        column += c
+    return picked, rows[:, 2].astype(np.float32), values
+
+
 def _ranked(maps: Mapping[str, Any], mask: Any, decoding: GraspDecoding, preferred: Any, names: Sequence[str]):
     """((N, 2) int64 (v, u), (N,) float32 smoothed quality, {name: (N,) or (N, C) float64}) of the decoding's
-    ranking: `rank_on_device` on the quality map's device, the groups' peaks in turn, at most max_grasps."""
+    ranking: `ranked_rows` on the quality map's device, the groups' peaks in turn, at most max_grasps."""
     import torch
 
     quality_map = maps[decoding.quality_map]
@@ -221,28 +262,16 @@ def _ranked(maps: Mapping[str, Any], mask: Any, decoding: GraspDecoding, preferr
     mask = device_tensor(mask, device, torch.bool)
     if tuple(mask.shape) != shape:
         raise ValueError(f"mask has shape {tuple(mask.shape)}; the quality map {shape}")
-    if preferred is None:
-        groups = mask[None]
-    else:
+    if preferred is not None:
         preferred = device_tensor(preferred, device, torch.bool)
         if tuple(preferred.shape) != shape:
             raise ValueError(f"preferred has shape {tuple(preferred.shape)}; the quality map {shape}")
-        groups = torch.stack([mask & preferred, mask & ~preferred])
-    holds = decoding.holds_map
-    if holds is not None and holds in maps:
-        groups = groups & holding_mask(maps, mask, decoding)[None]
+    holds = None
+    if decoding.holds_map is not None and decoding.holds_map in maps:
+        holds = device_tensor(maps[decoding.holds_map], device, torch.float32)
     tensors = [_channels(device_tensor(maps[n], device, torch.float32), n, shape) for n in names]
-    packed = rank_on_device(quality, groups, decoding, tensors).cpu().numpy()  # the one copy to the host (and sync)
-    rows = packed.reshape(-1, packed.shape[-1])
-    rows = rows[rows[:, 1] > 0][: decoding.max_grasps]  # each group's peaks, best first, in group order
-    flat = rows[:, 0].astype(np.int64)
-    picked = np.stack([flat // shape[1], flat % shape[1]], axis=-1)
-    values, column = {}, _PACKED
-    for name, t in zip(names, tensors):
-        c = t.shape[0]
-        values[name] = rows[:, column] if c == 1 else rows[:, column : column + c]
-        column += c
-    return picked, rows[:, 2].astype(np.float32), values
+    rows = ranked_rows(quality, mask, decoding, preferred=preferred, holds=holds, values=tensors)
+    return unpack_rows(rows.cpu().numpy(), shape[1], {n: t.shape[0] for n, t in zip(names, tensors)})  # the one copy to the host (and sync)
 
 
 def holding_mask(maps: Mapping[str, Any], mask: Any, decoding: GraspDecoding) -> "torch.Tensor":
