@@ -1,0 +1,163 @@
+"""Depth image -> ranked grasps with the network and the decoding captured once in CUDA graphs and replayed
+per image: `plan_network`'s result without its hundred-odd kernel launches and host round trips.
+
+The planner owns static buffers of one image size on the network's device: the depth and the foreground
+mask in, the maps the network predicts, the preferred (top-layer) pixels, and the ranked candidates out
+(`biggrasp.grasp_picking.ranked_rows`: K rows, the filler after the last peak flagged). Two graphs are
+captured, so that the host's top-layer mask (`biggrasp.layers.top_layer_mask`, the same function as
+`plan_network`'s) is computed while the GPU runs the network:
+
+    copy depth, mask -> replay network graph -> (host: top-layer mask) -> copy it -> replay decode graph
+    -> copy the K rows back (the one sync) -> pose them on the host (`biggrasp.grasp_picking.poses_at`)
+
+On a CPU the same two steps run without graphs on the same buffers (what the tests check against the
+reference decoding). A graph that cannot be captured raises NetworkError; nothing falls back to the
+uncaptured path.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from biggrasp.errors import NetworkError
+from biggrasp.grasp_picking import RankedGrasps, pixel_map_names, poses_at, ranked_rows, unpack_rows
+from biggrasp.network.bignet import BigNet
+from biggrasp.network.plan import STEP_MAP, PlannedGrasp, planned_grasps
+from biggrasp.render.view import RenderedView
+
+WARMUP_CALLS = 3  # before capture, on a side stream (cuDNN and the caching allocator settle)
+
+
+class GraphedPlanner:
+    """`plan_network` for images of one size, its device work captured in CUDA graphs (see the module docstring).
+
+    Parameters
+    ----------
+    network : a `BigNet` prepared for inference (`biggrasp.network.inference.for_inference`, any float dtype:
+        bfloat16 on a GPU), on the device to plan on; used as it is (not copied: keep it unchanged).
+    shape : (H, W) of the depth images, multiples of the network's stride.
+    top : at most this many grasps (0: the decoding's ``max_grasps``), as `biggrasp.network.plan.decode`.
+    """
+
+    def __init__(self, network: BigNet, shape: tuple[int, int], *, top: int) -> None:
+        if not isinstance(network, BigNet):
+            raise NetworkError(f"GraphedPlanner captures a BigNet module (for_inference(...)), got {type(network).__name__}")
+        h, w = (int(x) for x in shape)
+        s = network.config.stride
+        if h < s or w < s or h % s or w % s:
+            raise NetworkError(f"images of {h} x {w} px; the network needs multiples of {s}")
+        weight = next(network.parameters())
+        self.network = network.eval()
+        self.device, self.dtype, self.shape = weight.device, weight.dtype, (h, w)
+        decoding = network.head.decoding
+        self.decoding = decoding.with_updates(max_grasps=min(top, decoding.max_grasps) if top else decoding.max_grasps)
+        channels = {name: o.channels for name, o in network.outputs.items()}
+        self.channels = {name: channels[name] for name in pixel_map_names(self.decoding, channels, extra_maps=(STEP_MAP,))}
+        on = {"device": self.device}
+        self._depth = torch.zeros((h, w), dtype=torch.float32, **on)
+        self._mask = torch.zeros((h, w), dtype=torch.bool, **on)
+        self._preferred = torch.zeros((h, w), dtype=torch.bool, **on) if self.decoding.prefer_top_layer else None
+        self._maps: dict[str, torch.Tensor] = {}
+        self._rows = torch.zeros(0)
+        self._graphs: tuple[torch.cuda.CUDAGraph, torch.cuda.CUDAGraph] | None = None
+        self._staging: dict[str, torch.Tensor] = {}
+        if self.device.type == "cuda":
+            self._capture()
+        elif self.device.type != "cpu":
+            raise NetworkError(f"GraphedPlanner runs on CUDA (captured) or the CPU (uncaptured, for tests), not {self.device}")
+
+    @property
+    def captured(self) -> bool:
+        """Whether the steps replay CUDA graphs (on CUDA) or run as plain calls (on the CPU)."""
+        return self._graphs is not None
+
+    def _network_step(self) -> None:
+        with torch.no_grad():
+            x = self._depth.to(self.dtype)[None, None].contiguous(memory_format=torch.channels_last)
+            out = self.network(x)
+            self._maps = {k: (v[0, 0] if v.shape[1] == 1 else v[0]).float() for k, v in out.items()}  # as network_outputs
+
+    def _decode_step(self) -> None:
+        d, maps = self.decoding, self._maps
+        holds = maps[d.holds_map] if d.holds_map is not None and d.holds_map in maps else None
+        values = [maps[n] if maps[n].ndim == 3 else maps[n][None] for n in self.channels]
+        with torch.no_grad():
+            self._rows = ranked_rows(maps[d.quality_map], self._mask, d, preferred=self._preferred, holds=holds, values=values)
+
+    def _capture(self) -> None:
+        """Warm-up on a side stream, then one graph per step; the buffers the steps write during capture (the
+        maps, the rows) are the graphs' static outputs, read by the next step and copied back by `plan`."""
+        try:
+            side = torch.cuda.Stream(self.device)
+            side.wait_stream(torch.cuda.current_stream(self.device))
+            with torch.cuda.stream(side):
+                for _ in range(WARMUP_CALLS):
+                    self._network_step()
+                    self._decode_step()
+            torch.cuda.current_stream(self.device).wait_stream(side)
+            torch.cuda.synchronize(self.device)
+            graphs = (torch.cuda.CUDAGraph(), torch.cuda.CUDAGraph())
+            with torch.cuda.graph(graphs[0]):
+                self._network_step()
+            with torch.cuda.graph(graphs[1]):
+                self._decode_step()
+        except RuntimeError as err:
+            raise NetworkError(f"capturing the planner's CUDA graphs on {self.device} failed: {err}") from err
+        self._graphs = graphs
+        pinned = {"pin_memory": True}
+        self._staging = {"depth": torch.empty(self.shape, dtype=torch.float32, **pinned), "mask": torch.empty(self.shape, dtype=torch.bool, **pinned),
+                         "preferred": torch.empty(self.shape, dtype=torch.bool, **pinned),
+                         "rows": torch.empty(tuple(self._rows.shape), dtype=self._rows.dtype, **pinned)}
+
+    def _load(self, name: str, target: torch.Tensor, array: np.ndarray) -> None:
+        """`array` into the static input `target`: on CUDA through its pinned staging buffer, not waiting for the
+        device (the previous call's sync is the last use of that buffer)."""
+        if not self.captured:
+            target.copy_(torch.from_numpy(np.ascontiguousarray(array)))
+            return
+        staging = self._staging[name]
+        staging.numpy()[...] = array
+        target.copy_(staging, non_blocking=True)
+
+    def _image(self, name: str, a: Any, dtype) -> np.ndarray:
+        a = np.asarray(a)
+        if a.shape != self.shape:
+            raise NetworkError(f"{name} has shape {a.shape}; this planner was captured for {self.shape[0]} x {self.shape[1]} images")
+        return a.astype(dtype, copy=False)
+
+    def plan(self, view: RenderedView, T_world_robot: np.ndarray, *, depth: np.ndarray | None = None, scene=None) -> list[PlannedGrasp]:
+        """`biggrasp.network.plan.plan_network(network, view, T_world_robot, top=top, depth=depth, scene=scene)`:
+        grasps from the network's maps of `depth` ((H, W) float metres; default the view's) inside the view's
+        foreground, the top-layer preference from `scene` when given, else from the view."""
+        self._load("depth", self._depth, self._image("depth", view.depth if depth is None else depth, np.float32))
+        self._load("mask", self._mask, self._image("view.mask", view.mask, bool))
+        self._step(0)
+        if self._preferred is not None:
+            from biggrasp.layers import top_layer_mask
+
+            self._load("preferred", self._preferred, self._image("top-layer mask", top_layer_mask(view, scene), bool))  # while the GPU runs the network
+        self._step(1)
+        if self.captured:
+            rows = self._staging["rows"]
+            rows.copy_(self._rows, non_blocking=True)
+            torch.cuda.current_stream(self.device).synchronize()
+            rows = rows.numpy()
+        else:
+            rows = self._rows.numpy()
+        picked, scores, values = unpack_rows(rows, self.shape[1], self.channels)  # copies the peaks' rows out of the buffer
+        vs, us = picked[:, 0], picked[:, 1]
+        ranked = RankedGrasps.of(poses_at(view, self.decoding, vs, us, values), vs, us, scores, values, self.decoding)
+        return planned_grasps(ranked, view, self.decoding, T_world_robot)
+
+    def _step(self, index: int) -> None:
+        if self._graphs is not None:
+            self._graphs[index].replay()
+        else:
+            (self._network_step, self._decode_step)[index]()
+
+    def maps(self) -> dict[str, np.ndarray]:
+        """The maps of the last `plan` call's depth, copied to the host ((H, W) or (C, H, W) float32)."""
+        return {k: v.cpu().numpy() for k, v in self._maps.items()}
