@@ -24,7 +24,10 @@ compiled), after warm-up. Depth to pose: from the noisy depth of a built-in s1 s
 (`biggrasp.network.plan.plan_network`) with the fastest network variant that ran on the device (the lowest
 median latency at 240 x 240; with ``--only depth-to-pose`` the variants are timed at that size to find it),
 the network and the decoding (on the network's device) also timed apart, and the decoding beside its NumPy
-reference (`depth_to_pose`). With ``--data DIR`` the benchmark also reads that dataset's scenes through
+reference (`depth_to_pose`); beside it, depth to pose through `biggrasp.network.graphed_plan.GraphedPlanner`
+(on CUDA the eager ``bf16 fused`` network and the static-shape decoding captured in CUDA graphs; on the CPU
+the fastest fused variant, uncaptured), with whether its grasps are those of the reference decoding of its
+own maps and of `plan_network` with the same module. With ``--data DIR`` the benchmark also reads that dataset's scenes through
 the DataLoader with 0, 2 and 8 workers, and through ``train --preload`` (the bulk read into tensors with 1, 2
 and 8 threads, then batches gathered from them with the step's noise), and reports scenes/s of each (what
 keeps a GPU fed; ``--loader-only`` skips the rest).
@@ -171,14 +174,21 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
     * ``decode, NumPy reference``: the decoding before it ran on the device, timed beside it: the maps copied
       to the host, then `biggrasp.grasp_picking_reference` (SciPy) and the same top-layer mask and posing;
     * ``depth to pose``: `plan_network` itself, depth to poses in one call (on a GPU the host's top-layer
-      mask runs while the network computes, so this may be less than network + decode).
+      mask runs while the network computes, so this may be less than network + decode);
+    * ``graphed``: `GraphedPlanner.plan`, depth to poses in one call, its network ``bf16 fused`` on CUDA
+      (an eager module is what it captures) and on the CPU the fastest variant when that is a module.
 
-    The four are called in turn every repeat, so a shared machine's load weighs on all alike; the medians and
-    minima are reported, and whether both decodings gave the same grasps."""
+    The five are called in turn every repeat, so a shared machine's load weighs on all alike; the medians and
+    minima are reported, and whether the decodings gave the same grasps: the device decoding, the reference
+    and plan_network the same pixels; the graphed planner the same pixels, scores, step and holds values and
+    poses (to 1e-12) as the reference decoding of its own maps and as plan_network with its module."""
     import torch
 
     from biggrasp import grasp_picking_reference
+    from biggrasp.errors import NetworkError
     from biggrasp.layers import top_layer_mask
+    from biggrasp.network.bignet import BigNet
+    from biggrasp.network.graphed_plan import GraphedPlanner
     from biggrasp.network.plan import decode, network_outputs, plan_network, planned_grasps
     from biggrasp.pipeline import PipelineConfig, ScenePipeline
     from biggrasp.plugin_manager import load_registry
@@ -200,16 +210,27 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
         return decode(maps, view.mask, view, decoding, base, 5)
 
     def old(maps):
-        host = {k: v.cpu().numpy() for k, v in maps.items()}
+        host = {k: v.cpu().numpy() if isinstance(v, torch.Tensor) else v for k, v in maps.items()}
         preferred = top_layer_mask(view) if decoding.prefer_top_layer else None
         return planned_grasps(grasp_picking_reference.pick_grasps(host, view.mask, view, decoding, preferred, extra_maps=("step",)),
                               view, decoding, base)
 
-    times: dict[str, list[float]] = {"network": [], "decode": [], "decode, NumPy reference": [], "depth to pose": []}
+    graphed_name = name if isinstance(net, BigNet) else "bf16 fused"
+    planner, graphed_error = None, None
+    try:
+        planner = GraphedPlanner(variants[graphed_name], view.shape, top=5)  # captured here, on CUDA
+    except (KeyError, NetworkError) as err:  # reported in the row; the other figures still print
+        graphed_error = f"{type(err).__name__}: {str(err).splitlines()[0][:160]}"
+        print(f"  {device} graphed planner ({graphed_name}) failed: {graphed_error}", file=sys.stderr)
+
+    def graphed_call():
+        return planner.plan(view, base, depth=depth) if planner is not None else None
+
+    times: dict[str, list[float]] = {"network": [], "decode": [], "decode, NumPy reference": [], "depth to pose": [], "graphed": []}
     with torch.no_grad():
         for _ in range(3):  # warm-up
             maps = maps_on_device()
-            new(maps), old(maps), plan_network(net, view, base, top=5, depth=depth)
+            new(maps), old(maps), plan_network(net, view, base, top=5, depth=depth), graphed_call()
         for _ in range(repeats):
             t0 = time.perf_counter()
             maps = maps_on_device()
@@ -220,18 +241,43 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
             t3 = time.perf_counter()
             whole = plan_network(net, view, base, top=5, depth=depth)
             t4 = time.perf_counter()
-            for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
+            graphed = graphed_call()
+            t5 = time.perf_counter()
+            for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4)):
                 times[key].append(1e3 * dt)
     same = [g.pixel for g in grasps] == [g.pixel for g in reference] == [g.pixel for g in whole]
     row = {"device": str(device), "network_variant": name, "grasps": len(grasps), "foreground_px": int(view.mask.sum()),
-           "same_grasps_as_reference": same, "repeats": repeats}
+           "same_grasps_as_reference": same, "repeats": repeats, "graphed_variant": graphed_name, "graphed_error": graphed_error}
+    if planner is None:
+        del times["graphed"]
+    else:
+        row["graphed_captured"] = planner.captured
+        row["graphed_grasps"] = len(graphed)
+        # the reference decoding of the planner's own maps (of the last call's depth, the benchmark's one image)
+        row["graphed_same_as_reference"] = _same_grasps(graphed, old(planner.maps()))
+        with torch.no_grad():
+            row["graphed_same_as_plan_network"] = _same_grasps(graphed, plan_network(variants[graphed_name], view, base, top=5, depth=depth))
     for key, values in times.items():
         slug = key.replace(", NumPy reference", "_reference").replace(" ", "_")
         row[f"{slug}_ms"], row[f"{slug}_min_ms"] = statistics.median(values), min(values)
     row["decode_speedup_vs_reference"] = row["decode_reference_ms"] / row["decode_ms"]
+    if planner is not None:
+        row["graphed_speedup_vs_depth_to_pose"] = row["depth_to_pose_ms"] / row["graphed_ms"]
     print(f"  {device} depth to pose ({name}): {row['depth_to_pose_ms']:.2f} ms; network {row['network_ms']:.2f} ms, decode {row['decode_ms']:.2f} ms "
           f"(NumPy reference {row['decode_reference_ms']:.2f} ms)", file=sys.stderr)
     return [row]
+
+
+def _same_grasps(got, expected) -> bool:
+    """Whether two lists of `PlannedGrasp`s are the same grasps: pixels, quality, score, step and holds equal,
+    points and directions in every frame within 1e-12."""
+    import numpy as np
+
+    if [g.pixel for g in got] != [e.pixel for e in expected]:
+        return False
+    frames = ("point_world", "direction_world", "point_camera", "direction_camera", "point_robot", "direction_robot")
+    return all((g.quality, g.score, g.step_m, g.holds) == (e.quality, e.score, e.step_m, e.holds)
+               and all(np.allclose(getattr(g, f), getattr(e, f), rtol=0, atol=1e-12) for f in frames) for g, e in zip(got, expected))
 
 
 def training_rate(gripper: str, device, batch: int, steps: int, compiled: bool, autotune: bool = False) -> dict:
@@ -404,6 +450,16 @@ def main() -> None:
               f"decode {r['decode_ms']:.2f} / {r['decode_min_ms']:.2f} ms")
         print(f"decode {r['device']}: on the device {r['decode_ms']:.2f} ms, NumPy reference {r['decode_reference_ms']:.2f} ms: "
               f"reference / device {r['decode_speedup_vs_reference']:.2f}x; same grasps: {'yes' if r['same_grasps_as_reference'] else 'NO'}")
+        yes = lambda b: "yes" if b else "NO"  # noqa: E731
+        if r["graphed_error"] is not None:
+            print(f"depth to pose {r['device']}, graphed planner ({r['graphed_variant']}): {r['graphed_error']}")
+        else:
+            how = "in CUDA graphs" if r["graphed_captured"] else "uncaptured"
+            print(f"depth to pose {r['device']}, graphed planner ({r['graphed_variant']} {how}, {r['graphed_grasps']} grasps): "
+                  f"{r['graphed_ms']:.2f} / {r['graphed_min_ms']:.2f} ms beside plan_network {r['depth_to_pose_ms']:.2f} / {r['depth_to_pose_min_ms']:.2f} ms "
+                  f"({r['network_variant']}): plan_network / graphed {r['graphed_speedup_vs_depth_to_pose']:.2f}x; "
+                  f"same grasps: {yes(r['graphed_same_as_reference'])} (reference decoding of its maps), "
+                  f"{yes(r['graphed_same_as_plan_network'])} (plan_network, {r['graphed_variant']})")
     for r in report["training"]:
         if "error" in r:
             print(f"training {r['device']}: compiled {r['compiled']}: {r['error']}")
