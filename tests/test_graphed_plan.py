@@ -115,10 +115,10 @@ def test_ties_rank_row_major_and_a_preferred_lower_peak_comes_first():
     assert rows.shape[0] == 8 and rows[:, 1].tolist() == [1] * 5 + [0] * 3
 
 
-@pytest.mark.parametrize("device", DEVICES)
-def test_planner_gives_the_reference_decoding_of_its_maps_and_plan_networks_grasps(scene_labels, device):
+@pytest.mark.parametrize("device, dtype", [("cpu", torch.float32)] + ([("cuda", torch.float32), ("cuda", torch.bfloat16)] if "cuda" in DEVICES else []))
+def test_planner_gives_the_reference_decoding_of_its_maps_and_plan_networks_grasps(scene_labels, device, dtype):
     scene, view, depths, _, net = scene_labels
-    model = for_inference(net, device=device)
+    model = for_inference(net, device=device).to(dtype)
     planner = GraphedPlanner(model, view.shape, top=5)
     assert planner.captured == (device == "cuda")
     for depth in (*depths, depths[0]):  # each image replaces the last in the static buffers
@@ -128,6 +128,18 @@ def test_planner_gives_the_reference_decoding_of_its_maps_and_plan_networks_gras
         _same_plans(got, plan_network(model, view, BASE, top=5, depth=depth, scene=scene))
     # without the scene, the view's own top layer (as plan_network finds it)
     _same_plans(planner.plan(view, BASE, depth=depths[1]), plan_network(model, view, BASE, top=5, depth=depths[1]))
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_planner_of_a_head_without_top_layer_or_holds_reads_its_angle_and_width_maps(registry, scene_labels, device):
+    _, view, depths, _, _ = scene_labels
+    model = for_inference(bignet("jaw", registry=registry, config=SLIM, seed=1), device=device)
+    planner = GraphedPlanner(model, view.shape, top=8)
+    assert list(planner.channels) == ["quality", "cos2phi", "sin2phi", "width"] and planner.decoding.max_grasps == 8
+    got = planner.plan(view, BASE, depth=depths[0])
+    assert len(got) > 0
+    _same_plans(got, _reference_plan(planner, view, None))
+    _same_plans(got, plan_network(model, view, BASE, top=8, depth=depths[0]))
 
 
 @pytest.mark.parametrize("device", DEVICES)
