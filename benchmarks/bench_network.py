@@ -176,9 +176,11 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
     * ``depth to pose``: `plan_network` itself, depth to poses in one call (on a GPU the host's top-layer
       mask runs while the network computes, so this may be less than network + decode);
     * ``graphed``: `GraphedPlanner.plan`, depth to poses in one call, its network ``bf16 fused`` on CUDA
-      (an eager module is what it captures) and on the CPU the fastest variant when that is a module.
+      (an eager module is what it captures) and on the CPU the fastest variant when that is a module;
+    * ``graphed steps``: `GraphedPlanner.replay`, its network and decoding steps alone on the last call's
+      inputs, then the wait for them (on CUDA the two graphs' device time and their launch).
 
-    The five are called in turn every repeat, so a shared machine's load weighs on all alike; the medians and
+    The six are called in turn every repeat, so a shared machine's load weighs on all alike; the medians and
     minima are reported, and whether the decodings gave the same grasps: the device decoding, the reference
     and plan_network the same pixels; the graphed planner the same pixels, scores, step and holds values and
     poses (to 1e-12) as the reference decoding of its own maps and as plan_network with its module."""
@@ -226,11 +228,16 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
     def graphed_call():
         return planner.plan(view, base, depth=depth) if planner is not None else None
 
-    times: dict[str, list[float]] = {"network": [], "decode": [], "decode, NumPy reference": [], "depth to pose": [], "graphed": []}
+    def graphed_steps():  # the device's share of graphed_call: both steps replayed, then the wait for them
+        if planner is not None:
+            planner.replay()
+            _sync(device)
+
+    times: dict[str, list[float]] = {"network": [], "decode": [], "decode, NumPy reference": [], "depth to pose": [], "graphed": [], "graphed steps": []}
     with torch.no_grad():
         for _ in range(3):  # warm-up
             maps = maps_on_device()
-            new(maps), old(maps), plan_network(net, view, base, top=5, depth=depth), graphed_call()
+            new(maps), old(maps), plan_network(net, view, base, top=5, depth=depth), graphed_call(), graphed_steps()
         for _ in range(repeats):
             t0 = time.perf_counter()
             maps = maps_on_device()
@@ -243,13 +250,15 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
             t4 = time.perf_counter()
             graphed = graphed_call()
             t5 = time.perf_counter()
-            for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4)):
+            graphed_steps()
+            t6 = time.perf_counter()
+            for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)):
                 times[key].append(1e3 * dt)
     same = [g.pixel for g in grasps] == [g.pixel for g in reference] == [g.pixel for g in whole]
     row = {"device": str(device), "network_variant": name, "grasps": len(grasps), "foreground_px": int(view.mask.sum()),
            "same_grasps_as_reference": same, "repeats": repeats, "graphed_variant": graphed_name, "graphed_error": graphed_error}
     if planner is None:
-        del times["graphed"]
+        del times["graphed"], times["graphed steps"]
     else:
         row["graphed_captured"] = planner.captured
         row["graphed_grasps"] = len(graphed)
@@ -460,6 +469,8 @@ def main() -> None:
                   f"({r['network_variant']}): plan_network / graphed {r['graphed_speedup_vs_depth_to_pose']:.2f}x; "
                   f"same grasps: {yes(r['graphed_same_as_reference'])} (reference decoding of its maps), "
                   f"{yes(r['graphed_same_as_plan_network'])} (plan_network, {r['graphed_variant']})")
+            print(f"depth to pose {r['device']}, graphed planner: its two steps replayed alone {r['graphed_steps_ms']:.2f} / {r['graphed_steps_min_ms']:.2f} ms "
+                  f"(the rest of a call is the copies, the host's top-layer mask and posing)")
     for r in report["training"]:
         if "error" in r:
             print(f"training {r['device']}: compiled {r['compiled']}: {r['error']}")

@@ -17,6 +17,7 @@ uncaptured path.
 
 from __future__ import annotations
 
+import contextlib
 from typing import Any
 
 import numpy as np
@@ -24,6 +25,7 @@ import torch
 
 from biggrasp.errors import NetworkError
 from biggrasp.grasp_picking import RankedGrasps, pixel_map_names, poses_at, ranked_rows, unpack_rows
+from biggrasp.layers import top_layer_mask
 from biggrasp.network.bignet import BigNet
 from biggrasp.network.plan import STEP_MAP, PlannedGrasp, planned_grasps
 from biggrasp.render.view import RenderedView
@@ -56,16 +58,16 @@ class GraphedPlanner:
         self.decoding = decoding.with_updates(max_grasps=min(top, decoding.max_grasps) if top else decoding.max_grasps)
         channels = {name: o.channels for name, o in network.outputs.items()}
         self.channels = {name: channels[name] for name in pixel_map_names(self.decoding, channels, extra_maps=(STEP_MAP,))}
-        on = {"device": self.device}
-        self._depth = torch.zeros((h, w), dtype=torch.float32, **on)
-        self._mask = torch.zeros((h, w), dtype=torch.bool, **on)
-        self._preferred = torch.zeros((h, w), dtype=torch.bool, **on) if self.decoding.prefer_top_layer else None
+        self._depth = torch.zeros((h, w), dtype=torch.float32, device=self.device)
+        self._mask = torch.zeros((h, w), dtype=torch.bool, device=self.device)
+        self._preferred = torch.zeros((h, w), dtype=torch.bool, device=self.device) if self.decoding.prefer_top_layer else None
         self._maps: dict[str, torch.Tensor] = {}
         self._rows = torch.zeros(0)
         self._graphs: tuple[torch.cuda.CUDAGraph, torch.cuda.CUDAGraph] | None = None
         self._staging: dict[str, torch.Tensor] = {}
         if self.device.type == "cuda":
-            self._capture()
+            with torch.cuda.device(self.device):
+                self._capture()
         elif self.device.type != "cpu":
             raise NetworkError(f"GraphedPlanner runs on CUDA (captured) or the CPU (uncaptured, for tests), not {self.device}")
 
@@ -107,10 +109,10 @@ class GraphedPlanner:
         except RuntimeError as err:
             raise NetworkError(f"capturing the planner's CUDA graphs on {self.device} failed: {err}") from err
         self._graphs = graphs
-        pinned = {"pin_memory": True}
-        self._staging = {"depth": torch.empty(self.shape, dtype=torch.float32, **pinned), "mask": torch.empty(self.shape, dtype=torch.bool, **pinned),
-                         "preferred": torch.empty(self.shape, dtype=torch.bool, **pinned),
-                         "rows": torch.empty(tuple(self._rows.shape), dtype=self._rows.dtype, **pinned)}
+        self._staging = {"depth": torch.empty(self.shape, dtype=torch.float32, pin_memory=True),
+                         "mask": torch.empty(self.shape, dtype=torch.bool, pin_memory=True),
+                         "preferred": torch.empty(self.shape, dtype=torch.bool, pin_memory=True),
+                         "rows": torch.empty(tuple(self._rows.shape), dtype=self._rows.dtype, pin_memory=True)}
 
     def _load(self, name: str, target: torch.Tensor, array: np.ndarray) -> None:
         """`array` into the static input `target`: on CUDA through its pinned staging buffer, not waiting for the
@@ -132,31 +134,40 @@ class GraphedPlanner:
         """`biggrasp.network.plan.plan_network(network, view, T_world_robot, top=top, depth=depth, scene=scene)`:
         grasps from the network's maps of `depth` ((H, W) float metres; default the view's) inside the view's
         foreground, the top-layer preference from `scene` when given, else from the view."""
+        with torch.cuda.device(self.device) if self.captured else contextlib.nullcontext():  # the graphs replay on that device's current stream
+            rows = self._rows_of(view, depth, scene)
+        picked, scores, values = unpack_rows(rows, self.shape[1], self.channels)  # copies the peaks' rows out of the buffer
+        vs, us = picked[:, 0], picked[:, 1]
+        ranked = RankedGrasps.of(poses_at(view, self.decoding, vs, us, values), vs, us, scores, values, self.decoding)
+        return planned_grasps(ranked, view, self.decoding, T_world_robot)
+
+    def _rows_of(self, view: RenderedView, depth: np.ndarray | None, scene) -> np.ndarray:
+        """The ranked rows of one image on the host (a view of the staging buffer on CUDA: read before the next call)."""
         self._load("depth", self._depth, self._image("depth", view.depth if depth is None else depth, np.float32))
         self._load("mask", self._mask, self._image("view.mask", view.mask, bool))
         self._step(0)
         if self._preferred is not None:
-            from biggrasp.layers import top_layer_mask
-
             self._load("preferred", self._preferred, self._image("top-layer mask", top_layer_mask(view, scene), bool))  # while the GPU runs the network
         self._step(1)
         if self.captured:
             rows = self._staging["rows"]
             rows.copy_(self._rows, non_blocking=True)
             torch.cuda.current_stream(self.device).synchronize()
-            rows = rows.numpy()
-        else:
-            rows = self._rows.numpy()
-        picked, scores, values = unpack_rows(rows, self.shape[1], self.channels)  # copies the peaks' rows out of the buffer
-        vs, us = picked[:, 0], picked[:, 1]
-        ranked = RankedGrasps.of(poses_at(view, self.decoding, vs, us, values), vs, us, scores, values, self.decoding)
-        return planned_grasps(ranked, view, self.decoding, T_world_robot)
+            return rows.numpy()
+        return self._rows.numpy()
 
     def _step(self, index: int) -> None:
         if self._graphs is not None:
             self._graphs[index].replay()
         else:
             (self._network_step, self._decode_step)[index]()
+
+    def replay(self) -> None:
+        """Both steps again on the static inputs of the last `plan` call, without its copies, its host work or
+        a wait for the device: the device's share of a call, for benchmarks to time."""
+        with torch.cuda.device(self.device) if self.captured else contextlib.nullcontext():
+            self._step(0)
+            self._step(1)
 
     def maps(self) -> dict[str, np.ndarray]:
         """The maps of the last `plan` call's depth, copied to the host ((H, W) or (C, H, W) float32)."""
