@@ -184,6 +184,7 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
     minima are reported, and whether the decodings gave the same grasps: the device decoding, the reference
     and plan_network the same pixels; the graphed planner the same pixels, scores, step and holds values and
     poses (to 1e-12) as the reference decoding of its own maps and as plan_network with its module."""
+    import numpy as np
     import torch
 
     from biggrasp import grasp_picking_reference
@@ -266,6 +267,9 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
         row["graphed_same_as_reference"] = _same_grasps(graphed, old(planner.maps()))
         with torch.no_grad():
             row["graphed_same_as_plan_network"] = _same_grasps(graphed, plan_network(variants[graphed_name], view, base, top=5, depth=depth))
+            # where not, whether the network gave other maps (cuDNN may choose a nondeterministic algorithm)
+            eager_maps = {k: v.cpu().numpy() for k, v in network_outputs(variants[graphed_name], depth).items()}
+        row["graphed_maps_equal_eager"] = all(np.array_equal(v, eager_maps[k]) for k, v in planner.maps().items())
     for key, values in times.items():
         slug = key.replace(", NumPy reference", "_reference").replace(" ", "_")
         row[f"{slug}_ms"], row[f"{slug}_min_ms"] = statistics.median(values), min(values)
@@ -468,7 +472,8 @@ def main() -> None:
                   f"{r['graphed_ms']:.2f} / {r['graphed_min_ms']:.2f} ms beside plan_network {r['depth_to_pose_ms']:.2f} / {r['depth_to_pose_min_ms']:.2f} ms "
                   f"({r['network_variant']}): plan_network / graphed {r['graphed_speedup_vs_depth_to_pose']:.2f}x; "
                   f"same grasps: {yes(r['graphed_same_as_reference'])} (reference decoding of its maps), "
-                  f"{yes(r['graphed_same_as_plan_network'])} (plan_network, {r['graphed_variant']})")
+                  f"{yes(r['graphed_same_as_plan_network'])} (plan_network, {r['graphed_variant']}; maps bit-equal to its eager call's: "
+                  f"{yes(r['graphed_maps_equal_eager'])})")
             print(f"depth to pose {r['device']}, graphed planner: its two steps replayed alone {r['graphed_steps_ms']:.2f} / {r['graphed_steps_min_ms']:.2f} ms "
                   f"(the rest of a call is the copies, the host's top-layer mask and posing)")
     for r in report["training"]:

@@ -43,6 +43,14 @@ def scene_labels(registry, tmp_path_factory):
     return scene, view, (pipeline.noisy_depth(view, 0), pipeline.noisy_depth(view, 1)), labels, net
 
 
+@pytest.fixture(autouse=True)
+def deterministic_cudnn():
+    """cuDNN's deterministic algorithms while a test runs (some transposed-conv ones add with atomics), so that
+    an eager call and a replayed graph can be compared bit for bit on CUDA."""
+    with torch.backends.cudnn.flags(enabled=True, benchmark=False, deterministic=True):
+        yield
+
+
 def _rows(maps, mask, decoding, preferred=None):
     """ranked_rows of host maps on the CPU, as the planner calls it: (rows, unpacked peaks)."""
     t = {k: torch.from_numpy(np.asarray(v, np.float32)) for k, v in maps.items()}
