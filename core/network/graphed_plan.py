@@ -92,22 +92,23 @@ class GraphedPlanner:
     def _capture(self) -> None:
         """Warm-up on a side stream, then one graph per step; the buffers the steps write during capture (the
         maps, the rows) are the graphs' static outputs, read by the next step and copied back by `plan`."""
+        steps = (("network", self._network_step), ("decoding", self._decode_step))
+        stage = "warm-up"
         try:
             side = torch.cuda.Stream(self.device)
             side.wait_stream(torch.cuda.current_stream(self.device))
             with torch.cuda.stream(side):
                 for _ in range(WARMUP_CALLS):
-                    self._network_step()
-                    self._decode_step()
+                    for _, step in steps:
+                        step()
             torch.cuda.current_stream(self.device).wait_stream(side)
             torch.cuda.synchronize(self.device)
             graphs = (torch.cuda.CUDAGraph(), torch.cuda.CUDAGraph())
-            with torch.cuda.graph(graphs[0]):
-                self._network_step()
-            with torch.cuda.graph(graphs[1]):
-                self._decode_step()
+            for graph, (stage, step) in zip(graphs, steps):
+                with torch.cuda.graph(graph):
+                    step()
         except RuntimeError as err:
-            raise NetworkError(f"capturing the planner's CUDA graphs on {self.device} failed: {err}") from err
+            raise NetworkError(f"capturing the planner's CUDA graphs on {self.device} failed ({stage}): {err}") from err
         self._graphs = graphs
         self._staging = {"depth": torch.empty(self.shape, dtype=torch.float32, pin_memory=True),
                          "mask": torch.empty(self.shape, dtype=torch.bool, pin_memory=True),
