@@ -207,7 +207,12 @@ def test_the_gpu_pipeline_trains_another_grippers_head_and_a_network_on_isolated
     assert (work / "run-suction" / "model.safetensors").is_file() and not (work / "run").exists()
     said = stage("evaluate", GRIPPER="suction")
     assert "s1-test" in said and "eps_sealed" in said
-    shipped = repo / "core" / "models" / "chameleon_dhef.safetensors"  # another gripper's network on the same test scenes
+    import shutil
+
+    shipped = tmp_path / "models" / "chameleon_dhef.safetensors"  # another gripper's network on the same test scenes (a copy:
+    shipped.parent.mkdir()  # evaluate records beside the checkpoint)
+    for suffix in (".safetensors", ".json"):
+        shutil.copy(repo / "core" / "models" / f"chameleon_dhef{suffix}", shipped.with_suffix(suffix))
     assert "eps_d_deg" in stage("evaluate", GRIPPER="chameleon_dhef", CHECKPOINT=str(shipped), TAG="-shipped")
     assert set(json.loads((work / "s1-test" / "dataset.json").read_text())["grippers"]) == {"suction", "chameleon_dhef"}
     kept = {p.name for p in (tmp_path / "out").iterdir()}
