@@ -2,7 +2,7 @@
 
     python benchmarks/bench_generate.py [--scenes 128] [--workers 2] [--shard-size 16] [--device cpu]
                                         [--objects 20] [--settle both|physx|none] [--grippers chameleon_dhef]
-                                        [--out DIR] [--keep]
+                                        [--out DIR] [--keep] [--baseline-python PY [--pairs 2]]
 
 Runs the user's command, ``python -m biggrasp.cli generate --config C --out DIR --scenes N --workers W
 --grippers G``,
@@ -19,7 +19,13 @@ run it prints:
     settle stage's share of the shard time;
   - bytes per scene of the stores (``biggrasp dataset info``) and the projection to the paper's 420 K scenes.
 Object footprints are cached in ``$BIGGRASP_CACHE_DIR`` (default ``~/.cache/biggrasp``) like stable
-poses; `--cold-cache` points it at an empty folder to include building them. Nothing is asserted.
+poses; `--cold-cache` points it at an empty folder to include building them.
+
+``--baseline-python PY`` times another version side by side: PY is a Python whose ``biggrasp`` is that version
+(e.g. a copy of this venv with ``pip install --no-deps -e`` of a checkout of the old commit). Each settle mode then
+runs the old and this version in turn, `--pairs` times (old, new, old, new, ...: both see the same load), and a
+last table prints each run's scenes/s end to end, its CPU seconds per scene and worker, and this version's ratios
+to the old one (the medians' ratios). Nothing is asserted.
 """
 
 from __future__ import annotations
@@ -50,19 +56,49 @@ def main() -> None:
     parser.add_argument("--cold-cache", action="store_true", help="start from an empty stable-pose and footprint cache")
     parser.add_argument("--settle", choices=("both", "physx", "none"), default="both", help="settle the piles (physx), not (none), or run both")
     parser.add_argument("--grippers", default="chameleon_dhef", help="comma-separated grippers that label every scene")
+    parser.add_argument("--baseline-python", default=None, help="a Python whose biggrasp is the version to compare with, run alternately")
+    parser.add_argument("--pairs", type=int, default=2, help="with --baseline-python: (old, new) runs per settle mode")
     args = parser.parse_args()
     modes = ("physx", "none") if args.settle == "both" else (args.settle,)
+    if args.baseline_python:
+        compare(args, modes)
+        return
     rates = {}
     for mode in modes:
         print(f"\n=== --settle {mode} ===")
-        rates[mode] = run(args, mode)
+        rates[mode] = run(args, mode)["rate"]
     if len(rates) == 2:
         print(f"\nend to end: {rates['physx']:.2f} scenes/s with settling, {rates['none']:.2f} without "
               f"({rates['physx'] / rates['none']:.2f}x)")
 
 
-def run(args, settle: str) -> float:
-    """One generate run with `settle`; prints its figures and returns its end-to-end scenes/s."""
+def compare(args, modes) -> None:
+    """Old (`--baseline-python`) and this version in turn, `--pairs` times per settle mode; a table of both."""
+    import statistics
+
+    rows = []
+    for mode in modes:
+        for pair in range(args.pairs):
+            for version, python in (("old", args.baseline_python), ("new", sys.executable)):
+                print(f"\n=== --settle {mode}, {version} version ({python}), pair {pair + 1} of {args.pairs} ===")
+                rows.append({"mode": mode, "version": version, **run(args, mode, python)})
+    print(f"\nside by side (old: {args.baseline_python}; new: {sys.executable}); {args.scenes} scenes, {args.workers} workers:")
+    print(f"  {'settle':<7} {'version':<8} {'scenes/s end to end':>20} {'CPU s per scene and worker':>27} {'of it settle':>13} {'load before':>12}")
+    for r in rows:
+        print(f"  {r['mode']:<7} {r['version']:<8} {r['rate']:20.2f} {r['cpu_per_scene']:27.3f} {r['settle_cpu_per_scene']:13.3f} {r['load']:12.2f}")
+    for mode in modes:
+        def median(version, key):
+            return statistics.median(r[key] for r in rows if r["mode"] == mode and r["version"] == version)
+        print(f"  --settle {mode}: new/old scenes/s end to end {median('new', 'rate') / median('old', 'rate'):.2f}x "
+              f"({median('old', 'rate'):.2f} -> {median('new', 'rate'):.2f}, medians); CPU per scene "
+              f"{median('old', 'cpu_per_scene'):.3f} -> {median('new', 'cpu_per_scene'):.3f} s "
+              f"({median('new', 'cpu_per_scene') / median('old', 'cpu_per_scene'):.2f}x)")
+
+
+def run(args, settle: str, python: str | None = None) -> dict[str, float]:
+    """One generate run with `settle` by `python` (default: this one); prints its figures and returns its end-to-end
+    scenes/s (``rate``), CPU seconds per scene and worker (all stages, and settling) and the 1-minute load average
+    before it."""
     from biggrasp.data import DatasetReader
     from biggrasp.data.info import dataset_info
     from biggrasp.pipeline import PipelineConfig
@@ -78,11 +114,12 @@ def run(args, settle: str) -> float:
     if args.cold_cache:
         env["BIGGRASP_CACHE_DIR"] = str(work / "cache")
     command = [
-        sys.executable, "-m", "biggrasp.cli", "generate", "--config", str(config_path), "--out", str(out),
+        python or sys.executable, "-m", "biggrasp.cli", "generate", "--config", str(config_path), "--out", str(out),
         "--scenes", str(args.scenes), "--workers", str(args.workers), "--shard-size", str(args.shard_size), "--device", args.device,
         "--settle", settle, "--grippers", args.grippers,
     ]
     print("command:", " ".join(command[1:]))
+    load = os.getloadavg()[0]
     started_ns = time.time_ns()
     t0 = time.perf_counter()
     done = subprocess.run(command, env=env, capture_output=True, text=True)
@@ -151,7 +188,8 @@ def run(args, settle: str) -> float:
         shutil.rmtree(work, ignore_errors=True)
     elif args.keep:
         print(f"kept {out}")
-    return rate
+    settle_cpu = sum(r["settle_s"] for r in cpu_rows)
+    return {"rate": rate, "cpu_per_scene": cpu_per_scene, "settle_cpu_per_scene": settle_cpu / scenes, "load": load}
 
 
 if __name__ == "__main__":
