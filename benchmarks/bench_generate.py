@@ -106,8 +106,9 @@ def run(args, settle: str, python: str | None = None) -> dict[str, float]:
 
     work = Path(tempfile.mkdtemp(prefix="bench_generate_"))
     out = (args.out / settle if args.out else work / "dataset")
-    config = PipelineConfig.for_scenario("s1").model_dump(mode="json")
-    config["clutter"].update(min_objects=args.objects, max_objects=args.objects)
+    # only what differs from the defaults, so that an older version (--baseline-python) reads it with its own defaults
+    config = PipelineConfig.for_scenario("s1").model_dump(mode="json", exclude_defaults=True)
+    config.setdefault("clutter", {}).update(min_objects=args.objects, max_objects=args.objects)
     config_path = work / "pipeline.json"
     config_path.write_text(json.dumps(config))
     env = dict(os.environ)
