@@ -1,5 +1,6 @@
-"""The chameleon model shipped in biggrasp.models: its files agree with its card, it loads as the card says,
-and on household scenes it never saw it predicts better than the training means the card records."""
+"""The models shipped in biggrasp.models (one per built-in gripper): their files agree with their cards, they
+load as the cards say, and (slow) on household scenes it never saw the chameleon model predicts better than the
+training means its card records."""
 from __future__ import annotations
 
 import hashlib
@@ -11,32 +12,44 @@ import pytest
 from biggrasp.models import CARD_SUFFIX, MODELS_DIR, shipped_models
 
 GRIPPER = "chameleon_dhef"
+SHIPPED = ("chameleon_dhef", "suction", "jaw")
+
+
+def _card(gripper: str) -> dict:
+    assert gripper in shipped_models(), f"no {gripper} model in {MODELS_DIR}"
+    return json.loads((MODELS_DIR / f"{gripper}{CARD_SUFFIX}").read_text())
 
 
 @pytest.fixture()
 def card(monkeypatch) -> dict:
     monkeypatch.delenv("BIGGRASP_MODELS_DIR", raising=False)
-    assert GRIPPER in shipped_models(), f"no {GRIPPER} model in {MODELS_DIR}"
-    return json.loads((MODELS_DIR / f"{GRIPPER}{CARD_SUFFIX}").read_text())
+    return _card(GRIPPER)
 
 
-def test_the_shipped_weights_are_those_the_card_describes(card):
+@pytest.mark.parametrize("gripper", SHIPPED)
+def test_the_shipped_weights_are_those_the_card_describes(gripper, monkeypatch):
     from biggrasp.network.checkpoint import load_model, load_tensors
 
+    monkeypatch.delenv("BIGGRASP_MODELS_DIR", raising=False)
+    card = _card(gripper)
     weights = MODELS_DIR / card["files"]["weights"]
-    assert weights == shipped_models()[GRIPPER]
+    assert weights == shipped_models()[gripper]
     data = weights.read_bytes()
     assert len(data) == card["files"]["weights_bytes"] <= 10 * 2**20  # the package stays small
     assert hashlib.sha256(data).hexdigest() == card["files"]["weights_sha256"]
     assert {t.dtype for t in load_tensors(weights).values() if t.is_floating_point()} == {__import__("torch").float16}
     model = load_model(weights)
-    assert model.gripper == card["gripper"] == GRIPPER
+    assert model.gripper == card["gripper"] == gripper
     assert sum(p.numel() for p in model.parameters()) == card["parameters"]
-    # the card's own figures: float16 as good as float32 on the held-out scenes, both far from the training means
-    (evaluation,) = card["metrics"]["evaluations"]
-    for key, value in evaluation["errors"].items():
-        assert value == pytest.approx(evaluation["errors_float32"][key], rel=0.03), key
-        assert value < 0.9 * evaluation["baseline_errors"][key], key
+    # the card's own figures: float16 as good as float32 on the held-out scenes, and the quality the planners
+    # rank by far from predicting the training mean
+    assert card["metrics"]["evaluations"]
+    for evaluation in card["metrics"]["evaluations"]:
+        for key, value in evaluation["errors"].items():
+            assert value == pytest.approx(evaluation["errors_float32"][key], rel=0.03), key
+        assert evaluation["errors"]["eps_q"] < 0.9 * evaluation["baseline_errors"]["eps_q"]
+        if gripper == GRIPPER:  # the chameleon model: every output (quality, holds, direction, step)
+            assert all(v < 0.9 * evaluation["baseline_errors"][k] for k, v in evaluation["errors"].items()), evaluation
 
 
 @pytest.mark.slow
