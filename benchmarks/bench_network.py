@@ -307,6 +307,22 @@ def _same_grasps(got, expected) -> bool:
                and all(np.allclose(getattr(g, f), getattr(e, f), rtol=0, atol=1e-12) for f in frames) for g, e in zip(got, expected))
 
 
+def random_training_batch(head, batch: int, device) -> dict:
+    """A seeded batch of `batch` random 240 x 240 depth images (0.70-0.75 m), a random mask and random labels of
+    every output of `head`, on `device` (depth channels-last on CUDA)."""
+    import torch
+
+    g = torch.Generator().manual_seed(0)
+    data = {"depth": 0.7 + 0.05 * torch.rand(batch, 1, 240, 240, generator=g), "mask": torch.rand(batch, 240, 240, generator=g) > 0.5}
+    for o in head.outputs:
+        shape = (batch, 240, 240) if o.channels == 1 else (batch, o.channels, 240, 240)
+        data[o.map] = torch.rand(shape, generator=g) * o.scale
+    data = {k: v.to(device) for k, v in data.items()}
+    if device.type == "cuda":
+        data["depth"] = data["depth"].contiguous(memory_format=torch.channels_last)
+    return data
+
+
 def training_rate(gripper: str, device, batch: int, steps: int, compiled: bool, autotune: bool = False, subpixel: bool = False) -> dict:
     import torch
 
@@ -323,14 +339,7 @@ def training_rate(gripper: str, device, batch: int, steps: int, compiled: bool, 
         model = model.to(memory_format=torch.channels_last)
     forward = torch.compile(model) if compiled else model
     optimizer = torch.optim.Adam(model.parameters(), lr=5e-4)
-    g = torch.Generator().manual_seed(0)
-    batch_data = {"depth": 0.7 + 0.05 * torch.rand(batch, 1, 240, 240, generator=g), "mask": torch.rand(batch, 240, 240, generator=g) > 0.5}
-    for o in model.head.outputs:
-        shape = (batch, 240, 240) if o.channels == 1 else (batch, o.channels, 240, 240)
-        batch_data[o.map] = torch.rand(shape, generator=g) * o.scale
-    batch_data = {k: v.to(device) for k, v in batch_data.items()}
-    if cuda:
-        batch_data["depth"] = batch_data["depth"].contiguous(memory_format=torch.channels_last)
+    batch_data = random_training_batch(model.head, batch, device)
 
     def step() -> None:
         ctx = torch.autocast("cuda", dtype=torch.bfloat16) if cuda else torch.autocast("cpu", enabled=False)

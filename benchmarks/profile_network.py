@@ -85,6 +85,7 @@ def main() -> None:
     from biggrasp.network.inference import for_inference
     from biggrasp.network.losses import head_loss
     from biggrasp.network.train import cudnn_autotune
+    from bench_network import random_training_batch
 
     device = torch.device(args.device)
     cuda = device.type == "cuda"
@@ -96,14 +97,7 @@ def main() -> None:
     if cuda:
         model = model.to(memory_format=torch.channels_last)
     optimizer = torch.optim.Adam(model.parameters(), lr=5e-4)
-    g = torch.Generator().manual_seed(0)
-    data = {"depth": 0.7 + 0.05 * torch.rand(batch, 1, 240, 240, generator=g), "mask": torch.rand(batch, 240, 240, generator=g) > 0.5}
-    for o in model.head.outputs:
-        shape = (batch, 240, 240) if o.channels == 1 else (batch, o.channels, 240, 240)
-        data[o.map] = torch.rand(shape, generator=g) * o.scale
-    data = {k: v.to(device) for k, v in data.items()}
-    if cuda:
-        data["depth"] = data["depth"].contiguous(memory_format=torch.channels_last)
+    data = random_training_batch(model.head, batch, device)
     autocast = torch.autocast("cuda", dtype=torch.bfloat16) if cuda else contextlib.nullcontext()
 
     def step() -> None:
@@ -137,7 +131,7 @@ def main() -> None:
     net = for_inference(model.eval(), device=device)
     dtype = torch.bfloat16 if cuda else torch.float32
     net = net.to(dtype)
-    x = (0.7 + 0.05 * torch.rand(1, 1, 240, 240, generator=g)).to(device, dtype).contiguous(memory_format=torch.channels_last)
+    x = (0.7 + 0.05 * torch.rand(1, 1, 240, 240, generator=torch.Generator().manual_seed(1))).to(device, dtype).contiguous(memory_format=torch.channels_last)
     handles = _ranges(net, _part_names(net))
     with torch.no_grad():
         for _ in range(3):

@@ -27,6 +27,8 @@ from pathlib import Path
 
 import pytest
 
+from biggrasp.models import MODELS_DIR
+
 TIME_LIMIT_S = 90.0  # a case still running after this is a hang
 MIN_CASES = 150
 
@@ -310,7 +312,8 @@ CASES: list[Case] = [
     c("pick", "--out", "{o}/p", contains="Missing option '--gripper'"),
     c("pick", "--out", "{o}/p", "--gripper", "bogus", contains="unknown gripper 'bogus'"),
     c("pick", "--out", "{o}/p", "--gripper", "jaw", "--planner", "best", contains="unknown planner 'best'"),
-    c("pick", "--out", "{o}/p", "--gripper", "jaw", "--planner", "bignet", contains="needs a trained BIG-Net checkpoint"),
+    c("pick", "--out", "{o}/p", "--gripper", "jaw", "--planner", f"bignet:{MODELS_DIR / 'chameleon_dhef.safetensors'}",  # another gripper's model
+      contains="was trained for gripper 'chameleon_dhef', not 'jaw'"),
     c("pick", "--out", "{o}/p", "--gripper", "jaw", "--planner", "bignet:{o}/model.safetensors", contains="no such checkpoint"),
     c("pick", "--out", "{o}/p", "--gripper", "jaw", "--layout", "heap", contains="choose isolated or stacked"),
     *(c("pick", "--out", "{o}/p", "--gripper", "jaw", "--rounds", n) for n in ("0", "-1", "abc", "nan", BIG)),
