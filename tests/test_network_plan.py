@@ -64,6 +64,21 @@ def test_network_grasps_agree_across_frames(files, capsys):
         assert 0.0 <= g["q"] <= 1.0 and 0.0 <= g["s_m"] <= 0.05
 
 
+def test_the_depth_approach_keeps_the_networks_pixels_and_steps_and_gives_both_directions(files, capsys):
+    scene = ["--scene", str(files["scene"]), "--checkpoint", str(files["checkpoint"]), "--top", "3"]
+    network = _plan(capsys, *scene, "--approach", "network")
+    depth = _plan(capsys, *scene, "--approach", "depth")
+    assert network["approach"] == "network" and depth["approach"] == "depth" and _plan(capsys, *scene)["approach"] == "depth"  # the default
+    assert len(depth["grasps"]) == len(network["grasps"]) >= 1
+    T_wc = np.array(depth["T_world_camera"])
+    for n, d in zip(network["grasps"], depth["grasps"]):
+        assert (d["image"]["u"], d["image"]["v"], d["s_m"], d["q"]) == (n["image"]["u"], n["image"]["v"], n["s_m"], n["q"])
+        assert d["world"]["p"] == n["world"]["p"] and d["world"]["d_network"] == n["world"]["d"] and "d_network" not in n["world"]
+        d_w = np.array(d["world"]["d"])
+        assert np.linalg.norm(d_w) == pytest.approx(1.0, abs=1e-5) and d_w[2] >= 0.5 - 1e-6  # tilted at most 60 deg
+        assert np.allclose(T_wc[:3, :3] @ np.array(d["camera"]["d"]), d_w, atol=1e-5)
+
+
 def test_label_planners_share_the_interface(files, capsys):
     oracle = _plan(capsys, "--scene", str(files["scene"]), "--planner", "oracle", "--gripper", GRIPPER, "--top", "3")
     assert len(oracle["grasps"]) >= 1
@@ -109,6 +124,9 @@ def test_plan_refuses_inconsistent_options(files, capsys):
         (["--scene", str(files["scene"]), "--checkpoint", str(files["jaw"]), "--gripper", GRIPPER], "is for gripper 'jaw'"),
         (["--scene", str(files["scene"]), "--planner", "bogus"], "--planner 'bogus'"),
         (["--depth", str(files["dir"] / "missing.npy"), "--checkpoint", str(files["checkpoint"])], "not a readable .npy"),
+        (["--scene", str(files["scene"]), "--planner", "oracle", "--gripper", GRIPPER, "--approach", "depth"], "with --planner network"),
+        (["--scene", str(files["scene"]), "--checkpoint", str(files["checkpoint"]), "--approach", "sideways"], "--approach 'sideways'"),
+        (["--scene", str(files["scene"]), "--checkpoint", str(files["jaw"]), "--approach", "depth"], "also predicts a yaw"),
     ]
     for argv, message in cases:
         capsys.readouterr()

@@ -111,7 +111,7 @@ def test_bignet_takes_the_networks_pose_and_step_and_labels_one_pixel(labelled, 
     from biggrasp.network.plan import network_maps
 
     scene, view, executor, _ = labelled
-    planner = make_planner(f"bignet:{checkpoints / 'chameleon.safetensors'}", "chameleon_dhef")
+    planner = make_planner(f"bignet:{checkpoints / 'chameleon.safetensors'}", "chameleon_dhef", approach="network")
     choice = planner.choose(view, scene, executor.model, executor, np.random.default_rng(0))
     maps = network_maps(planner.network, view.depth)
     best = pick_grasps(maps, view.mask, view, planner.network.head.decoding.with_updates(max_grasps=1))
@@ -171,3 +171,32 @@ def test_a_clutter_removal_round_on_a_settled_pile(registry, pose_cache):
     assert result.successes >= 1 and result.removed <= result.objects
     assert result.end in ("clear", "two failures", "no grasp", "attempt limit")
     assert all(result.seconds[s] > 0 for s in ("rendering", "labelling", "planning", "physics"))
+
+
+def test_bignet_with_the_depth_approach_takes_the_depth_images_normal_at_the_networks_pixel(labelled, checkpoints):
+    from biggrasp.network.plan import depth_view
+    from biggrasp.render.depth_normals import ApproachConfig, depth_approach
+
+    scene, view, executor, labels = labelled
+    checkpoint = f"bignet:{checkpoints / 'chameleon.safetensors'}"
+    rng = np.random.default_rng(0)
+    network = make_planner(checkpoint, "chameleon_dhef", approach="network").choose(view, scene, executor.model, executor, rng).grasp
+    depth = make_planner(checkpoint, "chameleon_dhef", approach="depth").choose(view, scene, executor.model, executor, rng).grasp
+    assert depth.pixel == network.pixel and depth.depth_m == network.depth_m  # the same pixel and predicted step
+    u, v = depth.pixel
+    config = ApproachConfig()
+    expected = depth_approach(view.depth, view.camera, depth_view(view.depth, view.camera).mask, np.array([[u, v]]), config.radius_m, config.max_tilt_rad)[0]
+    np.testing.assert_allclose(depth.approach, expected, atol=1e-6)
+    # the depth image's normal is the labels' (rendered normals of the pixel's object, same radius) within a few degrees
+    label_axis = np.asarray(labels.maps["approach"][:, v, u], dtype=np.float64)
+    assert np.degrees(np.arccos(np.clip(np.dot(depth.approach, label_axis), -1, 1))) < 5.0
+    assert np.degrees(np.arccos(np.clip(np.dot(network.approach, depth.approach), -1, 1))) > 1.0  # a random network's axis is another
+
+
+def test_the_depth_approach_is_refused_where_it_does_not_apply(checkpoints):
+    with pytest.raises(ConfigError, match="bignet planner"):
+        make_planner("centroid", "chameleon_dhef", approach="depth")
+    with pytest.raises(ConfigError, match="yaw"):
+        make_planner(f"bignet:{checkpoints / 'jaw.safetensors'}", "jaw", approach="depth")
+    with pytest.raises(ConfigError, match="source"):
+        make_planner(f"bignet:{checkpoints / 'chameleon.safetensors'}", "chameleon_dhef", approach="labels")

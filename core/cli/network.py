@@ -192,6 +192,7 @@ def plan(
     top: Annotated[int, typer.Option("--top", help="at most this many grasps, best first", min=1, max=10000)] = 5,
     seed: Annotated[int, typer.Option("--seed", help="depth noise of --scene and the random planner's choice", min=0, max=MAX_SEED)] = 0,
     config: Annotated[Optional[Path], typer.Option("--config", help="YAML/JSON PipelineConfig whose camera and table take --depth (default: scenario s1)")] = None,
+    approach: Annotated[Optional[str], typer.Option("--approach", help="planner network: the direction from the network's map ('network') or the input depth's surface normal at the pixel ('depth', the network's direction then given as world d_network); default: depth")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
 ) -> None:
     """Ranked grasps from one depth image: pixel, direction, quality and step in image, camera, world and robot frames."""
@@ -202,6 +203,11 @@ def plan(
 
     if planner not in PLANNERS:
         raise ConfigError(f"--planner {planner!r}: choose one of {', '.join(PLANNERS)}")
+    from biggrasp.render.depth_normals import APPROACHES, ApproachConfig
+
+    if approach is not None and (approach not in APPROACHES or planner != "network"):
+        raise ConfigError(f"--approach {approach!r}: choose {' or '.join(APPROACHES)}, with --planner network (the others take the labels' pose)")
+    approach_config = ApproachConfig() if approach is None else ApproachConfig(source=approach)
     if (scene is None) == (depth is None):
         raise ConfigError("give one input: --scene scene.json or --depth depth.npy")
     if planner in LABEL_PLANNERS and scene is None:
@@ -250,7 +256,8 @@ def plan(
     if model is not None and (view.depth.shape[0] % model.config.stride or view.depth.shape[1] % model.config.stride):
         raise ConfigError(f"images of {view.depth.shape[0]} x {view.depth.shape[1]} px; the network needs multiples of {model.config.stride}")
     if planner == "network":
-        grasps = plan_network(model, view, T_world_robot, top=top, depth=noisy, scene=sc if scene is not None else None)
+        grasps = plan_network(model, view, T_world_robot, top=top, depth=noisy, scene=sc if scene is not None else None,
+                              approach=approach_config)
     else:
         from biggrasp.labelling import label_view, make_contact_model
 
@@ -260,7 +267,7 @@ def plan(
         if head is None:
             raise ConfigError(f"gripper {gripper!r} declares no network head, whose decoding the planners use")
         grasps = plan_labels(planner, labels, view, sc, head.decoding, T_world_robot, top=top, seed=seed)
-    result = {"planner": planner, "gripper": gripper, "image": list(view.depth.shape), "foreground_pixels": int(view.mask.sum()),
+    result = {"planner": planner, "gripper": gripper, **({"approach": approach_config.resolve(model.head.decoding)} if planner == "network" else {}), "image": list(view.depth.shape), "foreground_pixels": int(view.mask.sum()),
               "grasps": [g.to_json() for g in grasps], "T_world_camera": view.camera.T_world_camera.tolist(), "T_world_robot": T_world_robot.tolist()}
     if as_json:
         print(json.dumps(result))

@@ -84,6 +84,7 @@ def pick(
     gripper: Annotated[str, typer.Option("--gripper", help="registered gripper (see 'biggrasp plugins')")],
     out_dir: Annotated[Path, typer.Option("--out", help="output folder: pick.json (rates and every attempt) and pick.mcap (the run record)")],
     planner: Annotated[str, typer.Option("--planner", help="random, centroid, oracle (the simulator's own labels) or bignet:CKPT (a trained checkpoint of the same gripper)")] = "centroid",
+    approach: Annotated[Optional[str], typer.Option("--approach", help="bignet only: the approach axis from the network's direction map ('network') or the depth image's surface normal at the chosen pixel ('depth'); default: the planner's (depth)")] = None,
     objects: ObjectsPickOpt = "builtin",
     layout: LayoutOpt = "stacked",
     rounds: RoundsOpt = 10,
@@ -107,7 +108,12 @@ def pick(
     check_seed(seed, "--seed", count=rounds)
     check_device(device)
     check_layout(layout)
-    config = PickBenchmarkConfig(gripper=gripper, planner=planner, objects=objects, layout=layout, rounds=rounds,
+    from biggrasp.errors import ConfigError
+    from biggrasp.render.depth_normals import APPROACHES
+
+    if approach is not None and approach not in APPROACHES:
+        raise ConfigError(f"--approach {approach!r}: choose {' or '.join(APPROACHES)}")
+    config = PickBenchmarkConfig(gripper=gripper, planner=planner, approach=approach, objects=objects, layout=layout, rounds=rounds,
                                  objects_per_round=objects_per_round, seed=seed, device=device)
     check_benchmark(config)  # unknown gripper, planner or objects refused before anything is written
     out_dir.mkdir(parents=True, exist_ok=True)

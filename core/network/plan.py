@@ -50,14 +50,18 @@ class PlannedGrasp:
     point_robot: np.ndarray
     direction_robot: np.ndarray
     holds: float | None = None
+    network_direction_world: np.ndarray | None = None  # the network's predicted axis, where d is another (the depth image's)
 
     def to_json(self) -> dict[str, Any]:
         r = lambda a: [round(float(x), 6) for x in a]  # noqa: E731
+        world = {"p": r(self.point_world), "d": r(self.direction_world)}
+        if self.network_direction_world is not None:
+            world["d_network"] = r(self.network_direction_world)
         return {
             "rank": self.rank, "q": self.quality, "score": self.score, "s_m": self.step_m, "holds": self.holds,
             "image": {"u": self.pixel[0], "v": self.pixel[1], "depth_m": self.depth_m, "d": r(self.direction_camera)},
             "camera": {"p": r(self.point_camera), "d": r(self.direction_camera)},
-            "world": {"p": r(self.point_world), "d": r(self.direction_world)},
+            "world": world,
             "robot": {"p": r(self.point_robot), "d": r(self.direction_robot)},
         }
 
@@ -133,6 +137,11 @@ def decode(maps: dict[str, Any], mask: np.ndarray, view: RenderedView, decoding,
     decoded there) into at most `top` grasps. A decoding that prefers top-layer objects finds them in
     `scene` when given (the pile the view shows), else in the view itself (`biggrasp.layers.top_layer_mask`,
     on the host: with maps on a GPU it runs while the GPU still computes them)."""
+    return planned_grasps(ranked_grasps(maps, mask, view, decoding, top, scene), view, decoding, T_world_robot)
+
+
+def ranked_grasps(maps: dict[str, Any], mask: np.ndarray, view: RenderedView, decoding, top: int, scene=None):
+    """`decode`'s `RankedGrasps` (with the ``step`` map's values), before they become `PlannedGrasp`s."""
     from biggrasp.grasp_picking import pick_grasps
 
     decoding = decoding.with_updates(max_grasps=min(top, decoding.max_grasps) if top else decoding.max_grasps)
@@ -141,7 +150,25 @@ def decode(maps: dict[str, Any], mask: np.ndarray, view: RenderedView, decoding,
         from biggrasp.layers import top_layer_mask
 
         preferred = top_layer_mask(view, scene)
-    return planned_grasps(pick_grasps(maps, mask, view, decoding, preferred, extra_maps=(STEP_MAP,)), view, decoding, T_world_robot)
+    return pick_grasps(maps, mask, view, decoding, preferred, extra_maps=(STEP_MAP,))
+
+
+def with_approach(ranked, depth: np.ndarray, camera: Camera, decoding, approach) -> Any:
+    """`ranked` (`RankedGrasps`) with its approach axes from `approach` (`ApproachConfig`, resolved for
+    `decoding`): unchanged for ``network``; for ``depth``, each grasp re-posed at its point along the surface
+    normal of `depth` ((H, W) metres along the optical axis, the image the network saw) at its pixel,
+    smoothed over `approach.radius_m` (`biggrasp.render.depth_normals.depth_approach`; the foreground is
+    what stands above the table, as `depth_view` finds it)."""
+    if approach.resolve(decoding) == "network" or len(ranked.pixels) == 0:
+        return ranked
+    import dataclasses
+
+    from biggrasp.grasps import GraspPoses
+    from biggrasp.render.depth_normals import depth_approach
+
+    foreground = depth_view(np.asarray(depth, dtype=np.float32), camera).mask
+    axes = depth_approach(depth, camera, foreground, ranked.pixels, approach.radius_m, approach.max_tilt_rad)
+    return dataclasses.replace(ranked, poses=GraspPoses.from_approach(ranked.poses.position, axes))
 
 
 def network_outputs(model, depth: np.ndarray) -> dict[str, Any]:
@@ -163,11 +190,25 @@ def network_maps(model, depth: np.ndarray) -> dict[str, np.ndarray]:
     return {k: v.cpu().numpy() for k, v in network_outputs(model, depth).items()}
 
 
-def plan_network(model, view: RenderedView, T_world_robot: np.ndarray, *, top: int, depth: np.ndarray | None = None, scene=None) -> list[PlannedGrasp]:
+def plan_network(model, view: RenderedView, T_world_robot: np.ndarray, *, top: int, depth: np.ndarray | None = None, scene=None,
+                 approach=None) -> list[PlannedGrasp]:
     """Grasps from the network's maps of `depth` (default the view's), decoded on the model's device inside
-    the view's foreground (`scene`: the pile the view shows, when known, for the top-layer preference)."""
-    maps = network_outputs(model, view.depth if depth is None else depth)
-    return decode(maps, view.mask, view, model.head.decoding, T_world_robot, top, scene)
+    the view's foreground (`scene`: the pile the view shows, when known, for the top-layer preference),
+    approached as `approach` (`ApproachConfig`; None: its defaults) says: along the predicted direction, or
+    along the surface normal of that same depth image (`with_approach`; each grasp then also carries the
+    network's direction, `PlannedGrasp.network_direction_world`)."""
+    import dataclasses
+
+    from biggrasp.render.depth_normals import ApproachConfig
+
+    approach = ApproachConfig() if approach is None else approach
+    image = view.depth if depth is None else depth
+    decoding = model.head.decoding
+    ranked = ranked_grasps(network_outputs(model, image), view.mask, view, decoding, top, scene)
+    if approach.resolve(decoding) == "network":
+        return planned_grasps(ranked, view, decoding, T_world_robot)
+    grasps = planned_grasps(with_approach(ranked, image, view.camera, decoding, approach), view, decoding, T_world_robot)
+    return [dataclasses.replace(g, network_direction_world=np.asarray(ranked.poses.approach[g.rank], dtype=np.float64)) for g in grasps]
 
 
 def plan_labels(planner: str, labels, view: RenderedView, scene, decoding, T_world_robot: np.ndarray, *, top: int, seed: int) -> list[PlannedGrasp]:

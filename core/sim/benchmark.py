@@ -45,6 +45,7 @@ class PickBenchmarkConfig(Config):
 
     gripper: str = Field(..., description="registered gripper")
     planner: str = Field("centroid", description="random, centroid, oracle or bignet:CKPT")
+    approach: Literal["network", "depth"] | None = Field(None, description="bignet only: the approach axis from the network's direction map or the depth image's surface normal (None: the planner's default)")
     objects: str = Field("builtin", description="builtin, household, adversarial or a folder of meshes")
     layout: Literal["isolated", "stacked"] = Field("stacked", description="isolated: every object on the free table; stacked: half dropped on the others")
     rounds: int = Field(10, ge=1, le=100000, description="piles; round r is scene seed seed + r")
@@ -69,7 +70,7 @@ def check_benchmark(config: PickBenchmarkConfig):
     from biggrasp.sim.planners import make_planner
 
     registry = load_registry()
-    make_planner(config.planner, config.gripper, registry)
+    make_planner(config.planner, config.gripper, registry, config.approach)
     definition = registry.gripper(config.gripper)
     if definition.executor is None:
         raise ConfigError(f"gripper {config.gripper!r} has no executor for the picking simulation")
@@ -114,7 +115,7 @@ def run_round(config: PickBenchmarkConfig, index: int) -> dict:
     scene_s = time.perf_counter() - t0
     model = make_contact_model(definition, spec, config.device)
     executor = make_executor(definition, spec)
-    result = declutter_round(pipeline, scene, model, executor, make_planner(config.planner, config.gripper, registry), seed,
+    result = declutter_round(pipeline, scene, model, executor, make_planner(config.planner, config.gripper, registry, config.approach), seed,
                              PickConfig(sample_s=config.sample_s), max_attempts=config.max_attempts)
     from biggrasp.sim.pick import _json_ready
 

@@ -173,17 +173,22 @@ class BigNetPlanner:
 
     name = "bignet"
 
-    def __init__(self, checkpoint: str, gripper: str | None = None) -> None:
+    def __init__(self, checkpoint: str, gripper: str | None = None, approach=None) -> None:
+        """`approach`: an `ApproachConfig` (None: its defaults), where the grasp's axis comes from."""
         from biggrasp.network.checkpoint import load_model, resolve_checkpoint
+        from biggrasp.render.depth_normals import ApproachConfig
+
+        self.approach = ApproachConfig() if approach is None else approach
 
         self.checkpoint = resolve_checkpoint(checkpoint)
         self.network = load_model(self.checkpoint)
         if gripper is not None and self.network.gripper != gripper:
             raise ConfigError(f"planner 'bignet': {self.checkpoint} was trained for gripper {self.network.gripper!r}, not {gripper!r}")
+        self.approach.resolve(self.network.head.decoding)  # 'depth' for a head it does not apply to is refused here
 
     def choose(self, view, scene, model, executor, rng) -> Choice:
         from biggrasp.grasp_picking import pick_grasps
-        from biggrasp.network.plan import STEP_MAP, network_outputs
+        from biggrasp.network.plan import STEP_MAP, network_outputs, with_approach
 
         if not view.mask.any():
             return Choice(None, 0)
@@ -197,10 +202,18 @@ class BigNetPlanner:
         ranked = pick_grasps(maps, view.mask, view, decoding.with_updates(max_grasps=1), preferred, extra_maps=(STEP_MAP,))
         if len(ranked.pixels) == 0:
             return Choice(None, 0)
+        ranked = with_approach(ranked, view.depth, view.camera, decoding, self.approach)
         u, v = (int(x) for x in ranked.pixels[0])
         grasp = executor.grasp(model.evaluate(scene, ranked.poses.take(np.arange(1))), 0)
-        depth = max(float(ranked.values[STEP_MAP][0]), 0.0) if STEP_MAP in ranked.values else grasp.depth_m
+        depth = self.gripping_depth(ranked, grasp)
         return Choice(dataclasses.replace(grasp, object_id=int(view.object_ids[v, u]), pixel=(u, v), quality=float(ranked.quality[0]), depth_m=depth), 1)
+
+    def gripping_depth(self, ranked, evaluated: Grasp) -> float:
+        """How far past O the gripper goes for the best of `ranked` (`RankedGrasps`): the predicted step
+        (at least 0) where the head predicts one, else the contact model's at the pose (`evaluated.depth_m`)."""
+        from biggrasp.network.plan import STEP_MAP
+
+        return max(float(ranked.values[STEP_MAP][0]), 0.0) if STEP_MAP in ranked.values else evaluated.depth_m
 
 
 def _prefers_top_layer(gripper: str | None, registry=None) -> bool:
@@ -218,11 +231,15 @@ def _prefers_top_layer(gripper: str | None, registry=None) -> bool:
     return bool(definition.network_head(definition.spec_model.parse({})).decoding.prefer_top_layer)
 
 
-def make_planner(spec: str, gripper: str | None = None, registry=None) -> Planner:
+def make_planner(spec: str, gripper: str | None = None, registry=None, approach: str | None = None) -> Planner:
     """The planner a ``--planner`` value names: random, centroid, oracle, or bignet:CKPT (a checkpoint file
     or training run folder; refused when trained for another gripper than `gripper`). `registry`: the
-    caller's plugin registry, for the oracle's reading of the gripper's head decoding (None: loaded here)."""
+    caller's plugin registry, for the oracle's reading of the gripper's head decoding (None: loaded here).
+    `approach`: the bignet planner's approach source, ``network`` or ``depth`` (`ApproachConfig.source`;
+    None: its default); refused for the other planners, which take the labels' pose."""
     name, _, argument = spec.partition(":")
+    if approach is not None and name != "bignet":
+        raise ConfigError(f"approach {approach!r} is an option of the bignet planner; planner {spec!r} takes the labels' pose")
     if name == "random" and not argument:
         return RandomPlanner()
     if name == "centroid" and not argument:
@@ -235,5 +252,7 @@ def make_planner(spec: str, gripper: str | None = None, registry=None) -> Planne
 
             needs = "planner 'bignet' needs a trained BIG-Net checkpoint (--planner bignet:PATH, a .safetensors file or a 'biggrasp train' run folder)"
             argument = str(require_default_checkpoint(gripper, needs))  # else the shipped model of the gripper
-        return BigNetPlanner(argument, gripper)
+        from biggrasp.render.depth_normals import ApproachConfig
+
+        return BigNetPlanner(argument, gripper, ApproachConfig() if approach is None else ApproachConfig.parse({"source": approach}))
     raise ConfigError(f"unknown planner {spec!r}; choose from random, centroid, oracle, bignet:CKPT")
