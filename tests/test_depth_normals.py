@@ -55,13 +55,13 @@ PIXELS = np.array([[30, 40], [120, 120], [200, 60], [70, 210], [180, 190]])
 def test_a_tilted_planes_depth_image_gives_its_normal():
     normal = np.array([math.sin(0.5) * math.cos(1.0), math.sin(0.5) * math.sin(1.0), math.cos(0.5)])  # 28.6 deg from vertical
     depth = plane_depth(normal, np.array([0.0, 0.0, 0.05]))
-    approach = depth_approach(depth, CAMERA, np.ones(depth.shape, bool), PIXELS, RADIUS, math.pi / 3)
+    approach = depth_approach(depth, CAMERA, PIXELS, RADIUS, math.pi / 3, foreground=np.ones(depth.shape, bool))
     np.testing.assert_allclose(approach, np.tile(normal, (len(PIXELS), 1)), atol=1e-5)
     # a plane steeper than the tilt limit is approached at the limit, in its own vertical plane
     # (pixels near the image centre, where the camera sees the 69 deg plane from its front)
     steep = np.array([math.sin(1.2), 0.0, math.cos(1.2)])
     centre = np.array([[120, 120], [110, 130], [125, 100]])
-    approach = depth_approach(plane_depth(steep, np.array([0.0, 0.0, 0.05])), CAMERA, np.ones(depth.shape, bool), centre, RADIUS, math.pi / 3)
+    approach = depth_approach(plane_depth(steep, np.array([0.0, 0.0, 0.05])), CAMERA, centre, RADIUS, math.pi / 3, foreground=np.ones(depth.shape, bool))
     np.testing.assert_allclose(approach, np.tile([math.sin(math.pi / 3), 0.0, math.cos(math.pi / 3)], (len(centre), 1)), atol=1e-5)
 
 
@@ -85,7 +85,7 @@ def test_a_spheres_depth_image_gives_radial_normals():
     facing = np.sum(radial * to_camera, axis=1) / np.linalg.norm(to_camera, axis=1) > math.cos(math.radians(50))
     pick = np.random.default_rng(0).choice(np.flatnonzero(facing), 60, replace=False)
     pixels = np.c_[u[pick], v[pick]]
-    approach = depth_approach(depth, CAMERA, depth > 0, pixels, RADIUS, math.pi / 2 - 1e-3)
+    approach = depth_approach(depth, CAMERA, pixels, RADIUS, math.pi / 2 - 1e-3, foreground=depth > 0)
     # the plane through a 10 mm cap of a 40 mm sphere is its tangent plane to within a degree
     assert angles_deg(approach, radial[pick]).max() < 1.0
 
@@ -102,9 +102,11 @@ def test_background_pixels_are_left_out():
     foot = CAMERA.project(np.array([[0.004, y, math.tan(math.radians(30)) * 0.004] for y in (-0.05, 0.0, 0.05)]))
     pixels = np.rint(foot).astype(int)
     assert foreground[pixels[:, 1], pixels[:, 0]].all()
-    alone = depth_approach(depth, CAMERA, foreground, pixels, RADIUS, math.pi / 3)
+    alone = depth_approach(depth, CAMERA, pixels, RADIUS, math.pi / 3, foreground=foreground)
     assert angles_deg(alone, np.tile(ramp, (3, 1))).max() < 0.5
-    with_table = depth_approach(depth, CAMERA, np.ones(depth.shape, bool), pixels, RADIUS, math.pi / 3)
+    # the same foreground by the height rule, back-projecting only the windows
+    np.testing.assert_array_equal(depth_approach(depth, CAMERA, pixels, RADIUS, math.pi / 3, min_height_m=0.002), alone)
+    with_table = depth_approach(depth, CAMERA, pixels, RADIUS, math.pi / 3, foreground=np.ones(depth.shape, bool))
     assert angles_deg(with_table, np.tile(ramp, (3, 1))).min() > 2.5  # the table tilts it towards vertical
 
 
@@ -114,7 +116,7 @@ def test_too_few_neighbours_give_no_normal_and_a_vertical_approach():
     foreground[100, 100] = foreground[100, 101] = True
     pixels = np.array([[100, 100], [10, 10]])
     assert not depth_normals(points_of(depth), foreground, pixels, RADIUS, np.array([8, 8]), CAMERA.position).any()
-    np.testing.assert_array_equal(depth_approach(depth, CAMERA, foreground, pixels, RADIUS, math.pi / 3), [[0, 0, 1], [0, 0, 1]])
+    np.testing.assert_array_equal(depth_approach(depth, CAMERA, pixels, RADIUS, math.pi / 3, foreground=foreground), [[0, 0, 1], [0, 0, 1]])
     # a pixel without a return has no point, so no normal either
     depth[50, 50] = 0.0
     assert not depth_normals(points_of(depth), np.ones(depth.shape, bool), np.array([[50, 50]]), RADIUS, np.array([8]), CAMERA.position).any()
@@ -124,7 +126,7 @@ def test_noisy_depth_still_gives_the_plane_within_a_few_degrees():
     normal = np.array([0.0, math.sin(0.4), math.cos(0.4)])
     depth = plane_depth(normal, np.array([0.0, 0.0, 0.05]))
     noisy = depth + np.random.default_rng(3).normal(0.0, 0.002, depth.shape).astype(np.float32)  # the paper's 2 mm sensor noise
-    approach = depth_approach(noisy, CAMERA, np.ones(depth.shape, bool), PIXELS, RADIUS, math.pi / 3)
+    approach = depth_approach(noisy, CAMERA, PIXELS, RADIUS, math.pi / 3, foreground=np.ones(depth.shape, bool))
     assert angles_deg(approach, np.tile(normal, (len(PIXELS), 1))).max() < 8.0
 
 
@@ -135,6 +137,10 @@ def test_bad_arguments_are_refused():
     with pytest.raises(ValueError, match="half_window_px"):
         depth_normals(points_of(depth), np.ones(depth.shape, bool), PIXELS, RADIUS, np.full(4, 8), CAMERA.position)
     with pytest.raises(ValueError, match="camera takes"):
-        depth_approach(depth[:100], CAMERA, np.ones((100, 240), bool), PIXELS, RADIUS, 1.0)
+        depth_approach(depth[:100], CAMERA, PIXELS, RADIUS, 1.0, foreground=np.ones((100, 240), bool))
+    with pytest.raises(ValueError, match="one of min_height_m and foreground"):
+        depth_approach(depth, CAMERA, PIXELS, RADIUS, 1.0)
+    with pytest.raises(ValueError, match="must lie in"):
+        depth_approach(depth, CAMERA, np.array([[240, 3]]), RADIUS, 1.0, min_height_m=0.002)
     with pytest.raises(Exception, match="source"):
         ApproachConfig.parse({"source": "labels"})

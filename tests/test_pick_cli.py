@@ -104,6 +104,11 @@ def test_pick_with_a_bignet_checkpoint_attempts_the_networks_grasps(tmp_path, re
     wrong = _biggrasp("pick", "--gripper", "jaw", "--planner", f"bignet:{tmp_path / 'net.safetensors'}", "--objects", "builtin",
                       "--rounds", "1", "--out", str(tmp_path / "wrong"))
     assert wrong.returncode == 2 and "trained for gripper 'chameleon_dhef', not 'jaw'" in wrong.stderr
+    for argv, message in [(["--planner", "centroid", "--approach", "depth"], "is an option of the bignet planner"),
+                          (["--planner", f"bignet:{tmp_path / 'net.safetensors'}", "--approach", "sideways"], "--approach 'sideways'")]:
+        refused = _biggrasp("pick", "--gripper", "chameleon_dhef", *argv, "--rounds", "1", "--out", str(tmp_path / "refused"))
+        assert refused.returncode == 2 and message in refused.stderr, refused.stderr
+        assert not (tmp_path / "refused").exists()
 
 
 def test_demo_ends_with_every_gripper_picking_the_same_pile(tmp_path):

@@ -185,7 +185,8 @@ def test_bignet_with_the_depth_approach_takes_the_depth_images_normal_at_the_net
     assert depth.pixel == network.pixel and depth.depth_m == network.depth_m  # the same pixel and predicted step
     u, v = depth.pixel
     config = ApproachConfig()
-    expected = depth_approach(view.depth, view.camera, depth_view(view.depth, view.camera).mask, np.array([[u, v]]), config.radius_m, config.max_tilt_rad)[0]
+    expected = depth_approach(view.depth, view.camera, np.array([[u, v]]), config.radius_m, config.max_tilt_rad,
+                              foreground=depth_view(view.depth, view.camera).mask)[0]  # the rule of plan's depth images
     np.testing.assert_allclose(depth.approach, expected, atol=1e-6)
     # the depth image's normal is the labels' (rendered normals of the pixel's object, same radius) within a few degrees
     label_axis = np.asarray(labels.maps["approach"][:, v, u], dtype=np.float64)

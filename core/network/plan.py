@@ -158,7 +158,7 @@ def with_approach(ranked, depth: np.ndarray, camera: Camera, decoding, approach)
     `decoding`): unchanged for ``network``; for ``depth``, each grasp re-posed at its point along the surface
     normal of `depth` ((H, W) metres along the optical axis, the image the network saw) at its pixel,
     smoothed over `approach.radius_m` (`biggrasp.render.depth_normals.depth_approach`; the foreground is
-    what stands above the table, as `depth_view` finds it)."""
+    what stands more than `TABLE_TOLERANCE_M` above the table, as for `depth_view`)."""
     if approach.resolve(decoding) == "network" or len(ranked.pixels) == 0:
         return ranked
     import dataclasses
@@ -166,8 +166,7 @@ def with_approach(ranked, depth: np.ndarray, camera: Camera, decoding, approach)
     from biggrasp.grasps import GraspPoses
     from biggrasp.render.depth_normals import depth_approach
 
-    foreground = depth_view(np.asarray(depth, dtype=np.float32), camera).mask
-    axes = depth_approach(depth, camera, foreground, ranked.pixels, approach.radius_m, approach.max_tilt_rad)
+    axes = depth_approach(depth, camera, ranked.pixels, approach.radius_m, approach.max_tilt_rad, min_height_m=TABLE_TOLERANCE_M)
     return dataclasses.replace(ranked, poses=GraspPoses.from_approach(ranked.poses.position, axes))
 
 

@@ -18,7 +18,8 @@ from pydantic import Field
 
 from biggrasp.config import Config
 from biggrasp.render.camera import Camera
-from biggrasp.render.smoothing import approach_axes
+from biggrasp.render.smoothing import approach_axes, window_radii
+from biggrasp.render.view import RenderedView
 
 MIN_POINTS = 3  # a plane needs three points; fewer give no normal
 
@@ -100,23 +101,34 @@ def depth_normals(points: np.ndarray, foreground: np.ndarray, pixels: np.ndarray
     return out
 
 
-def depth_approach(depth: np.ndarray, camera: Camera, foreground: np.ndarray, pixels: np.ndarray, radius_m: float,
-                   max_tilt_rad: float) -> np.ndarray:
+def depth_approach(depth: np.ndarray, camera: Camera, pixels: np.ndarray, radius_m: float, max_tilt_rad: float, *,
+                   min_height_m: float | None = None, foreground: np.ndarray | None = None) -> np.ndarray:
     """(N, 3) float32 unit approach axes, world frame, at `pixels` (N, 2) (u, v) of `depth` ((H, W) metres along
-    the optical axis, 0 where no return): `depth_normals` of its back-projected `foreground` ((H, W) bool)
-    points within `radius_m`, tilted at most `max_tilt_rad` from vertical as the labels' axes are
-    (`approach_axes`; +z where no normal could be fitted)."""
-    from biggrasp.render.smoothing import window_radii
-    from biggrasp.render.view import RenderedView
-
+    the optical axis, 0 where no return): `depth_normals` of its back-projected foreground points within
+    `radius_m`, tilted at most `max_tilt_rad` from vertical as the labels' axes are (`approach_axes`; +z where
+    no normal could be fitted). The foreground is `foreground` ((H, W) bool) where given, else the pixels
+    whose point stands more than `min_height_m` above the table plane (world z = 0). Only the window around
+    each pixel (`window_radii`) is back-projected."""
     depth = np.asarray(depth, dtype=np.float32)
     if depth.shape != (camera.height, camera.width):
         raise ValueError(f"depth has shape {depth.shape}; the camera takes {camera.height} x {camera.width} images")
-    view = RenderedView(depth=depth, mask=np.asarray(foreground, dtype=bool), object_ids=np.zeros(depth.shape, np.int32),
+    if (min_height_m is None) == (foreground is None):
+        raise ValueError("give one of min_height_m and foreground")
+    if foreground is not None and np.shape(foreground) != depth.shape:
+        raise ValueError(f"foreground must be {depth.shape}, got {np.shape(foreground)}")
+    view = RenderedView(depth=depth, mask=np.zeros(depth.shape, bool), object_ids=np.zeros(depth.shape, np.int32),
                         normals=np.zeros((*depth.shape, 3), np.float32), camera=camera)
     pixels = np.asarray(pixels, dtype=np.int64).reshape(-1, 2)
-    points = view.points_world()
-    at = points[pixels[:, 1], pixels[:, 0]]
-    _, _, half = window_radii(view, np.nan_to_num(at), radius_m)
-    normals = depth_normals(points, view.mask, pixels, radius_m, half, camera.T_world_camera[:3, 3])
+    if len(pixels) and ((pixels < 0).any() or (pixels[:, 0] >= camera.width).any() or (pixels[:, 1] >= camera.height).any()):
+        raise ValueError(f"pixels must lie in the {camera.width} x {camera.height} image")
+    at = view.points_world_at(pixels[:, 1], pixels[:, 0])
+    _, _, halves = window_radii(view, np.nan_to_num(at), radius_m)
+    normals = np.zeros((len(pixels), 3), dtype=np.float64)
+    h, w = depth.shape
+    for k, ((u, v), half) in enumerate(zip(pixels, halves)):
+        v0, v1, u0, u1 = max(v - half, 0), min(v + half + 1, h), max(u - half, 0), min(u + half + 1, w)
+        rows, cols = np.mgrid[v0:v1, u0:u1]
+        points = view.points_world_at(rows, cols)
+        near = foreground[v0:v1, u0:u1] if foreground is not None else np.nan_to_num(points[..., 2], nan=-np.inf) > min_height_m
+        normals[k] = depth_normals(points, near, np.array([[u - u0, v - v0]]), radius_m, np.array([half]), camera.position)[0]
     return approach_axes(normals, max_tilt_rad)
