@@ -14,9 +14,10 @@ piles (round r: scene seed seed + r, 5 objects a pile), and differs in the pose 
 - ``labels``: the simulator's labels' pose and step at the pixel (the upper bound of a perfect pose).
 
 Printed per variant: rounds, attempts, grasp success with its 95 % Wilson interval, the failure reasons,
-wall seconds; then, for the ``no seal`` attempts, how many had the pad's face more than the executor's 3 mm
-tolerance short of the surface (gap) and how many were short of contact at all, and the median |predicted
-step - the model's step| at the executed poses. Variants run in `--workers` processes (one variant each at a
+wall seconds; then the ``no seal`` attempts by the executor's first unmet condition at the reached pose (the
+face more than 3 mm short of the surface, the model finding no contact, the pad's target the table, no
+holding force), the median |predicted step - the model's step| over all
+attempts and the median predicted and model steps of the no-seal attempts. Variants run in `--workers` processes (one variant each at a
 time), every one on the same piles. Nothing is asserted.
 """
 
@@ -84,6 +85,26 @@ def make_variant(name: str, checkpoint: str, gripper: str):
     return planner
 
 
+NO_SEAL_CAUSES = ("face short of the surface", "model: no contact", "on the table", "no holding force", "other")
+
+
+def no_seal_cause(result, tolerance_m: float) -> str:
+    """Which of the executor's conditions a ``no seal`` attempt failed (its grip's evaluation at the reached
+    pose), the first that applies in the order of `NO_SEAL_CAUSES`."""
+    evaluation = result.grip.evaluation if result.grip is not None else None
+    if not evaluation:
+        return "other"
+    if evaluation.get("gap_m", 0.0) > tolerance_m:
+        return "face short of the surface"
+    if not evaluation.get("contact", True):
+        return "model: no contact"
+    if evaluation.get("target", 0) < 1:
+        return "on the table"
+    if evaluation.get("force_n", 0.0) <= 0.0:
+        return "no holding force"
+    return "other"
+
+
 def run_variant(name: str, checkpoint: str, gripper: str, objects: str, layout: str, rounds: int, seed: int, per_round: int, device: str) -> dict:
     from biggrasp.labelling import make_contact_model
     from biggrasp.pipeline import ScenePipeline, objects_config
@@ -98,30 +119,29 @@ def run_variant(name: str, checkpoint: str, gripper: str, objects: str, layout: 
     model = make_contact_model(definition, spec, device)
     pipeline = ScenePipeline(pile_pipeline_config(objects_config(objects).model_dump(mode="json"), layout, per_round, device), registry)
     planner = make_variant(name, checkpoint, gripper)
-    records, no_seal, step_gaps = [], {"gap over tolerance": 0, "no contact": 0, "other": 0}, []
+    records, step_gaps = [], []
+    no_seal = dict.fromkeys(NO_SEAL_CAUSES, 0)
+    no_seal_steps = []
     for k in range(rounds):
         t1 = time.perf_counter()
         scene = pipeline.scene(seed + k)
         scene_s = time.perf_counter() - t1
         planner.log.clear()
-        result = declutter_round(pipeline, scene, model, make_executor(definition, spec), planner, seed + k)
+        executor = make_executor(definition, spec)
+        result = declutter_round(pipeline, scene, model, executor, planner, seed + k)
         for attempt, chosen in zip(result.attempts, planner.log):
             step_gaps.append(abs(chosen["step_predicted_m"] - chosen["step_model_m"]))
             if attempt.result.reason != "no seal":
                 continue
-            evaluation = attempt.result.grip.evaluation if attempt.result.grip is not None else {}
-            if evaluation.get("gap_m", 0.0) > 0.003:
-                no_seal["gap over tolerance"] += 1
-            elif not evaluation.get("contact", True):
-                no_seal["no contact"] += 1
-            else:
-                no_seal["other"] += 1
+            no_seal[no_seal_cause(attempt.result, executor.contact_tolerance_m)] += 1
+            no_seal_steps.append((chosen["step_predicted_m"], chosen["step_model_m"]))
         records.append({"objects": result.objects, "successes": result.successes, "removed": result.removed, "end": result.end,
                         "attempts": [{"reason": a.result.reason} for a in result.attempts],
                         "seconds": {**result.seconds, "scene": scene_s, "total": time.perf_counter() - t1}})
     summary = summarise(records)
     return {"variant": name, **{k: summary[k] for k in ("rounds", "attempts", "successes", "grasp_success_rate", "grasp_success_ci95", "reasons")},
             "no_seal": no_seal, "median_step_difference_mm": 1000 * float(np.median(step_gaps)) if step_gaps else None,
+            "no_seal_median_steps_mm": [1000 * float(x) for x in np.median(no_seal_steps, axis=0)] if no_seal_steps else None,
             "wall_s": time.perf_counter() - t0}
 
 
@@ -159,10 +179,13 @@ def main() -> None:
         rate = f"{100 * r['grasp_success_rate']:.1f} % ({100 * r['grasp_success_ci95'][0]:.1f}-{100 * r['grasp_success_ci95'][1]:.1f})" if r["attempts"] else "-"
         failures = ", ".join(f"{n} {k}" for k, n in r["reasons"].items() if k != "success")
         print(f"{r['variant']:20s} {r['rounds']:6d} {r['attempts']:8d}  {rate:24s} {r['wall_s']:7.0f}  {failures}")
-    print("no seal: face more than 3 mm short of the surface / no contact / other; median |predicted step - model step| at the executed poses")
+    print("no seal, by the executor's first unmet condition at the reached pose; median |predicted step - model step| over all attempts; "
+          "median predicted and model step of the no-seal attempts")
     for r in rows:
+        causes = ", ".join(f"{n} {cause}" for cause, n in r["no_seal"].items() if n) or "none"
         step = "-" if r["median_step_difference_mm"] is None else f"{r['median_step_difference_mm']:.2f} mm"
-        print(f"{r['variant']:20s} {r['no_seal']['gap over tolerance']} / {r['no_seal']['no contact']} / {r['no_seal']['other']}; {step}")
+        steps = "-" if r["no_seal_median_steps_mm"] is None else "{:.2f} / {:.2f} mm".format(*r["no_seal_median_steps_mm"])
+        print(f"{r['variant']:20s} {causes}; {step}; {steps}")
     print(f"load {os.getloadavg()[0]:.2f}")
     if args.json:
         for r in rows:

@@ -7,7 +7,7 @@ of grippers that fail often (whose rounds end early) clear more piles. Every fin
 --out as a JSON line (the `biggrasp.sim.benchmark.summarise` figures, the rounds, the wall time); --table
 prints the markdown table of a finished --out file.
 
-    python benchmarks/pick_table.py --out runs/pick_table.jsonl [--min-attempts 100] [--workers 2]
+    python benchmarks/pick_table.py --out runs/pick_table.jsonl [--min-attempts 100] [--workers 2] [--approach network|depth]
     python benchmarks/pick_table.py --out runs/pick_table.jsonl --table
 """
 
@@ -25,7 +25,8 @@ PLANNERS = ("centroid", "oracle")
 FIRST_ROUNDS = 25  # every cell clears at least these piles (the chameleon's cells reach 100 attempts in about 25)
 
 
-def run_cell(objects: str, layout: str, gripper: str, planner: str, min_attempts: int, seed: int, per_round: int, workers: int) -> dict:
+def run_cell(objects: str, layout: str, gripper: str, planner: str, min_attempts: int, seed: int, per_round: int, workers: int,
+             approach: str | None = None) -> dict:
     from biggrasp.sim.benchmark import PickBenchmarkConfig, run_rounds, summarise
 
     records: list[dict] = []
@@ -33,7 +34,7 @@ def run_cell(objects: str, layout: str, gripper: str, planner: str, min_attempts
     rounds = FIRST_ROUNDS
     while True:
         start = len(records)
-        config = PickBenchmarkConfig(gripper=gripper, planner=planner, objects=objects, layout=layout, rounds=rounds,
+        config = PickBenchmarkConfig(gripper=gripper, planner=planner, approach=approach, objects=objects, layout=layout, rounds=rounds,
                                      objects_per_round=per_round, seed=seed + start)
         for record in run_rounds(config, workers):
             record.pop("document", None)
@@ -48,7 +49,8 @@ def run_cell(objects: str, layout: str, gripper: str, planner: str, min_attempts
         rounds = max(2, math.ceil((min_attempts - attempts) / max(per, 0.5) * 1.1))
     summary = summarise(records)
     # the summary's "objects" is the piles' object count; the cell's object set is "object_set"
-    return {**summary, "object_set": objects, "layout": layout, "gripper": gripper, "planner": planner, "seed": seed, "objects_per_round": per_round,
+    return {**summary, "object_set": objects, "layout": layout, "gripper": gripper, "planner": planner, "approach": approach, "seed": seed,
+            "objects_per_round": per_round,
             "wall_s": time.perf_counter() - t0, "workers": workers}
 
 
@@ -61,7 +63,8 @@ def table(rows: list[dict]) -> str:
 
     for r in rows:
         failures = ", ".join(f"{n} {why}" for why, n in r["reasons"].items() if why != "success") or "none"
-        lines.append(f"| {r['object_set']} | {r['layout']} | {r['gripper']} | {r['planner']} | {r['rounds']} | {r['attempts']} | "
+        planner = r["planner"] + (f" (--approach {r['approach']})" if r.get("approach") else "")
+        lines.append(f"| {r['object_set']} | {r['layout']} | {r['gripper']} | {planner} | {r['rounds']} | {r['attempts']} | "
                      f"{pct(r['grasp_success_rate'], r['grasp_success_ci95'])} | {pct(r['declutter_rate'], r['declutter_ci95'])} | {failures} |")
     return "\n".join(lines)
 
@@ -76,6 +79,8 @@ def main() -> None:
     parser.add_argument("--grippers", default=",".join(GRIPPERS))
     parser.add_argument("--planners", default=",".join(PLANNERS))
     parser.add_argument("--groups", default=",".join(f"{o}/{l}" for o, l in GROUPS), help="objects/layout pairs, comma-separated")
+    parser.add_argument("--approach", choices=("network", "depth"), default=None,
+                        help="the bignet planners' approach axis (default: the planner's); the other planners take the labels' pose")
     parser.add_argument("--table", action="store_true", help="print the markdown table of --out and stop")
     args = parser.parse_args()
     done = [json.loads(line) for line in args.out.read_text().splitlines() if line.strip()] if args.out.exists() else []
@@ -85,18 +90,19 @@ def main() -> None:
                                  PLANNERS.index(r["planner"]) if r["planner"] in PLANNERS else 99))
         print(table(done))
         return
-    have = {(r["object_set"], r["layout"], r["gripper"], r["planner"]) for r in done}
+    have = {(r["object_set"], r["layout"], r["gripper"], r["planner"], r.get("approach")) for r in done}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     for group in args.groups.split(","):
         objects, layout = group.split("/")
         for gripper in args.grippers.split(","):
             for planner in args.planners.split(","):
-                if (objects, layout, gripper, planner) in have:
+                approach = args.approach if planner.partition(":")[0] == "bignet" else None
+                if (objects, layout, gripper, planner, approach) in have:
                     continue
-                row = run_cell(objects, layout, gripper, planner, args.min_attempts, args.seed, args.objects_per_round, args.workers)
+                row = run_cell(objects, layout, gripper, planner, args.min_attempts, args.seed, args.objects_per_round, args.workers, approach)
                 with args.out.open("a") as f:
                     f.write(json.dumps(row) + "\n")
-                print(f"{objects} {layout} {gripper} {planner}: {row['attempts']} attempts in {row['rounds']} rounds, "
+                print(f"{objects} {layout} {gripper} {planner}{'' if approach is None else ' --approach ' + approach}: {row['attempts']} attempts in {row['rounds']} rounds, "
                       f"grasp success {100 * row['grasp_success_rate']:.1f} %, declutter {100 * row['declutter_rate']:.1f} %, {row['wall_s']:.0f} s", flush=True)
 
 

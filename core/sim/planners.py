@@ -16,9 +16,12 @@ mask cut down to them), and turns the one it prefers into a `Grasp` through the 
 - ``bignet:CKPT``: a trained BIG-Net checkpoint (`biggrasp train`) of the same gripper: its maps of the
   view's depth, decoded as the gripper's head declares (the best peak of the smoothed quality, posed along
   the predicted direction and, for a jaw, the predicted angle; top-layer objects first where the decoding
-  says so, and never a pixel whose predicted ``holds`` is below 0.5 where the head predicts it). The contact model evaluates that pose for the
-  executor (as it does wherever the arm ends up), and a predicted gripping step (a ``step`` map) sets how
-  deep the gripper goes: the robot does what the network says. One pixel's pose evaluated.
+  says so, and never a pixel whose predicted ``holds`` is below 0.5 where the head predicts it). Where the
+  head predicts a direction map and no yaw, the approach is by default the depth image's surface normal at
+  that pixel instead (`ApproachConfig`, `biggrasp.render.depth_normals`: smoothed over the labels' radius,
+  from the depth alone); ``approach="network"`` keeps the predicted direction. The contact model evaluates
+  that pose for the executor (as it does wherever the arm ends up), and a predicted gripping step (a
+  ``step`` map) sets how deep the gripper goes. One pixel's pose evaluated.
 """
 
 from __future__ import annotations
