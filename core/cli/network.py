@@ -192,7 +192,7 @@ def plan(
     top: Annotated[int, typer.Option("--top", help="at most this many grasps, best first", min=1, max=10000)] = 5,
     seed: Annotated[int, typer.Option("--seed", help="depth noise of --scene and the random planner's choice", min=0, max=MAX_SEED)] = 0,
     config: Annotated[Optional[Path], typer.Option("--config", help="YAML/JSON PipelineConfig whose camera and table take --depth (default: scenario s1)")] = None,
-    approach: Annotated[Optional[str], typer.Option("--approach", help="planner network: the direction from the network's map ('network') or the input depth's surface normal at the pixel ('depth', the network's direction then given as world d_network); default: depth")] = None,
+    approach: Annotated[Optional[str], typer.Option("--approach", help="planner network: the direction from the network's map ('network') or the input depth's surface normal at the pixel ('depth', the network's direction then given as world d_network; the default for heads that predict a direction and no yaw)")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
 ) -> None:
     """Ranked grasps from one depth image: pixel, direction, quality and step in image, camera, world and robot frames."""
