@@ -36,8 +36,8 @@ VARIANTS = ("network", "depth", "network+model-step", "depth+model-step", "label
 
 
 def make_variant(name: str, checkpoint: str, gripper: str):
-    """The planner of a variant (see the module docstring) and its log of (predicted step, model step, angle
-    between the network's and the depth image's axes in degrees) per grasp it chose."""
+    """The planner of a variant (see the module docstring); its `log` gets the predicted step and the contact
+    model's step at the pose (metres) of every grasp it chooses."""
     from biggrasp.render.depth_normals import ApproachConfig
     from biggrasp.sim.planners import BigNetPlanner, Choice, grasp_of
 
@@ -45,7 +45,6 @@ def make_variant(name: str, checkpoint: str, gripper: str):
     model_step = name.endswith("+model-step")
 
     class Variant(BigNetPlanner):
-        log: list = []
 
         def gripping_depth(self, ranked, evaluated):
             from biggrasp.network.plan import STEP_MAP
@@ -55,7 +54,6 @@ def make_variant(name: str, checkpoint: str, gripper: str):
             return evaluated.depth_m if model_step else super().gripping_depth(ranked, evaluated)
 
     class Labels(BigNetPlanner):
-        log: list = []
 
         def choose(self, view, scene, model, executor, rng):
             from biggrasp.grasp_picking import pick_grasps
