@@ -173,7 +173,7 @@ def _fastest(rows: list[dict], variants: dict[str, object], device) -> tuple[str
     return best, variants[best]
 
 
-def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants: dict[str, object]) -> list[dict]:
+def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants: dict[str, object], approach: str | None = None) -> list[dict]:
     """Milliseconds from a 240 x 240 depth image (a built-in s1 scene, rendered once, with the camera's noise)
     to 5 ranked grasp poses, with the fastest network variant of `latency_rows` on `device`:
 
@@ -203,7 +203,8 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
     from biggrasp.layers import top_layer_mask
     from biggrasp.network.bignet import BigNet
     from biggrasp.network.graphed_plan import GraphedPlanner
-    from biggrasp.network.plan import decode, network_outputs, plan_network, planned_grasps
+    from biggrasp.network.plan import approached_grasps, decode, network_outputs, plan_network, planned_grasps
+    from biggrasp.render.depth_normals import ApproachConfig
     from biggrasp.pipeline import PipelineConfig, ScenePipeline
     from biggrasp.plugin_manager import load_registry
     from biggrasp.robots.iiwa14 import RobotPlacement
@@ -214,6 +215,7 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
     base = RobotPlacement().base_T()
     name, net = _fastest(rows, variants, device)  # a module, or torch.compile's wrapper of one (its .head, its parameters)
     decoding = net.head.decoding.with_updates(max_grasps=5)
+    along = ApproachConfig(source=approach)  # plan_network's and the graphed planner's approach (None: the planners' default)
 
     def maps_on_device():
         maps = network_outputs(net, depth)
@@ -223,11 +225,13 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
     def new(maps):
         return decode(maps, view.mask, view, decoding, base, 5)
 
-    def old(maps):
+    def old_ranked(maps):
         host = {k: v.cpu().numpy() if isinstance(v, torch.Tensor) else v for k, v in maps.items()}
         preferred = top_layer_mask(view) if decoding.prefer_top_layer else None
-        return planned_grasps(grasp_picking_reference.pick_grasps(host, view.mask, view, decoding, preferred, extra_maps=("step",)),
-                              view, decoding, base)
+        return grasp_picking_reference.pick_grasps(host, view.mask, view, decoding, preferred, extra_maps=("step",))
+
+    def old(maps):
+        return planned_grasps(old_ranked(maps), view, decoding, base)
 
     graphed_name = name if isinstance(net, BigNet) else "bf16 fused"
     graph_ms = {r["variant"]: r["median_ms"] for r in rows if r["device"] == str(device) and r["size"] == 240 and "error" not in r}
@@ -241,7 +245,7 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
         print(f"  {device} graphed planner ({graphed_name}) failed: {graphed_error}", file=sys.stderr)
 
     def graphed_call():
-        return planner.plan(view, base, depth=depth) if planner is not None else None
+        return planner.plan(view, base, depth=depth, approach=along) if planner is not None else None
 
     def graphed_steps():  # the device's share of graphed_call: both steps replayed, then the wait for them
         if planner is not None:
@@ -252,7 +256,7 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
     with torch.no_grad():
         for _ in range(3):  # warm-up
             maps = maps_on_device()
-            new(maps), old(maps), plan_network(net, view, base, top=5, depth=depth), graphed_call(), graphed_steps()
+            new(maps), old(maps), plan_network(net, view, base, top=5, depth=depth, approach=along), graphed_call(), graphed_steps()
         for _ in range(repeats):
             t0 = time.perf_counter()
             maps = maps_on_device()
@@ -261,7 +265,7 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
             t2 = time.perf_counter()
             reference = old(maps)
             t3 = time.perf_counter()
-            whole = plan_network(net, view, base, top=5, depth=depth)
+            whole = plan_network(net, view, base, top=5, depth=depth, approach=along)
             t4 = time.perf_counter()
             graphed = graphed_call()
             t5 = time.perf_counter()
@@ -271,16 +275,17 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
                 times[key].append(1e3 * dt)
     same = [g.pixel for g in grasps] == [g.pixel for g in reference] == [g.pixel for g in whole]
     row = {"device": str(device), "network_variant": name, "grasps": len(grasps), "foreground_px": int(view.mask.sum()),
-           "same_grasps_as_reference": same, "repeats": repeats, "graphed_variant": graphed_name, "graphed_error": graphed_error}
+           "same_grasps_as_reference": same, "repeats": repeats, "graphed_variant": graphed_name, "graphed_error": graphed_error,
+           "approach": along.resolve(decoding)}
     if planner is None:
         del times["graphed"], times["graphed steps"]
     else:
         row["graphed_captured"] = planner.captured
         row["graphed_grasps"] = len(graphed)
         # the reference decoding of the planner's own maps (of the last call's depth, the benchmark's one image)
-        row["graphed_same_as_reference"] = _same_grasps(graphed, old(planner.maps()))
+        row["graphed_same_as_reference"] = _same_grasps(graphed, approached_grasps(old_ranked(planner.maps()), view, depth, decoding, base, along))
         with torch.no_grad():
-            row["graphed_same_as_plan_network"] = _same_grasps(graphed, plan_network(variants[graphed_name], view, base, top=5, depth=depth))
+            row["graphed_same_as_plan_network"] = _same_grasps(graphed, plan_network(variants[graphed_name], view, base, top=5, depth=depth, approach=along))
             # where not, whether the network gave other maps (cuDNN may choose a nondeterministic algorithm)
             eager_maps = {k: v.cpu().numpy() for k, v in network_outputs(variants[graphed_name], depth).items()}
         row["graphed_maps_equal_eager"] = all(np.array_equal(v, eager_maps[k]) for k, v in planner.maps().items())
@@ -434,6 +439,8 @@ def main() -> None:
     parser.add_argument("--loader-batch", type=int, default=16, help="scenes per batch of the loader figures (the paper trains with 80)")
     parser.add_argument("--loader-only", action="store_true", help="with --data: only the loader figures")
     parser.add_argument("--only", choices=("latency", "depth-to-pose", "training"), default=None, help="one section of the figures")
+    parser.add_argument("--approach", choices=("network", "depth"), default=None,
+                        help="depth to pose: the approach of plan_network and the graphed planner (default: the planners' own, the depth normal for the chameleon)")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
 
@@ -456,7 +463,7 @@ def main() -> None:
             if args.only != "depth-to-pose":
                 report["latency"] += rows
         if args.only in (None, "depth-to-pose"):
-            report["depth_to_pose"] += depth_to_pose(args.gripper, device, args.repeats, rows, variants)
+            report["depth_to_pose"] += depth_to_pose(args.gripper, device, args.repeats, rows, variants, args.approach)
         if args.only not in (None, "training"):
             continue
         cuda = device.type == "cuda"
@@ -486,7 +493,7 @@ def main() -> None:
         else:
             print(f"{r['device']:8s} {r['size']:5d} {r['variant']:16s} {r['median_ms']:10.2f} {r['min_ms']:10.2f} {r['speedup_vs_eager']:8.2f}")
     for r in report["depth_to_pose"]:
-        print(f"depth to pose {r['device']} ({r['network_variant']}, 240 x 240, {r['grasps']} grasps, median / min of {r['repeats']}): "
+        print(f"depth to pose {r['device']} ({r['network_variant']}, 240 x 240, {r['grasps']} grasps, approach {r['approach']}, median / min of {r['repeats']}): "
               f"{r['depth_to_pose_ms']:.2f} / {r['depth_to_pose_min_ms']:.2f} ms; network {r['network_ms']:.2f} / {r['network_min_ms']:.2f} ms, "
               f"decode {r['decode_ms']:.2f} / {r['decode_min_ms']:.2f} ms")
         print(f"decode {r['device']}: on the device {r['decode_ms']:.2f} ms, NumPy reference {r['decode_reference_ms']:.2f} ms: "

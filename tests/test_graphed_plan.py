@@ -19,6 +19,7 @@ from biggrasp.network import BigNetConfig, bignet
 from biggrasp.network.graphed_plan import GraphedPlanner
 from biggrasp.network.inference import for_inference
 from biggrasp.network.plan import plan_network, planned_grasps
+from biggrasp.render.depth_normals import ApproachConfig
 from biggrasp.render.view import RenderedView
 from biggrasp.robots.iiwa14 import RobotPlacement
 from small_scenes import small_scene_pipeline
@@ -129,11 +130,17 @@ def test_planner_gives_the_reference_decoding_of_its_maps_and_plan_networks_gras
     model = for_inference(net, device=device).to(dtype)
     planner = GraphedPlanner(model, view.shape, top=5)
     assert planner.captured == (device == "cuda")
+    along_network = ApproachConfig(source="network")
     for depth in (*depths, depths[0]):  # each image replaces the last in the static buffers
-        got = planner.plan(view, BASE, depth=depth, scene=scene)
+        got = planner.plan(view, BASE, depth=depth, scene=scene, approach=along_network)
         assert len(got) == 5
         _same_plans(got, _reference_plan(planner, view, scene))
-        _same_plans(got, plan_network(model, view, BASE, top=5, depth=depth, scene=scene))
+        _same_plans(got, plan_network(model, view, BASE, top=5, depth=depth, scene=scene, approach=along_network))
+        # the default approach (the chameleon's: the depth image's normal) as plan_network's, the same pixels
+        by_default = planner.plan(view, BASE, depth=depth, scene=scene)
+        _same_plans(by_default, plan_network(model, view, BASE, top=5, depth=depth, scene=scene))
+        assert [g.pixel for g in by_default] == [g.pixel for g in got]
+        assert any(not np.allclose(a.direction_world, b.direction_world) for a, b in zip(by_default, got))
     # without the scene, the view's own top layer (as plan_network finds it)
     _same_plans(planner.plan(view, BASE, depth=depths[1]), plan_network(model, view, BASE, top=5, depth=depths[1]))
 

@@ -27,7 +27,7 @@ from biggrasp.errors import NetworkError
 from biggrasp.grasp_picking import RankedGrasps, pixel_map_names, poses_at, ranked_rows, unpack_rows
 from biggrasp.layers import top_layer_mask
 from biggrasp.network.bignet import BigNet
-from biggrasp.network.plan import STEP_MAP, PlannedGrasp, planned_grasps
+from biggrasp.network.plan import STEP_MAP, PlannedGrasp, approached_grasps
 from biggrasp.render.view import RenderedView
 
 WARMUP_CALLS = 3  # before capture, on a side stream (cuDNN and the caching allocator settle)
@@ -131,16 +131,18 @@ class GraphedPlanner:
             raise NetworkError(f"{name} has shape {a.shape}; this planner was captured for {self.shape[0]} x {self.shape[1]} images")
         return a.astype(dtype, copy=False)
 
-    def plan(self, view: RenderedView, T_world_robot: np.ndarray, *, depth: np.ndarray | None = None, scene=None) -> list[PlannedGrasp]:
-        """`biggrasp.network.plan.plan_network(network, view, T_world_robot, top=top, depth=depth, scene=scene)`:
-        grasps from the network's maps of `depth` ((H, W) float metres; default the view's) inside the view's
-        foreground, the top-layer preference from `scene` when given, else from the view."""
+    def plan(self, view: RenderedView, T_world_robot: np.ndarray, *, depth: np.ndarray | None = None, scene=None,
+             approach=None) -> list[PlannedGrasp]:
+        """`biggrasp.network.plan.plan_network(network, view, T_world_robot, top=top, depth=depth, scene=scene,
+        approach=approach)`: grasps from the network's maps of `depth` ((H, W) float metres; default the view's)
+        inside the view's foreground, the top-layer preference from `scene` when given, else from the view,
+        approached as `approach` says (on the host, after the one copy back)."""
         with torch.cuda.device(self.device) if self.captured else contextlib.nullcontext():  # the graphs replay on that device's current stream
             rows = self._rows_of(view, depth, scene)
         picked, scores, values = unpack_rows(rows, self.shape[1], self.channels)  # copies the peaks' rows out of the buffer
         vs, us = picked[:, 0], picked[:, 1]
         ranked = RankedGrasps.of(poses_at(view, self.decoding, vs, us, values), vs, us, scores, values, self.decoding)
-        return planned_grasps(ranked, view, self.decoding, T_world_robot)
+        return approached_grasps(ranked, view, view.depth if depth is None else depth, self.decoding, T_world_robot, approach)
 
     def _rows_of(self, view: RenderedView, depth: np.ndarray | None, scene) -> np.ndarray:
         """The ranked rows of one image on the host (a view of the staging buffer on CUDA: read before the next call)."""

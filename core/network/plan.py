@@ -193,20 +193,26 @@ def plan_network(model, view: RenderedView, T_world_robot: np.ndarray, *, top: i
                  approach=None) -> list[PlannedGrasp]:
     """Grasps from the network's maps of `depth` (default the view's), decoded on the model's device inside
     the view's foreground (`scene`: the pile the view shows, when known, for the top-layer preference),
-    approached as `approach` (`ApproachConfig`; None: its defaults) says: along the predicted direction, or
-    along the surface normal of that same depth image (`with_approach`; each grasp then also carries the
-    network's direction, `PlannedGrasp.network_direction_world`)."""
+    approached as `approach` (`ApproachConfig`; None: its defaults) says (`approached_grasps`)."""
+    image = view.depth if depth is None else depth
+    decoding = model.head.decoding
+    ranked = ranked_grasps(network_outputs(model, image), view.mask, view, decoding, top, scene)
+    return approached_grasps(ranked, view, image, decoding, T_world_robot, approach)
+
+
+def approached_grasps(ranked, view: RenderedView, depth: np.ndarray, decoding, T_world_robot: np.ndarray, approach=None) -> list[PlannedGrasp]:
+    """`ranked` (`RankedGrasps` decoded from a network's maps of `depth`) as planned grasps, approached as
+    `approach` (`ApproachConfig`; None: its defaults) says: along the predicted direction, or along the surface
+    normal of `depth` (`with_approach`; each grasp then also carries the network's direction,
+    `PlannedGrasp.network_direction_world`)."""
     import dataclasses
 
     from biggrasp.render.depth_normals import ApproachConfig
 
     approach = ApproachConfig() if approach is None else approach
-    image = view.depth if depth is None else depth
-    decoding = model.head.decoding
-    ranked = ranked_grasps(network_outputs(model, image), view.mask, view, decoding, top, scene)
     if approach.resolve(decoding) == "network":
         return planned_grasps(ranked, view, decoding, T_world_robot)
-    grasps = planned_grasps(with_approach(ranked, image, view.camera, decoding, approach), view, decoding, T_world_robot)
+    grasps = planned_grasps(with_approach(ranked, depth, view.camera, decoding, approach), view, decoding, T_world_robot)
     return [dataclasses.replace(g, network_direction_world=np.asarray(ranked.poses.approach[g.rank], dtype=np.float64)) for g in grasps]
 
 
