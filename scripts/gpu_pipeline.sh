@@ -26,10 +26,10 @@
 #   BATCH         scenes per step                      (80, the paper's)
 #   TRAIN_LIMIT   train's --time-limit, s              (480)
 #   VAL_EVERY     validate every N steps               (200)
-#   S2_SCENES, S3_SCENES  test scenes of s2 and s3; 0 skips one (16 each)
+#   S2_SCENES, S3_SCENES  test scenes of s2 and s3; 0 skips one (16 each; see also S1_TEST_SCENES)
 #   EVAL_LIMIT    generate's --time-limit for each of them, s  (150)
 #   EVAL_SHARD    their scenes per shard (a worker each)  (4)
-#   TEST_SEED     seed of the s2 / s3 test scenes      (1000000000: never a training seed)
+#   TEST_SEED     seed of the s1 / s2 / s3 test scenes (1000000000: never a training seed)
 #   CONFIG        a PipelineConfig for s1 instead of --scenario s1 (the dry run's small scenes)
 #   EVAL_CONFIG   a PipelineConfig for s2 and s3 instead of their scenarios
 #   NETWORK       a BigNetConfig file (the dry run's narrow network; default: the paper's)
