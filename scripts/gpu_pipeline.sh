@@ -201,5 +201,5 @@ case "$stage" in
     evaluate) do_evaluate ;;
     export) do_export ;;
     all) do_generate; do_train; do_evaluate; do_export ;;
-    *) sed -n '2,40p' "$0" >&2; exit 2 ;;
+    *) sed -n '2,/^set -euo pipefail/p' "$0" | sed '$d' >&2; exit 2 ;;
 esac
