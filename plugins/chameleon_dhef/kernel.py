@@ -116,6 +116,33 @@ def _gap(f: FieldArrays, q: wp.vec3, a: wp.vec3, t: float):
 
 
 @wp.func
+def _bracket(t: float, ft: float, o: int, t_lo: float, t_hi: float, o_lo: int, has_lo: int, has_hi: int):
+    """The search's bracket after evaluating t (gap ft, owner o): t becomes its upper end where the line is
+    above the surface (ft > 0), else its lower end with its owner."""
+    if ft > 0.0:
+        t_hi = t
+        has_hi = 1
+    else:
+        t_lo = t
+        o_lo = o
+        has_lo = 1
+    return t_lo, t_hi, o_lo, has_lo, has_hi
+
+
+@wp.func
+def _newton_next(t: float, ft: float, d: float, t_lo: float, t_hi: float, bracket: int, reach: float):
+    """The search's next t: a Newton step of at most `reach`, bisection where a bracketed step leaves the
+    bracket; an unbracketed search doubles its reach. Returns (t, reach)."""
+    tn = t + wp.clamp(-ft / d, -reach, reach)
+    if bracket == 1:
+        if not (tn > wp.min(t_lo, t_hi) and tn < wp.max(t_lo, t_hi)):
+            tn = (t_lo + t_hi) * 0.5
+    else:
+        reach = reach * 2.0
+    return tn, reach
+
+
+@wp.func
 def _surface(f: FieldArrays, q: wp.vec3, a: wp.vec3, guess: float, r_step: float):
     """`reference.surface_along` for one line: t and the owner where Q + t a meets the surface."""
     if a[0] == 0.0 and a[1] == 0.0:
@@ -136,33 +163,15 @@ def _surface_tilted(f: FieldArrays, q: wp.vec3, a: wp.vec3, guess: float, r_step
     o_lo = int(0)
     has_lo = int(0)
     has_hi = int(0)
-    if ft > 0.0:
-        t_hi = t
-        has_hi = 1
-    else:
-        t_lo = t
-        o_lo = o
-        has_lo = 1
+    t_lo, t_hi, o_lo, has_lo, has_hi = _bracket(t, ft, o, t_lo, t_hi, o_lo, has_lo, has_hi)
     reach = _NEWTON_REACH * r_step
     for _k in range(_ROOT_STEPS):
         bracket = has_lo * has_hi
         if bracket == 1 and wp.abs(t_hi - t_lo) <= _BRACKET_TOL:
             return t_lo, o_lo
-        tn = t + wp.clamp(-ft / d, -reach, reach)
-        if bracket == 1:
-            if not (tn > wp.min(t_lo, t_hi) and tn < wp.max(t_lo, t_hi)):
-                tn = (t_lo + t_hi) * 0.5
-        else:
-            reach = reach * 2.0
-        t = tn
+        t, reach = _newton_next(t, ft, d, t_lo, t_hi, bracket, reach)
         ft, o, d = _gap(f, q, a, t)
-        if ft > 0.0:
-            t_hi = t
-            has_hi = 1
-        else:
-            t_lo = t
-            o_lo = o
-            has_lo = 1
+        t_lo, t_hi, o_lo, has_lo, has_hi = _bracket(t, ft, o, t_lo, t_hi, o_lo, has_lo, has_hi)
         if wp.abs(ft) <= _TOL:
             return t, o
     if has_lo * has_hi == 0:
@@ -698,13 +707,7 @@ def _search(f: FieldArrays, q: wp.vec3, a: wp.vec3, guess: float, r_step: float)
         if not (d >= _NEWTON_MIN * a[2]):
             d = a[2]
         ft = q[2] + t * a[2] - h
-        if ft > 0.0:
-            t_hi = t
-            has_hi = 1
-        else:
-            t_lo = t
-            o_lo = o
-            has_lo = 1
+        t_lo, t_hi, o_lo, has_lo, has_hi = _bracket(t, ft, o, t_lo, t_hi, o_lo, has_lo, has_hi)
         if wp.abs(ft) <= _TOL:
             return t, o
         if k == _ROOT_STEPS:
@@ -712,13 +715,7 @@ def _search(f: FieldArrays, q: wp.vec3, a: wp.vec3, guess: float, r_step: float)
         bracket = has_lo * has_hi
         if bracket == 1 and wp.abs(t_hi - t_lo) <= _BRACKET_TOL:
             return t_lo, o_lo
-        tn = t + wp.clamp(-ft / d, -reach, reach)
-        if bracket == 1:
-            if not (tn > wp.min(t_lo, t_hi) and tn < wp.max(t_lo, t_hi)):
-                tn = (t_lo + t_hi) * 0.5
-        else:
-            reach = reach * 2.0
-        t = tn
+        t, reach = _newton_next(t, ft, d, t_lo, t_hi, bracket, reach)
     if has_lo * has_hi == 0:
         return t, -1
     return t, o
