@@ -81,9 +81,10 @@ fi
 read -r -a BG <<<"$BIGGRASP"
 
 S1="${S1:-$WORK/s1}" S1T="$WORK/s1-test" S2="$WORK/s2" S3="$WORK/s3"
-if [[ "$GRIPPER" == chameleon_dhef ]]; then RUN="${RUN:-$WORK/run}"; else RUN="${RUN:-$WORK/run-$GRIPPER}"; fi
+suffix="-$GRIPPER"  # of another gripper's run and files; the chameleon's keep the names they had
+[[ "$GRIPPER" == chameleon_dhef ]] && suffix=""
+RUN="${RUN:-$WORK/run$suffix}" TAG="${TAG:-$suffix}"
 CHECKPOINT="${CHECKPOINT:-$RUN}"
-if [[ "$GRIPPER" == chameleon_dhef ]]; then TAG="${TAG:-}"; else TAG="${TAG:--$GRIPPER}"; fi
 case "$LAYOUT" in stacked|isolated) ;; *) echo "LAYOUT must be stacked or isolated, not '$LAYOUT'" >&2; exit 2 ;; esac
 mkdir -p "$WORK"
 
