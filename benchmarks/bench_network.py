@@ -3,7 +3,7 @@ present, on CUDA. Nothing is asserted; every figure is measured in this run.
 
     python benchmarks/bench_network.py [--threads 2] [--repeats 15] [--gripper chameleon_dhef] [--json PATH]
                                        [--device cpu|cuda|all] [--train-batch N] [--data DIR]
-                                       [--only latency|depth-to-pose|training]
+                                       [--only latency|depth-to-pose|training] [--max-autotune]
 
 Latency variants (the chameleon head, the paper's backbone, random weights with BatchNorm statistics
 moved off their initial values):
@@ -18,6 +18,9 @@ moved off their initial values):
 * ``bf16 fused subpixel`` ``bf16 fused`` with each decoder's last stride-2 transposed conv computed as one conv
   and a pixel shuffle (`biggrasp.network.subpixel`: the same sums in another order); ``bf16 graph subpixel``
   (CUDA) the same as an autotuned CUDA graph. Training is also timed with the sub-pixel decoders.
+* ``fp16 fused``, ``fp16 graph autotuned``  CUDA only: ``bf16 fused`` and ``bf16 graph autotuned`` in float16
+  (the shipped models' precision) instead of bfloat16; with ``--max-autotune`` also ``fp16 max-autotune``
+  (``torch.compile(mode="max-autotune")``: inductor's own kernels where they beat cuDNN, in CUDA graphs)
 
 Each latency is the median (and minimum) over ``--repeats`` calls after warm-up, the variants called in turn
 (so that the load of a shared machine weighs on all alike), synchronising CUDA around every call. The target of the project: <= 150 ms on 2 CPU cores, <= 1 ms on one H100 (paper: 6.34 ms on an
@@ -101,7 +104,7 @@ class autotuned:
         return getattr(self.fn, name)
 
 
-def latency_rows(gripper: str, device, repeats: int, sizes: tuple[int, ...] = (240, 480)) -> tuple[list[dict], dict[str, object]]:
+def latency_rows(gripper: str, device, repeats: int, sizes: tuple[int, ...] = (240, 480), max_autotune: bool = False) -> tuple[list[dict], dict[str, object]]:
     """The latency rows at `sizes`, and the variants that ran at 240 x 240 (name -> module, or a compiled or
     autotuned wrapper of one), for the depth-to-pose figures to reuse (compiling a CUDA graph variant again
     would take another minute)."""
@@ -136,6 +139,14 @@ def latency_rows(gripper: str, device, repeats: int, sizes: tuple[int, ...] = (2
             variants.append(("bf16 graph autotuned", autotuned(torch.compile(for_inference(model, device=device).to(torch.bfloat16), mode="reduce-overhead",
                                                                             dynamic=False)), torch.bfloat16, True))
             variants.append(("bf16 graph subpixel", autotuned(torch.compile(subpixel_bf16(), mode="reduce-overhead", dynamic=False)), torch.bfloat16, True))
+            # float16 (the shipped models' storage precision): cuDNN's 9 x 9 transposed conv is faster in it than in bf16
+            fused_fp16 = for_inference(model, device=device).to(torch.float16)
+            variants.append(("fp16 fused", fused_fp16, torch.float16, True))
+            variants.append(("fp16 graph autotuned", autotuned(torch.compile(for_inference(model, device=device).to(torch.float16), mode="reduce-overhead",
+                                                                            dynamic=False)), torch.float16, True))
+            if max_autotune:  # inductor times its own Triton kernels against cuDNN per layer (minutes of compiling)
+                variants.append(("fp16 max-autotune", autotuned(torch.compile(for_inference(model, device=device).to(torch.float16), mode="max-autotune",
+                                                                             dynamic=False)), torch.float16, True))
         x = (0.7 + 0.05 * torch.rand(1, 1, size, size)).to(device)
         inputs, usable, errors = {}, [], {}
         for name, fn, dtype, channels_last in variants:
@@ -186,8 +197,8 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
     * ``depth to pose``: `plan_network` itself, depth to poses in one call (on a GPU the host's top-layer
       mask runs while the network computes, so this may be less than network + decode);
     * ``graphed``: `GraphedPlanner.plan`, depth to poses in one call, its network ``bf16 fused`` on CUDA
-      (an eager module is what it captures; ``bf16 fused subpixel`` where the sub-pixel CUDA graph was the
-      faster of the two graphs) and on the CPU the fastest variant when that is a module;
+      (an eager module is what it captures; ``bf16 fused subpixel`` or ``fp16 fused`` where that one's CUDA graph
+      was the fastest) and on the CPU the fastest variant when that is a module;
     * ``graphed steps``: `GraphedPlanner.replay`, its network and decoding steps alone on the last call's
       inputs, then the wait for them (on CUDA the two graphs' device time and their launch).
 
@@ -235,8 +246,11 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
 
     graphed_name = name if isinstance(net, BigNet) else "bf16 fused"
     graph_ms = {r["variant"]: r["median_ms"] for r in rows if r["device"] == str(device) and r["size"] == 240 and "error" not in r}
-    if "bf16 fused subpixel" in variants and graph_ms.get("bf16 graph subpixel", float("inf")) < graph_ms.get("bf16 graph autotuned", float("inf")):
-        graphed_name = "bf16 fused subpixel"  # its CUDA graph beat the transposed convs' one
+    # the eager module whose CUDA graph was the fastest (the graphed planner captures its own graphs of it)
+    graph_of = {"bf16 graph autotuned": "bf16 fused", "bf16 graph subpixel": "bf16 fused subpixel", "fp16 graph autotuned": "fp16 fused"}
+    timed_graphs = [g for g in graph_of if g in graph_ms and graph_of[g] in variants]
+    if timed_graphs:
+        graphed_name = graph_of[min(timed_graphs, key=graph_ms.__getitem__)]
     planner, graphed_error = None, None
     try:
         planner = GraphedPlanner(variants[graphed_name], view.shape, top=5)  # captured here, on CUDA
@@ -441,6 +455,7 @@ def main() -> None:
     parser.add_argument("--only", choices=("latency", "depth-to-pose", "training"), default=None, help="one section of the figures")
     parser.add_argument("--approach", choices=("network", "depth"), default=None,
                         help="depth to pose: the approach of plan_network and the graphed planner (default: the planners' own, the depth normal for the chameleon)")
+    parser.add_argument("--max-autotune", action="store_true", help="CUDA: also time torch.compile(mode='max-autotune') in float16 (slow to compile)")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
 
@@ -459,7 +474,7 @@ def main() -> None:
         if args.only in (None, "latency", "depth-to-pose"):
             # depth to pose runs the fastest variant at 240 x 240: with --only depth-to-pose the variants are
             # timed at that size alone to find it, and those rows are not reported
-            rows, variants = latency_rows(args.gripper, device, args.repeats, (240, 480) if args.only != "depth-to-pose" else (240,))
+            rows, variants = latency_rows(args.gripper, device, args.repeats, (240, 480) if args.only != "depth-to-pose" else (240,), args.max_autotune)
             if args.only != "depth-to-pose":
                 report["latency"] += rows
         if args.only in (None, "depth-to-pose"):
