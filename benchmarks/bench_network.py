@@ -3,7 +3,7 @@ present, on CUDA. Nothing is asserted; every figure is measured in this run.
 
     python benchmarks/bench_network.py [--threads 2] [--repeats 15] [--gripper chameleon_dhef] [--json PATH]
                                        [--device cpu|cuda|all] [--train-batch N] [--data DIR]
-                                       [--only latency|depth-to-pose|training] [--max-autotune]
+                                       [--only latency|depth-to-pose|training] [--max-autotune] [--variants A,B]
 
 Latency variants (the chameleon head, the paper's backbone, random weights with BatchNorm statistics
 moved off their initial values):
@@ -104,7 +104,8 @@ class autotuned:
         return getattr(self.fn, name)
 
 
-def latency_rows(gripper: str, device, repeats: int, sizes: tuple[int, ...] = (240, 480), max_autotune: bool = False) -> tuple[list[dict], dict[str, object]]:
+def latency_rows(gripper: str, device, repeats: int, sizes: tuple[int, ...] = (240, 480), max_autotune: bool = False,
+                 only: set[str] | None = None) -> tuple[list[dict], dict[str, object]]:
     """The latency rows at `sizes`, and the variants that ran at 240 x 240 (name -> module, or a compiled or
     autotuned wrapper of one), for the depth-to-pose figures to reuse (compiling a CUDA graph variant again
     would take another minute)."""
@@ -147,6 +148,7 @@ def latency_rows(gripper: str, device, repeats: int, sizes: tuple[int, ...] = (2
             if max_autotune:  # inductor times its own Triton kernels against cuDNN per layer (minutes of compiling)
                 variants.append(("fp16 max-autotune", autotuned(torch.compile(for_inference(model, device=device).to(torch.float16), mode="max-autotune",
                                                                              dynamic=False)), torch.float16, True))
+        variants = [v for v in variants if only is None or v[0] in only]
         x = (0.7 + 0.05 * torch.rand(1, 1, size, size)).to(device)
         inputs, usable, errors = {}, [], {}
         for name, fn, dtype, channels_last in variants:
@@ -200,9 +202,11 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
       (an eager module is what it captures; ``bf16 fused subpixel`` or ``fp16 fused`` where that one's CUDA graph
       was the fastest) and on the CPU the fastest variant when that is a module;
     * ``graphed steps``: `GraphedPlanner.replay`, its network and decoding steps alone on the last call's
-      inputs, then the wait for them (on CUDA the two graphs' device time and their launch).
+      inputs, then the wait for them (on CUDA the two graphs' device time and their launch);
+    * ``host top-layer mask``, ``host approach``: two of the host's steps in a call, alone: the top-layer mask
+      of the view and, for the depth-normal approach, `depth_approach` at the 5 grasps' pixels.
 
-    The six are called in turn every repeat, so a shared machine's load weighs on all alike; the medians and
+    The eight are called in turn every repeat, so a shared machine's load weighs on all alike; the medians and
     minima are reported, and whether the decodings gave the same grasps: the device decoding, the reference
     and plan_network the same pixels; the graphed planner the same pixels, scores, step and holds values and
     poses (to 1e-12) as the reference decoding of its own maps and as plan_network with its module."""
@@ -266,7 +270,18 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
             planner.replay()
             _sync(device)
 
-    times: dict[str, list[float]] = {"network": [], "decode": [], "decode, NumPy reference": [], "depth to pose": [], "graphed": [], "graphed steps": []}
+    from biggrasp.network.plan import TABLE_TOLERANCE_M
+    from biggrasp.render.depth_normals import depth_approach
+
+    def host_mask():  # the host's share of a call: the top-layer mask ...
+        return top_layer_mask(view) if decoding.prefer_top_layer else None
+
+    def host_approach(grasps):  # ... and the depth-normal approach at the grasps' pixels
+        if along.resolve(decoding) == "depth" and grasps:
+            depth_approach(depth, view.camera, np.array([g.pixel for g in grasps]), along.radius_m, along.max_tilt_rad, min_height_m=TABLE_TOLERANCE_M)
+
+    times: dict[str, list[float]] = {"network": [], "decode": [], "decode, NumPy reference": [], "depth to pose": [], "graphed": [], "graphed steps": [],
+                                     "host top-layer mask": [], "host approach": []}
     with torch.no_grad():
         for _ in range(3):  # warm-up
             maps = maps_on_device()
@@ -285,7 +300,11 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
             t5 = time.perf_counter()
             graphed_steps()
             t6 = time.perf_counter()
-            for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)):
+            host_mask()
+            t7 = time.perf_counter()
+            host_approach(grasps)
+            t8 = time.perf_counter()
+            for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t7 - t6, t8 - t7)):
                 times[key].append(1e3 * dt)
     same = [g.pixel for g in grasps] == [g.pixel for g in reference] == [g.pixel for g in whole]
     row = {"device": str(device), "network_variant": name, "grasps": len(grasps), "foreground_px": int(view.mask.sum()),
@@ -456,6 +475,7 @@ def main() -> None:
     parser.add_argument("--approach", choices=("network", "depth"), default=None,
                         help="depth to pose: the approach of plan_network and the graphed planner (default: the planners' own, the depth normal for the chameleon)")
     parser.add_argument("--max-autotune", action="store_true", help="CUDA: also time torch.compile(mode='max-autotune') in float16 (slow to compile)")
+    parser.add_argument("--variants", default=None, help="comma-separated latency variants to time (default: all)")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
 
@@ -474,7 +494,8 @@ def main() -> None:
         if args.only in (None, "latency", "depth-to-pose"):
             # depth to pose runs the fastest variant at 240 x 240: with --only depth-to-pose the variants are
             # timed at that size alone to find it, and those rows are not reported
-            rows, variants = latency_rows(args.gripper, device, args.repeats, (240, 480) if args.only != "depth-to-pose" else (240,), args.max_autotune)
+            rows, variants = latency_rows(args.gripper, device, args.repeats, (240, 480) if args.only != "depth-to-pose" else (240,), args.max_autotune,
+                                          None if args.variants is None else {v.strip() for v in args.variants.split(",")})
             if args.only != "depth-to-pose":
                 report["latency"] += rows
         if args.only in (None, "depth-to-pose"):
@@ -525,7 +546,8 @@ def main() -> None:
                   f"{yes(r['graphed_same_as_plan_network'])} (plan_network, {r['graphed_variant']}; maps bit-equal to its eager call's: "
                   f"{yes(r['graphed_maps_equal_eager'])})")
             print(f"depth to pose {r['device']}, graphed planner: its two steps replayed alone {r['graphed_steps_ms']:.2f} / {r['graphed_steps_min_ms']:.2f} ms "
-                  f"(the rest of a call is the copies, the host's top-layer mask and posing)")
+                  f"(the rest of a call is the copies and the host's work: top-layer mask {r['host_top-layer_mask_ms']:.2f} ms, "
+                  f"approach {r['host_approach_ms']:.2f} ms ({r['approach']}), and posing)")
     for r in report["training"]:
         if "error" in r:
             print(f"training {r['device']}: compiled {r['compiled']}: {r['error']}")
