@@ -36,9 +36,24 @@ def approach_frames(approach: np.ndarray, yaw_rad: np.ndarray | float | None = N
     y = np.cross(a, x)
     if yaw_rad is not None:
         yaw = np.broadcast_to(np.asarray(yaw_rad, dtype=np.float64), (len(a),))
-        c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-        x, y = c * x + s * y, -s * x + c * y
+        x, y = _turned(x, y, np.cos(yaw)[:, None], np.sin(yaw)[:, None])
     return np.stack([x, y, a], axis=-1)
+
+
+def _turned(x: np.ndarray, y: np.ndarray, c: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Axes x, y turned about z = x × y by the angle of cosine c and sine s (broadcast)."""
+    return c * x + s * y, -s * x + c * y
+
+
+def yawed_frames(approach: np.ndarray, yaw_rad: np.ndarray) -> np.ndarray:
+    """Every yaw of every approach axis: (P, K, 3, 3) float64, ``approach_frames(approach[p], yaw_rad[k])`` at
+    [p, k], each value as that call gives it (the yaw-0 frame is made once per axis, each yaw's sine and
+    cosine once)."""
+    base = approach_frames(approach)
+    yaw = np.asarray(yaw_rad, dtype=np.float64).reshape(-1)
+    c, s = np.cos(yaw)[None, :, None], np.sin(yaw)[None, :, None]
+    x, y = _turned(base[:, None, :, 0], base[:, None, :, 1], c, s)
+    return np.stack([x, y, np.broadcast_to(base[:, None, :, 2], x.shape)], axis=-1)
 
 
 def orthonormality_error(rotation: np.ndarray) -> float:
@@ -86,6 +101,15 @@ class GraspPoses:
         """Poses at `position` (G, 3) with approach axes `approach` (G, 3), turned by `yaw_rad` about them."""
         position = np.asarray(position, dtype=np.float64).reshape(-1, 3)
         return cls(position, approach_frames(approach, yaw_rad).reshape(len(position), 3, 3))
+
+    @classmethod
+    def from_approach_yaws(cls, position: np.ndarray, approach: np.ndarray, yaw_rad: np.ndarray) -> "GraspPoses":
+        """Every yaw `yaw_rad` (K,) at every position (P, 3) with approach axes `approach` (P, 3): P * K poses,
+        position-major; the same poses as `from_approach` of the positions and axes repeated K times and the
+        yaws tiled P times."""
+        position = np.asarray(position, dtype=np.float64).reshape(-1, 3)
+        frames = yawed_frames(approach, yaw_rad)
+        return cls(np.repeat(position, frames.shape[1], axis=0), frames.reshape(-1, 3, 3))
 
     def __len__(self) -> int:
         return len(self.position)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from biggrasp.grasps import GraspPoses, GraspResults, WrenchLimits, approach_frames, orthonormality_error
+from biggrasp.grasps import GraspPoses, GraspResults, WrenchLimits, approach_frames, orthonormality_error, yawed_frames
 from biggrasp.maps import MapSpec, check_map, float16_error, float_storage
 from biggrasp.wrench import STANDARD_GRAVITY_M_S2, DisturbanceConfig, friction_polygon, load_wrenches, wrench_margins
 
@@ -80,6 +80,22 @@ def test_grasp_frames_keep_the_approach_axis_and_turn_by_the_yaw():
     np.testing.assert_allclose(flat[:, :, 0], [[1, 0, 0], [0, 1, 0], [math.sqrt(0.5), math.sqrt(0.5), 0]], atol=1e-12)
     with pytest.raises(ValueError, match="unit"):
         GraspPoses.from_approach(np.zeros((1, 3)), np.array([[0.0, 0.0, 2.0]]))
+
+
+def test_every_yaw_of_every_axis_is_the_approach_frame_of_the_repeated_axes():
+    rng = np.random.default_rng(2)
+    a = rng.normal(size=(40, 3))
+    a[:, 2] = np.abs(a[:, 2]) + 0.05
+    a[:5] = [0.95, 0.0, 0.3122]  # |a_x| >= 0.9: the frames start from world y
+    a = a / np.linalg.norm(a, axis=1)[:, None]
+    yaw = np.arange(18) * np.pi / 18
+    frames = yawed_frames(a, yaw)
+    assert frames.shape == (40, 18, 3, 3)
+    assert np.array_equal(frames.reshape(-1, 3, 3), approach_frames(np.repeat(a, 18, axis=0), np.tile(yaw, 40)))
+    points = rng.normal(size=(40, 3))
+    poses = GraspPoses.from_approach_yaws(points, a, yaw)
+    old = GraspPoses.from_approach(np.repeat(points, 18, axis=0), np.repeat(a, 18, axis=0), np.tile(yaw, 40))
+    assert np.array_equal(poses.position, old.position) and np.array_equal(poses.rotation, old.rotation)
 
 
 def test_the_orthonormality_check_is_the_largest_entry_of_rt_r_minus_i():

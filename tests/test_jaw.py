@@ -1,6 +1,6 @@
 """jaw: the parallel jaw's Warp kernel against its NumPy reference, its grasps against closed forms (a 40 mm bar
-across and along, a standing cylinder, a ball's friction cone), its wrench margin, and GG-CNN's grasp picking
-on its label maps."""
+across and along, a standing cylinder, a ball's friction cone), its wrench margin, its quality kernel and
+labels against the host's wrench resistance, and GG-CNN's grasp picking on its label maps."""
 
 from __future__ import annotations
 
@@ -14,11 +14,12 @@ from scipy.spatial.transform import Rotation
 from biggrasp.grasps import GraspPoses
 from biggrasp.plugins.jaw.kernel import evaluate_jaws
 from biggrasp.plugins.jaw.model import JawContactModel, jaw_results
-from biggrasp.plugins.jaw.reference import evaluate_jaws_reference
+from biggrasp.plugins.jaw.quality import ObjectLoads
+from biggrasp.plugins.jaw.reference import evaluate_jaws_reference, label_reference
 from biggrasp.plugins.jaw.rules import FINGERS_BLOCKED, NOT_ANTIPODAL, OTHER_OBJECT, PALM
 from biggrasp.plugins.jaw.spec import JawSpec
-from biggrasp.quality import QualityContext, grasp_holds
-from biggrasp.wrench import STANDARD_GRAVITY_M_S2, load_wrenches, wrench_margins
+from biggrasp.quality import QualityContext, grasp_holds, wrench_resistance
+from biggrasp.wrench import STANDARD_GRAVITY_M_S2, DisturbanceConfig, load_wrenches, wrench_margins
 from pad_scenes import field_of, pose, sphere
 
 SPEC = JawSpec()
@@ -46,11 +47,10 @@ def bar(length_m: float = 0.15, width_m: float = 0.04, height_m: float = 0.03):
     return field_of([(mesh, pose(mesh=mesh))], half_m=0.1)
 
 
-@pytest.mark.parametrize("seed", [1, 2])
-def test_kernel_matches_reference_on_random_clutter_yaws_and_tilts(seed):
-    rng = np.random.default_rng(seed)
+def clutter(rng, count: int = 10, half_m: float = 0.06):
+    """`count` boxes, cylinders and balls at random on the table, some turned at random: (meshes, their poses)."""
     meshes = []
-    for k in range(10):
+    for k in range(count):
         kind = k % 3
         if kind == 0:
             m = trimesh.creation.box(rng.uniform(0.01, 0.07, 3))
@@ -61,10 +61,16 @@ def test_kernel_matches_reference_on_random_clutter_yaws_and_tilts(seed):
         T = np.eye(4)
         if rng.random() < 0.5:
             T[:3, :3] = Rotation.random(random_state=int(rng.integers(1 << 30))).as_matrix()
-        T[:2, 3] = rng.uniform(-0.06, 0.06, 2)
+        T[:2, 3] = rng.uniform(-half_m, half_m, 2)
         T[2, 3] = -(m.vertices @ T[:3, :3].T)[:, 2].min()
         meshes.append((m, T))
-    field = field_of(meshes, half_m=0.14)
+    return meshes
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_kernel_matches_reference_on_random_clutter_yaws_and_tilts(seed):
+    rng = np.random.default_rng(seed)
+    field = field_of(clutter(rng), half_m=0.14)
     n = 160
     xy = rng.uniform(-0.06, 0.06, (n, 2))
     h, _ = field.sample(xy)
@@ -88,6 +94,80 @@ def test_kernel_matches_reference_on_a_scenes_pixels_and_every_yaw(builtin_scene
     model = JawContactModel(SPEC)
     poses = model.poses(points, np.tile(np.float32([0, 0, 1]), (len(points), 1)))
     agree(evaluate_jaws(field, poses.position, poses.rotation, SPEC), evaluate_jaws_reference(field, poses.position, poses.rotation, SPEC))
+
+
+DEVICES = ["cpu"] + (["cuda"] if __import__("warp").is_cuda_available() else [])
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("seed", [3, 4])
+def test_the_quality_kernel_is_the_wrench_resistance_of_the_grasps_results(seed, device):
+    """Every grasp's quality from the kernel beside the grasp kernel is `wrench_resistance` on its `GraspResults`
+    (bit for bit on the CPU), tilted and yawed, with objects light and heavy, one without a mass."""
+    rng = np.random.default_rng(seed)
+    meshes = clutter(rng)
+    field = field_of(meshes, half_m=0.14)
+    n = 4000
+    xy = rng.uniform(-0.06, 0.06, (n, 2))
+    h, _ = field.sample(xy)
+    tilt, heading = rng.uniform(0.0, 0.6, n), rng.uniform(0.0, 2 * np.pi, n)
+    axes = np.c_[np.sin(tilt) * np.cos(heading), np.sin(tilt) * np.sin(heading), np.cos(tilt)]
+    axes[: n // 2] = (0.0, 0.0, 1.0)
+    poses = GraspPoses.from_approach(np.c_[xy, h], axes, rng.uniform(0.0, np.pi, n))
+    spec = SPEC.with_updates(friction=float(rng.uniform(0.2, 0.8)), grip_force_n=float(rng.uniform(10.0, 60.0)))
+    masses = {k + 1: float(10.0 ** rng.uniform(-3, -0.5)) for k in range(len(meshes) - 1)}  # the last object has no mass
+    centres = {k: np.r_[rng.uniform(-0.08, 0.08, 2), rng.uniform(0.0, 0.05)] for k in masses}
+    disturbances = DisturbanceConfig(force_fraction=float(rng.uniform(0.0, 0.5)), lever_m=float(rng.uniform(0.0, 0.05)))
+    grasps = evaluate_jaws(field, poses.position, poses.rotation, spec, device, loads=ObjectLoads.of(masses, centres, disturbances))
+    context = QualityContext(masses_kg=masses, centres_m=centres, centres_px={}, object_ids=np.zeros((1, 1), np.int32), uv=np.zeros((n, 2)))
+    plain = evaluate_jaws(field, poses.position, poses.rotation, spec, device)
+    assert plain.quality is None
+    host = wrench_resistance(jaw_results(plain, poses, spec), context, disturbances)
+    assert grasps.quality.dtype == np.float32 and grasps.quality.shape == (n,)
+    assert 50 < (host > 0).sum() < (grasps.graspable & (grasps.target >= 1)).sum()  # some fail on their loads
+    assert np.array_equal(grasps.quality > 0, host > 0)
+    if device == "cpu":
+        assert np.array_equal(grasps.quality, host)
+    else:
+        np.testing.assert_allclose(grasps.quality, host, rtol=1e-6, atol=0.0)
+
+
+def test_labels_match_the_host_scored_reference_on_a_window_of_a_scene(builtin_scenes, builtin_pipeline):
+    """The labels (their quality on the device, the yaws' frames made once per pixel, results only for the best
+    yaw) are the labels of every yaw's results scored on the host, map for map and bit for bit."""
+    import dataclasses
+
+    scene = builtin_scenes[1]
+    view = builtin_pipeline.render(scene)
+    window = np.zeros_like(view.mask)
+    window[80:140, 80:160] = True
+    view = dataclasses.replace(view, mask=view.mask & window)
+    model = JawContactModel(SPEC)
+    new, old = model.label(view, scene), label_reference(model, view, scene)
+    assert view.mask.sum() > 1000 and new.maps["holds"].sum() > 100
+    assert {k for k in new.maps if not np.array_equal(new.maps[k], old.maps[k])} == set()
+    assert new.results.equal(old.results) == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", [("builtin", 0), ("builtin", 2), ("household", 0)])
+def test_labels_match_the_host_scored_reference_on_whole_scenes(case, registry, pose_cache, builtin_scenes, builtin_pipeline, request):
+    kind, seed = case
+    if kind == "builtin":
+        pipeline, scene = builtin_pipeline, builtin_scenes[seed]
+    else:
+        from biggrasp.pipeline import PipelineConfig, ScenePipeline
+
+        meshes = request.getfixturevalue("shared_meshes")
+        config = PipelineConfig.parse({"objects": {"kind": "folder", "path": str(meshes / "household"), "cache_dir": str(pose_cache)},
+                                       "settle": {"engine": "none"}})
+        pipeline = ScenePipeline(config, registry)
+        scene = pipeline.scene(seed)
+    view = pipeline.render(scene)
+    model = JawContactModel(SPEC)
+    new, old = model.label(view, scene), label_reference(model, view, scene)
+    assert {k for k in new.maps if not np.array_equal(new.maps[k], old.maps[k])} == set()
+    assert new.results.equal(old.results) == []
 
 
 def test_a_40_mm_bar_is_graspable_across_its_short_side():

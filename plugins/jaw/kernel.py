@@ -17,6 +17,7 @@ import numpy as np
 import warp as wp
 
 from biggrasp.device_poses import PoseArrays, read_pose, upload_poses
+from biggrasp.plugins.jaw.quality import ObjectLoads, launch_jaw_quality
 from biggrasp.plugins.jaw.rules import FINGERS_BLOCKED, NO_CONTACT, NO_TARGET, NOT_ANTIPODAL, NOT_FOUND_M, OTHER_OBJECT, PALM, STEEP, width_offsets
 from biggrasp.plugins.jaw.spec import MAX_WIDTH_SAMPLES, JawSpec
 from biggrasp.render.heightfield import FieldArrays, HeightField
@@ -52,6 +53,8 @@ class JawGrasps:
         (along the frame's y axis; 0 for contacts facing each other, or without both).
     antipodal : (G,) float32, the smaller cosine between the line joining the contacts and a contact normal
         (1 for contacts facing each other; antipodal where >= 1 / sqrt(1 + μ²)).
+    quality : (G,) float32 wrench resistance in [0, 1) (`quality.launch_jaw_quality`), or None where the call
+        was given no object loads.
     """
 
     target: np.ndarray
@@ -61,10 +64,15 @@ class JawGrasps:
     centre: np.ndarray
     antipodal: np.ndarray
     offset_m: np.ndarray
+    quality: np.ndarray | None = None
 
     @property
     def graspable(self) -> np.ndarray:
         return self.failure == 0
+
+    def take(self, index: np.ndarray) -> "JawGrasps":
+        """The grasps `index` selects (an index or bool array)."""
+        return JawGrasps(**{k: None if v is None else v[index] for k, v in vars(self).items()})
 
 
 @wp.struct
@@ -271,7 +279,7 @@ def sample_tables(spec: JawSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def evaluate_jaws(heightfield: HeightField, points: np.ndarray, rotation: np.ndarray, spec: JawSpec, device: str = "cpu",
-                  stages: StageTimes | None = None) -> JawGrasps:
+                  stages: StageTimes | None = None, loads: ObjectLoads | None = None) -> JawGrasps:
     """Evaluate jaw grasps at world poses over a height field.
 
     Parameters
@@ -283,6 +291,8 @@ def evaluate_jaws(heightfield: HeightField, points: np.ndarray, rotation: np.nda
     spec : gripper and model parameters.
     device : Warp device, ``"cpu"`` or ``"cuda[:N]"``.
     stages : when given, the call's wall time split into its stages (`biggrasp.stage_times`).
+    loads : when given, the grasps' wrench resistance against these objects' loads is computed on `device` too
+        (`JawGrasps.quality`, a second kernel on the first one's outputs; stage "quality").
 
     Raises ValueError for poses of the wrong shape, not finite or pointing down (the kernel checks the
     values and reports the first bad pose).
@@ -307,6 +317,10 @@ def evaluate_jaws(heightfield: HeightField, points: np.ndarray, rotation: np.nda
             device=device,
         )
         lap(stages, "kernel")
+    quality = None
+    if loads is not None:
+        quality = launch_jaw_quality(poses.arrays, ints["target"], ints["failure"], floats["width"], floats["offset"], centre, spec, loads, device)
+        lap(stages, "quality")
     poses.check()
     grasps = JawGrasps(
         target=ints["target"].numpy(),
@@ -316,6 +330,7 @@ def evaluate_jaws(heightfield: HeightField, points: np.ndarray, rotation: np.nda
         centre=centre.numpy(),
         antipodal=floats["antipodal"].numpy(),
         offset_m=floats["offset"].numpy(),
+        quality=None if quality is None else quality.numpy(),
     )
     lap(stages, "results out")
     return grasps

@@ -8,9 +8,10 @@ from biggrasp.contact import LabelMaps
 from biggrasp.grasps import GraspPoses, GraspResults, WrenchLimits
 from biggrasp.labelling import label_image
 from biggrasp.plugins.jaw.kernel import JawGrasps, evaluate_jaws
+from biggrasp.plugins.jaw.quality import ObjectLoads
 from biggrasp.plugins.jaw.rules import yaw_angles
 from biggrasp.plugins.jaw.spec import JawSpec
-from biggrasp.quality import QualityContext, grasp_holds, wrench_resistance
+from biggrasp.quality import QualityContext, grasp_holds
 from biggrasp.render.heightfield import HeightField, render_heightfield, surface_above
 from biggrasp.render.raycast import MeshBank
 from biggrasp.render.smoothing import approach_rule, chosen_axis
@@ -53,12 +54,18 @@ def squeeze_offsets(spec: JawSpec, width_m: np.ndarray, offset_m: np.ndarray) ->
     2 F offset / w, so row k of the +x finger gains c_k · 2 F offset / w and the -x finger's row k loses it."""
     A, limit = jaw_wrench_rows(spec)
     shift = 2.0 * spec.grip_force_n * np.asarray(offset_m, dtype=np.float64) / np.maximum(np.asarray(width_m, dtype=np.float64), 1e-4)
+    out = np.multiply.outer(shift, squeeze_rows(A, limit))  # two passes over the (G, 20) limits, not four
+    out += limit
+    return out
+
+
+def squeeze_rows(A: np.ndarray, limit: np.ndarray) -> np.ndarray:
+    """(20,) float64: how much of 2 F offset / w each row's limit gains (`squeeze_offsets`): the facet's y
+    component c_k for the +x finger's rows, -c_k for the -x finger's, 0 for the rest."""
     c = A[:8, 1]  # the facets' y components
     per_row = np.zeros(len(limit))
     per_row[:8], per_row[8:16] = c, -c
-    out = np.multiply.outer(shift, per_row)  # two passes over the (G, 20) limits, not four
-    out += limit
-    return out
+    return per_row
 
 
 def jaw_results(grasps: JawGrasps, poses: GraspPoses, spec: JawSpec) -> GraspResults:
@@ -99,6 +106,25 @@ def best_angles(quality: np.ndarray, angles: int) -> np.ndarray:
     return np.argmax(quality.reshape(-1, angles), axis=1)
 
 
+def jaw_label_maps(mask: np.ndarray, results: GraspResults, quality: np.ndarray, context: QualityContext) -> LabelMaps:
+    """The label maps of the best grasps `results` of the pixels of `mask` (``np.nonzero`` order) and their
+    `quality` (P,) float32."""
+    held = grasp_holds(results, context)
+    phi = results.extras["yaw_rad"]
+    width = np.where(results.extras["graspable"], results.extras["width_m"], np.float32(0.0)).astype(np.float32)
+    maps = {
+        "quality": label_image(quality, mask),
+        "cos2phi": label_image(np.cos(2.0 * phi).astype(np.float32), mask),
+        "sin2phi": label_image(np.sin(2.0 * phi).astype(np.float32), mask),
+        "width": label_image(width, mask),
+        "graspable": label_image(results.contact.astype(np.float32), mask),
+        "holds": label_image(held.astype(np.float32), mask),
+        "grasp_failure": label_image(results.extras["failure"], mask, np.int32),
+        "target": label_image(results.target, mask, np.int32),
+    }
+    return LabelMaps(mask=mask, maps=maps, results=results, metric="wrench_resistance")
+
+
 class JawContactModel:
     """Labels every foreground pixel with the jaw's best grasp over its yaw angles: Q, cos 2φ, sin 2φ, width.
 
@@ -119,7 +145,7 @@ class JawContactModel:
     def poses(self, points: np.ndarray, axes: np.ndarray) -> GraspPoses:
         """Every yaw of every point: (P * angles) poses, pixel-major."""
         k = self.spec.angles
-        return GraspPoses.from_approach(np.repeat(points, k, axis=0), np.repeat(axes, k, axis=0), np.tile(yaw_angles(k), len(points)))
+        return GraspPoses.from_approach_yaws(points, axes, yaw_angles(k))
 
     def evaluate(self, scene, poses: GraspPoses, field: HeightField | None = None) -> GraspResults:
         """Jaw grasps at world poses on `scene`; each pose's frame x axis is its closing axis."""
@@ -128,12 +154,16 @@ class JawContactModel:
         return jaw_results(evaluate_jaws(field, poses.position, poses.rotation, self.spec, self.device), poses, self.spec)
 
     def _best(self, scene, view: RenderedView, points: np.ndarray, axes: np.ndarray, uv: np.ndarray, field=None):
-        """Each point's best yaw by the default metric: (its results, its quality)."""
-        every = self.evaluate(scene, self.poses(points, axes), field)
-        context = QualityContext.of(view, scene, np.repeat(uv, self.spec.angles, axis=0))
-        quality = wrench_resistance(every, context)
-        best = np.arange(len(points)) * self.spec.angles + best_angles(quality, self.spec.angles)
-        return every.take(best), quality[best]
+        """Each point's best yaw by the default metric: (its results, its quality). The wrench resistance of
+        every yaw is computed on the kernel's device (`quality.launch_jaw_quality`, what `wrench_resistance`
+        finds on their results); only the best yaws become `GraspResults`."""
+        if field is None:
+            field = scene_heightfield(scene, self.spec, self.bank)
+        poses = self.poses(points, axes)
+        context = QualityContext.of(view, scene, uv)
+        every = evaluate_jaws(field, poses.position, poses.rotation, self.spec, self.device, loads=ObjectLoads.of(context.masses_kg, context.centres_m))
+        best = np.arange(len(points)) * self.spec.angles + best_angles(every.quality, self.spec.angles)
+        return jaw_results(every.take(best), poses.take(best), self.spec), every.quality[best]
 
     def label(self, view: RenderedView, scene) -> LabelMaps:
         mask = view.mask
@@ -141,20 +171,7 @@ class JawContactModel:
         axes = self.approach(view, points, view.object_ids[mask])
         context = QualityContext.for_labels(view, scene, mask)
         results, quality = self._best(scene, view, points, axes, context.uv)
-        held = grasp_holds(results, context)
-        phi = results.extras["yaw_rad"]
-        width = np.where(results.extras["graspable"], results.extras["width_m"], np.float32(0.0)).astype(np.float32)
-        maps = {
-            "quality": label_image(quality, mask),
-            "cos2phi": label_image(np.cos(2.0 * phi).astype(np.float32), mask),
-            "sin2phi": label_image(np.sin(2.0 * phi).astype(np.float32), mask),
-            "width": label_image(width, mask),
-            "graspable": label_image(results.contact.astype(np.float32), mask),
-            "holds": label_image(held.astype(np.float32), mask),
-            "grasp_failure": label_image(results.extras["failure"], mask, np.int32),
-            "target": label_image(results.target, mask, np.int32),
-        }
-        return LabelMaps(mask=mask, maps=maps, results=results, metric="wrench_resistance")
+        return jaw_label_maps(mask, results, quality, context)
 
     def grasp_at(self, view: RenderedView, scene, xy: np.ndarray, approach: np.ndarray | None = None) -> GraspResults:
         """The best yaw at the surface point above world (x, y), on a height field local to the gripper."""

@@ -2,15 +2,20 @@
 
 Every float32 operation is the kernel's, in the kernel's order, vectorised over grasps (lanes that the
 kernel would have left keep their values), so both make the same decisions at every threshold.
+
+`label_reference` is the labelling as it was before the wrench resistance of every yaw moved onto the
+kernel's device (`quality.py`): `GraspResults` of every yaw, then `biggrasp.quality.wrench_resistance` on them
+in NumPy; the tests and benchmarks/bench_grippers.py compare the label maps of both.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from biggrasp.grasps import frame_arrays
+from biggrasp.contact import LabelMaps
+from biggrasp.grasps import GraspPoses, frame_arrays
 from biggrasp.plugins.jaw.kernel import JawGrasps, sample_tables
-from biggrasp.plugins.jaw.rules import FINGERS_BLOCKED, NO_CONTACT, NO_TARGET, NOT_ANTIPODAL, NOT_FOUND_M, OTHER_OBJECT, PALM, STEEP
+from biggrasp.plugins.jaw.rules import FINGERS_BLOCKED, NO_CONTACT, NO_TARGET, NOT_ANTIPODAL, NOT_FOUND_M, OTHER_OBJECT, PALM, STEEP, yaw_angles
 from biggrasp.plugins.jaw.spec import JawSpec
 from biggrasp.render.heightfield import HeightField
 from biggrasp.render.lines import line_surface_reference
@@ -152,3 +157,21 @@ def evaluate_jaws_reference(heightfield: HeightField, points: np.ndarray, rotati
         antipodal[lanes] = anti
         failure[lanes] = fail
     return JawGrasps(target=target, failure=failure, width_m=width, depth_m=(-tip).astype(_F32), centre=centre, antipodal=antipodal, offset_m=offset)
+
+
+def label_reference(model, view, scene, field: HeightField | None = None) -> LabelMaps:
+    """`JawContactModel.label` with every yaw's frame made by `GraspPoses.from_approach` of repeated axes, its
+    `GraspResults` built and scored by `wrench_resistance` on the host."""
+    from biggrasp.plugins.jaw.model import best_angles, jaw_label_maps
+    from biggrasp.quality import QualityContext, wrench_resistance
+
+    mask = view.mask
+    points = view.points_world()[mask]
+    axes = model.approach(view, points, view.object_ids[mask])
+    context = QualityContext.for_labels(view, scene, mask)
+    k = model.spec.angles
+    poses = GraspPoses.from_approach(np.repeat(points, k, axis=0), np.repeat(axes, k, axis=0), np.tile(yaw_angles(k), len(points)))
+    every = model.evaluate(scene, poses, field)
+    quality = wrench_resistance(every, QualityContext.of(view, scene, np.repeat(context.uv, model.spec.angles, axis=0)))
+    best = np.arange(len(points)) * model.spec.angles + best_angles(quality, model.spec.angles)
+    return jaw_label_maps(mask, every.take(best), quality[best], context)
