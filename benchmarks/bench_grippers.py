@@ -2,7 +2,7 @@
 their NumPy references.
 
     python benchmarks/bench_grippers.py [--scenes 3] [--reference-grasps 300] [--repeats 3] [--settle none] [--device cpu|cuda]
-                                        [--stages] [--stages-batch 1000000]
+                                        [--stages] [--stages-batch 1000000] [--objects builtin|household|DIR] [--labels N]
 
 For stacked 240 x 240 scenes of the built-in objects (scenario s1, settled unless --settle none), per scene
 and gripper, on the foreground pixels with each gripper's own label poses (the chameleon and the cup along
@@ -19,6 +19,10 @@ jaw call for a batch of --stages-batch poses drawn from the first scene's: pose 
 field in, kernel, results out, for the launcher as it is and for its host work before the kernel read and
 checked its own poses (the old path, run alternately on the same poses; see launch_stages.py), the ratio of
 their host work, then the contact model's GraspResults assembly and GraspPoses' orthonormality check.
+With --labels N, a last table times the jaw's whole label call on N scenes (seeds 0..N-1) on --device, split into
+its height field, its kernel call and the host work around them, for the labelling as it is and as it was (the
+host's wrench resistance of every yaw), run alternately, and says whether their maps are identical (see
+jaw_label_split.py); --scenes 0 skips the tables before it.
 Targets (not asserted): suction >= 50 k grasps/s and jaw >= 20 k pixel-angles/s per core; >= 10 M/s on one H100.
 """
 
@@ -30,6 +34,7 @@ import statistics
 import time
 
 import numpy as np
+from jaw_label_split import HEADER, label_split
 from launch_stages import compare, stage_header
 from timing import kernel_s, wall_s
 
@@ -44,12 +49,14 @@ def main() -> None:
     parser.add_argument("--grippers", default="chameleon_dhef,suction,jaw")
     parser.add_argument("--stages", action="store_true", help="the per-stage table of a whole suction and jaw call on the CPU too")
     parser.add_argument("--stages-batch", type=int, default=1_000_000, help="poses in the per-stage table's batch")
+    parser.add_argument("--objects", default="builtin", help="builtin, household, adversarial or a folder of meshes")
+    parser.add_argument("--labels", type=int, default=0, help="scenes of the jaw's label-call table (0: none)")
     args = parser.parse_args()
 
     import warp as wp
 
     from biggrasp.grasps import GraspPoses
-    from biggrasp.pipeline import PipelineConfig, ScenePipeline
+    from biggrasp.pipeline import PipelineConfig, ScenePipeline, objects_config
     from biggrasp.plugin_manager import load_registry
     from biggrasp.plugins.chameleon_dhef.kernel import evaluate_grasps
     from biggrasp.plugins.chameleon_dhef.model import scene_heightfield as chameleon_field
@@ -92,7 +99,7 @@ def main() -> None:
               "jaw": lambda sc, bank: jaw_field(sc, models["jaw"].spec, bank)}
 
     print(f"# {platform.platform()}; {platform.processor() or platform.machine()}; warp {wp.__version__}; devices cpu" + (f", {args.device}" if gpu else ""))
-    config = PipelineConfig.for_scenario("s1", settle={"engine": args.settle})
+    config = PipelineConfig.for_scenario("s1", settle={"engine": args.settle}, objects=objects_config(args.objects).model_dump(mode="json"))
     pipeline = ScenePipeline(config, registry)
     rng = np.random.default_rng(0)
     header = f"{'seed':>4} {'gripper':>14} {'pixels':>7} {'grasps':>8} {'field ms':>8} {'poses ms':>8} {'warp cpu grasps/s':>17} {'numpy grasps/s':>14} {'warp/numpy':>10}"
@@ -138,7 +145,15 @@ def main() -> None:
                 batch = poses.take(rng.integers(len(poses), size=args.stages_batch))
                 for device in stage_devices:
                     stage_lines[device] += compare(name, field, batch, model.spec, device, *staged[name], args.repeats)
+    if args.labels:
+        jaw = registry.gripper("jaw")
+        print(f"jaw label call per scene on {args.device}, {args.objects} s1 scenes (median of {args.repeats}; old: every yaw's "
+              "results scored on the host):")
+        print(HEADER)
+        print("\n".join(label_split(jaw.contact_model(jaw.spec_model(), args.device), pipeline, range(args.labels), args.repeats)), flush=True)
     for name, (n, s, nb, sb, kb) in totals.items():
+        if not n:
+            continue
         unit = "pixel-angles" if name == "jaw" else "grasps"
         print(f"all scenes, {name}: {n:,} {unit} in {s:.3f} s on one CPU core: {n / s:,.0f} {unit}/s"
               + (f"; {args.device}: {nb / sb:,.0f} {unit}/s in batches of 1 M, the kernel alone {nb / kb:,.0f} {unit}/s" if gpu else ""))
@@ -146,11 +161,12 @@ def main() -> None:
         if lines:
             print(stage_header(args.stages_batch, device, args.repeats))
             print("\n".join(lines))
-    print("field ms: the gripper's height field with its walls (CPU ray casting, once per scene and gripper); poses ms: approach axes")
-    print("(smoothed normals) and frames of every pose; grasps/s: the kernel on every pose (Warp, median of repeats) and the NumPy")
-    print("reference on a random subset of the same poses. cuda: scene/s and 1M/s time the whole call (the poses' shape checks,")
-    print("copies to and from the GPU, launch; suction and jaw check the poses' values in the kernel); kernel 1M/s times the kernel's")
-    print("launches alone with CUDA events. Stage tables: see launch_stages.py.")
+    if args.scenes:
+        print("field ms: the gripper's height field with its walls (CPU ray casting, once per scene and gripper); poses ms: approach axes")
+        print("(smoothed normals) and frames of every pose; grasps/s: the kernel on every pose (Warp, median of repeats) and the NumPy")
+        print("reference on a random subset of the same poses. cuda: scene/s and 1M/s time the whole call (the poses' shape checks,")
+        print("copies to and from the GPU, launch; suction and jaw check the poses' values in the kernel); kernel 1M/s times the kernel's")
+        print("launches alone with CUDA events. Stage tables: see launch_stages.py.")
 
 
 if __name__ == "__main__":
