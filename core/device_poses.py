@@ -8,6 +8,11 @@ float32 (exactly the values `biggrasp.grasps.frame_arrays` gives the NumPy refer
 whose pose fails writes its index into the pose arrays' ``bad`` slots (the smallest index wins) and
 computes nothing more; `DevicePoses.check`, called once the launch is done, raises the ValueError that
 `frame_arrays` raises, naming the first bad pose.
+
+`upload_yaw_poses` hands over every yaw of every point instead (a label's poses): the points and their yaw-0
+frames once, the yaws' cosines and sines; thread g turns its point's frame by its yaw (`yaw_frame`, the float64
+values `biggrasp.grasps.yawed_frames` gives) and `read_yaw_pose` rounds and checks it as `read_pose` does. The
+host then makes 1 / K of the frames and copies 1 / K of the poses to the device.
 """
 
 from __future__ import annotations
@@ -34,22 +39,65 @@ class PoseArrays:
     bad: wp.array(dtype=wp.int32)
 
 
+@wp.struct
+class YawPoseArrays:
+    """G = P K poses on a device, every yaw of every point, point-major (pose g: point g // K, yaw g % K):
+    positions (P,) vec3d, metres, world; frames (P,) mat33d, each point's yaw-0 frame (columns x, y, a); cos,
+    sin (K,) float64 of the yaws; bad (2,) int32 as `PoseArrays`'."""
+
+    position: wp.array(dtype=wp.vec3d)
+    frame: wp.array(dtype=wp.mat33d)
+    cos: wp.array(dtype=wp.float64)
+    sin: wp.array(dtype=wp.float64)
+    bad: wp.array(dtype=wp.int32)
+
+
 @wp.func
-def read_pose(poses: PoseArrays, g: int):
-    """(point, x axis, y axis, approach axis, ok) of pose g in float32; ok is 0 for a pose that fails its
-    checks, whose index is then recorded in ``poses.bad``."""
-    r = wp.mat33(poses.rotation[g])
-    p = wp.vec3(poses.position[g])
+def _checked(bad: wp.array(dtype=wp.int32), g: int, position: wp.vec3d, rotation: wp.mat33d):
+    """`read_pose`'s rounding and checks of pose g given in float64."""
+    r = wp.mat33(rotation)
+    p = wp.vec3(position)
     x = wp.vec3(r[0, 0], r[1, 0], r[2, 0])
     y = wp.vec3(r[0, 1], r[1, 1], r[2, 1])
     a = wp.vec3(r[0, 2], r[1, 2], r[2, 2])
     ok = int(1)
     if not (wp.isfinite(p) and wp.isfinite(r)):
-        wp.atomic_min(poses.bad, _BAD_FINITE, g)
+        wp.atomic_min(bad, _BAD_FINITE, g)
         ok = 0
     elif a[2] <= 0.0:
-        wp.atomic_min(poses.bad, _BAD_DOWN, g)
+        wp.atomic_min(bad, _BAD_DOWN, g)
         ok = 0
+    return p, x, y, a, ok
+
+
+@wp.func
+def read_pose(poses: PoseArrays, g: int):
+    """(point, x axis, y axis, approach axis, ok) of pose g in float32; ok is 0 for a pose that fails its
+    checks, whose index is then recorded in ``poses.bad``."""
+    p, x, y, a, ok = _checked(poses.bad, g, poses.position[g], poses.rotation[g])
+    return p, x, y, a, ok
+
+
+@wp.func
+def yaw_frame(poses: YawPoseArrays, g: int):
+    """Pose g's frame (mat33d): its point's yaw-0 frame with x and y turned about a by its yaw, each entry as
+    `biggrasp.grasps.yawed_frames` computes it (c x + s y, (-s) x + c y in float64)."""
+    k = poses.cos.shape[0]
+    b = poses.frame[g // k]
+    c = poses.cos[g % k]
+    s = poses.sin[g % k]
+    ms = -s
+    return wp.mat33d(
+        c * b[0, 0] + s * b[0, 1], ms * b[0, 0] + c * b[0, 1], b[0, 2],
+        c * b[1, 0] + s * b[1, 1], ms * b[1, 0] + c * b[1, 1], b[1, 2],
+        c * b[2, 0] + s * b[2, 1], ms * b[2, 0] + c * b[2, 1], b[2, 2],
+    )
+
+
+@wp.func
+def read_yaw_pose(poses: YawPoseArrays, g: int):
+    """`read_pose` of pose g of every yaw of every point: (point, x, y, approach axis, ok) in float32."""
+    p, x, y, a, ok = _checked(poses.bad, g, poses.position[g // poses.cos.shape[0]], yaw_frame(poses, g))
     return p, x, y, a, ok
 
 
@@ -57,7 +105,7 @@ def read_pose(poses: PoseArrays, g: int):
 class DevicePoses:
     """Poses uploaded by `upload_poses`: the kernel argument and how many there are."""
 
-    arrays: PoseArrays
+    arrays: PoseArrays | YawPoseArrays
     count: int
 
     def check(self) -> None:
@@ -72,6 +120,32 @@ class DevicePoses:
             raise ValueError(f"grasp poses must be finite (pose {bad[BAD_FINITE]} of {self.count} is not)")
         if bad[BAD_DOWN] < self.count:
             raise ValueError(f"approach axes must point up (a_z > 0; pose {bad[BAD_DOWN]} of {self.count} has a_z <= 0)")
+
+
+def upload_yaw_poses(position: np.ndarray, frames: np.ndarray, yaw_rad: np.ndarray, device: str) -> DevicePoses:
+    """Every yaw of every point for a contact kernel on `device` (`YawPoseArrays`): P K poses, made and checked
+    by the kernel's threads, the same poses `biggrasp.grasps.GraspPoses.from_approach_yaws` makes on the host.
+
+    Parameters
+    ----------
+    position : (P, 3) world grasp points, metres.
+    frames : (P, 3, 3) each point's yaw-0 frame (`biggrasp.grasps.approach_frames` of its approach axis).
+    yaw_rad : (K,) the yaws, radians.
+    device : Warp device, ``"cpu"`` or ``"cuda[:N]"``.
+    """
+    position = np.ascontiguousarray(position, dtype=np.float64)
+    frames = np.ascontiguousarray(frames, dtype=np.float64)
+    yaw = np.ascontiguousarray(yaw_rad, dtype=np.float64)
+    if position.ndim != 2 or position.shape[1] != 3 or frames.shape != (len(position), 3, 3) or yaw.ndim != 1 or not len(yaw):
+        raise ValueError(f"points must be (P, 3), frames (P, 3, 3) and yaws (K,) with K >= 1, got {position.shape}, {frames.shape} and {yaw.shape}")
+    n = len(position) * len(yaw)
+    arrays = YawPoseArrays()
+    arrays.position = wp.array(position, dtype=wp.vec3d, device=device, copy=False)
+    arrays.frame = wp.array(frames, dtype=wp.mat33d, device=device, copy=False)
+    arrays.cos = wp.array(np.cos(yaw), dtype=wp.float64, device=device)
+    arrays.sin = wp.array(np.sin(yaw), dtype=wp.float64, device=device)
+    arrays.bad = wp.full(2, n, dtype=wp.int32, device=device)
+    return DevicePoses(arrays=arrays, count=n)
 
 
 def upload_poses(position: np.ndarray, rotation: np.ndarray, device: str) -> DevicePoses:

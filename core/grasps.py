@@ -45,6 +45,14 @@ def _turned(x: np.ndarray, y: np.ndarray, c: np.ndarray, s: np.ndarray) -> tuple
     return c * x + s * y, -s * x + c * y
 
 
+def turned_frames(frames: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> np.ndarray:
+    """Frames (G, 3, 3) with x and y turned about z by the angles of cosines `cos` (G,) and sines `sin` (G,):
+    each value as `yawed_frames` gives it for the same frame, cosine and sine."""
+    c, s = np.asarray(cos, dtype=np.float64)[:, None], np.asarray(sin, dtype=np.float64)[:, None]
+    x, y = _turned(frames[:, :, 0], frames[:, :, 1], c, s)
+    return np.stack([x, y, frames[:, :, 2]], axis=-1)
+
+
 def yawed_frames(approach: np.ndarray, yaw_rad: np.ndarray) -> np.ndarray:
     """Every yaw of every approach axis: (P, K, 3, 3) float64, ``approach_frames(approach[p], yaw_rad[k])`` at
     [p, k], each value as that call gives it (the yaw-0 frame is made once per axis, each yaw's sine and

@@ -86,3 +86,35 @@ def test_stage_times_split_a_call_without_changing_its_results(gripper):
     assert list(stages.seconds) == ["poses in", "outputs", "field in", "kernel", "results out"]
     assert all(s >= 0 for s in stages.seconds.values()) and stages.total_s > 0
     assert np.array_equal(timed.failure, plain.failure) and np.array_equal(timed.centre, plain.centre)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_every_yaw_of_every_point_is_read_as_the_host_made_poses_and_bad_ones_are_named(device):
+    """The jaw's label poses made by the threads from yaw-0 frames (`upload_yaw_poses`) give the grasps of the
+    poses `GraspPoses.from_approach_yaws` makes, and a frame pointing down or not finite is named by its first pose."""
+    from biggrasp.grasps import approach_frames
+    from biggrasp.plugins.jaw.kernel import evaluate_jaw_yaws
+
+    spec = JawSpec()
+    field = plate()[0]
+    base = poses_on_plate(30, seed=7)
+    yaw = np.arange(6) * np.pi / 6
+    poses = GraspPoses.from_approach_yaws(base.position, base.approach, yaw)
+    frames = approach_frames(base.approach)
+    got = evaluate_jaw_yaws(field, base.position, frames, yaw, spec, device)
+    expected = evaluate_jaws(field, poses.position, poses.rotation, spec, device)
+    for name in ("target", "failure", "width_m", "depth_m", "centre", "antipodal", "offset_m"):
+        assert np.array_equal(getattr(got, name), getattr(expected, name)), name
+    assert len(np.unique(expected.failure)) > 1
+    down = frames.copy()
+    down[[4, 9], 2, 2] = -0.5  # points 4 and 9: poses 24.. and 54..
+    with pytest.raises(ValueError, match="must point up.*pose 24 of 180"):
+        evaluate_jaw_yaws(field, base.position, down, yaw, spec, device)
+    position = base.position.copy()
+    position[2, 1] = np.nan
+    with pytest.raises(ValueError, match="must be finite.*pose 12 of 180"):
+        evaluate_jaw_yaws(field, position, frames, yaw, spec, device)
+    with pytest.raises(ValueError, match=r"points must be \(P, 3\), frames \(P, 3, 3\) and yaws \(K,\)"):
+        evaluate_jaw_yaws(field, base.position, frames[:-1], yaw, spec, device)
+    empty = evaluate_jaw_yaws(field, np.zeros((0, 3)), np.zeros((0, 3, 3)), yaw, spec, device)
+    assert empty.target.shape == (0,)

@@ -11,8 +11,8 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from biggrasp.grasps import GraspPoses
-from biggrasp.plugins.jaw.kernel import evaluate_jaws
+from biggrasp.grasps import GraspPoses, approach_frames
+from biggrasp.plugins.jaw.kernel import evaluate_jaw_yaws, evaluate_jaws
 from biggrasp.plugins.jaw.model import JawContactModel, jaw_results
 from biggrasp.plugins.jaw.quality import ObjectLoads
 from biggrasp.plugins.jaw.reference import evaluate_jaws_reference, label_reference
@@ -118,7 +118,8 @@ def test_the_quality_kernel_is_the_wrench_resistance_of_the_grasps_results(seed,
     masses = {k + 1: float(10.0 ** rng.uniform(-3, -0.5)) for k in range(len(meshes) - 1)}  # the last object has no mass
     centres = {k: np.r_[rng.uniform(-0.08, 0.08, 2), rng.uniform(0.0, 0.05)] for k in masses}
     disturbances = DisturbanceConfig(force_fraction=float(rng.uniform(0.0, 0.5)), lever_m=float(rng.uniform(0.0, 0.05)))
-    grasps = evaluate_jaws(field, poses.position, poses.rotation, spec, device, loads=ObjectLoads.of(masses, centres, disturbances))
+    loads = ObjectLoads.of(masses, centres, disturbances)
+    grasps = evaluate_jaws(field, poses.position, poses.rotation, spec, device, loads=loads)
     context = QualityContext(masses_kg=masses, centres_m=centres, centres_px={}, object_ids=np.zeros((1, 1), np.int32), uv=np.zeros((n, 2)))
     plain = evaluate_jaws(field, poses.position, poses.rotation, spec, device)
     assert plain.quality is None
@@ -130,6 +131,12 @@ def test_the_quality_kernel_is_the_wrench_resistance_of_the_grasps_results(seed,
         assert np.array_equal(grasps.quality, host)
     else:
         np.testing.assert_allclose(grasps.quality, host, rtol=1e-6, atol=0.0)
+    # every yaw of each point, the frames turned by the threads: the same qualities as the host-made poses'
+    points, axes, yaw = poses.position[:200], poses.approach[:200], np.arange(18) * np.pi / 18
+    yawed = GraspPoses.from_approach_yaws(points, axes, yaw)
+    on_host = evaluate_jaws(field, yawed.position, yawed.rotation, spec, device, loads=loads)
+    assert (on_host.quality > 0).sum() > 20
+    assert np.array_equal(evaluate_jaw_yaws(field, points, approach_frames(axes), yaw, spec, device, loads=loads).quality, on_host.quality)
 
 
 def test_labels_match_the_host_scored_reference_on_a_window_of_a_scene(builtin_scenes, builtin_pipeline):

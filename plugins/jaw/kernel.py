@@ -5,8 +5,9 @@ the approach axis in the grasp frame (x the closing axis, y across the fingers):
 fix how deep the fingertips go, the region between them must stay below the palm, each finger then closes
 on `width_samples` lines across its width until the surface rises above its tip, and the two contacts must
 be antipodal within the friction cone. The thread reads its pose as given (float64) and checks it
-(`biggrasp.device_poses`), so the launcher makes no pass over the poses on the host. The same source runs on
-``cpu`` and ``cuda``.
+(`biggrasp.device_poses`), so the launcher makes no pass over the poses on the host. `evaluate_jaw_yaws`
+takes a label's poses as points, their yaw-0 frames and the yaws, and each thread turns its point's frame by its
+yaw (the same float64 frame `biggrasp.grasps.yawed_frames` makes). The same source runs on ``cpu`` and ``cuda``.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from biggrasp.device_poses import PoseArrays, read_pose, upload_poses
+from biggrasp.device_poses import DevicePoses, PoseArrays, YawPoseArrays, read_pose, read_yaw_pose, upload_poses, upload_yaw_poses
 from biggrasp.plugins.jaw.quality import ObjectLoads, launch_jaw_quality
 from biggrasp.plugins.jaw.rules import FINGERS_BLOCKED, NO_CONTACT, NO_TARGET, NOT_ANTIPODAL, NOT_FOUND_M, OTHER_OBJECT, PALM, STEEP, width_offsets
 from biggrasp.plugins.jaw.spec import MAX_WIDTH_SAMPLES, JawSpec
@@ -128,26 +129,10 @@ def _close(f: FieldArrays, jaw: _Jaw, o: wp.vec3, x: wp.vec3, y: wp.vec3, a: wp.
     return 0.0, -1, 0
 
 
-@wp.kernel
-def _jaw_kernel(
-    f: FieldArrays,
-    jaw: _Jaw,
-    poses: PoseArrays,
-    width_w: wp.array(dtype=float),
-    foot_u: wp.array(dtype=float),
-    palm_u: wp.array(dtype=float),
-    out_target: wp.array(dtype=wp.int32),
-    out_failure: wp.array(dtype=wp.int32),
-    out_width: wp.array(dtype=float),
-    out_depth: wp.array(dtype=float),
-    out_centre: wp.array(dtype=wp.vec3),
-    out_antipodal: wp.array(dtype=float),
-    out_offset: wp.array(dtype=float),
-):
-    g = wp.tid()
-    p, x, y, a, ok = read_pose(poses, g)
-    if ok == 0:
-        return
+@wp.func
+def _grasp(f: FieldArrays, jaw: _Jaw, p: wp.vec3, x: wp.vec3, y: wp.vec3, a: wp.vec3, width_w: wp.array(dtype=float),
+           foot_u: wp.array(dtype=float), palm_u: wp.array(dtype=float)):
+    """The grasp at point p, frame (x, y, a): (target, failure, width, depth, centre, antipodal, offset)."""
     t0, o0, found0 = line_surface(f, p, a, jaw.dt, jaw.steps, jaw.steps, jaw.bisections)
     o = p + t0 * a
     target = o0
@@ -241,10 +226,64 @@ def _jaw_kernel(
             width = du
             offset = dw
             centre = o + ((u_plus - u_minus) * 0.5) * x + ((w_plus + w_minus) * 0.5) * y + tip * a
+    return target, failure, width, -tip, centre, antipodal, offset
+
+
+@wp.kernel
+def _jaw_kernel(
+    f: FieldArrays,
+    jaw: _Jaw,
+    poses: PoseArrays,
+    width_w: wp.array(dtype=float),
+    foot_u: wp.array(dtype=float),
+    palm_u: wp.array(dtype=float),
+    out_target: wp.array(dtype=wp.int32),
+    out_failure: wp.array(dtype=wp.int32),
+    out_width: wp.array(dtype=float),
+    out_depth: wp.array(dtype=float),
+    out_centre: wp.array(dtype=wp.vec3),
+    out_antipodal: wp.array(dtype=float),
+    out_offset: wp.array(dtype=float),
+):
+    g = wp.tid()
+    p, x, y, a, ok = read_pose(poses, g)
+    if ok == 0:
+        return
+    target, failure, width, depth, centre, antipodal, offset = _grasp(f, jaw, p, x, y, a, width_w, foot_u, palm_u)
     out_target[g] = target
     out_failure[g] = failure
     out_width[g] = width
-    out_depth[g] = -tip
+    out_depth[g] = depth
+    out_centre[g] = centre
+    out_antipodal[g] = antipodal
+    out_offset[g] = offset
+
+
+@wp.kernel
+def _jaw_yaw_kernel(
+    f: FieldArrays,
+    jaw: _Jaw,
+    poses: YawPoseArrays,
+    width_w: wp.array(dtype=float),
+    foot_u: wp.array(dtype=float),
+    palm_u: wp.array(dtype=float),
+    out_target: wp.array(dtype=wp.int32),
+    out_failure: wp.array(dtype=wp.int32),
+    out_width: wp.array(dtype=float),
+    out_depth: wp.array(dtype=float),
+    out_centre: wp.array(dtype=wp.vec3),
+    out_antipodal: wp.array(dtype=float),
+    out_offset: wp.array(dtype=float),
+):
+    g = wp.tid()
+    p, x, y, a, ok = read_yaw_pose(poses, g)
+    if ok == 0:
+        return
+    target, failure, width, depth, centre, antipodal, offset = _grasp(f, jaw, p, x, y, a, width_w, foot_u, palm_u)
+    out_target[g] = target
+    out_failure[g] = failure
+    out_width[g] = width
+    out_depth[g] = depth
     out_centre[g] = centre
     out_antipodal[g] = antipodal
     out_offset[g] = offset
@@ -300,6 +339,30 @@ def evaluate_jaws(heightfield: HeightField, points: np.ndarray, rotation: np.nda
     wp.init()
     poses = upload_poses(points, rotation, device)
     lap(stages, "poses in")
+    return _launch(_jaw_kernel, poses, heightfield, spec, device, stages, loads)
+
+
+def evaluate_jaw_yaws(heightfield: HeightField, points: np.ndarray, frames: np.ndarray, yaw_rad: np.ndarray, spec: JawSpec,
+                      device: str = "cpu", stages: StageTimes | None = None, loads: ObjectLoads | None = None) -> JawGrasps:
+    """`evaluate_jaws` of every yaw of every point, P K grasps point-major: the poses of
+    ``GraspPoses.from_approach_yaws(points, axes, yaw_rad)``, made by the kernel's threads from the points' yaw-0
+    frames (`biggrasp.device_poses.upload_yaw_poses`).
+
+    Parameters
+    ----------
+    points : (P, 3) world grasp points, metres.
+    frames : (P, 3, 3) their yaw-0 frames (`biggrasp.grasps.approach_frames` of their approach axes).
+    yaw_rad : (K,) the yaws, radians.
+    The rest as `evaluate_jaws`.
+    """
+    wp.init()
+    poses = upload_yaw_poses(points, frames, yaw_rad, device)
+    lap(stages, "poses in")
+    return _launch(_jaw_yaw_kernel, poses, heightfield, spec, device, stages, loads)
+
+
+def _launch(kernel, poses: DevicePoses, heightfield: HeightField, spec: JawSpec, device: str, stages: StageTimes | None,
+            loads: ObjectLoads | None) -> JawGrasps:
     n = poses.count
     ints = {k: wp.empty(n, dtype=wp.int32, device=device) for k in ("target", "failure")}
     floats = {k: wp.empty(n, dtype=float, device=device) for k in ("width", "depth", "antipodal", "offset")}
@@ -310,7 +373,7 @@ def evaluate_jaws(heightfield: HeightField, points: np.ndarray, rotation: np.nda
         inputs = [heightfield.kernel_arrays(device), jaw_struct(spec), poses.arrays, *tables]
         lap(stages, "field in")
         wp.launch(
-            _jaw_kernel,
+            kernel,
             dim=n,
             inputs=inputs,
             outputs=[ints["target"], ints["failure"], floats["width"], floats["depth"], centre, floats["antipodal"], floats["offset"]],

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from biggrasp.device_poses import PoseArrays
+from biggrasp.device_poses import PoseArrays, YawPoseArrays, yaw_frame
 from biggrasp.plugins.jaw.spec import JawSpec
 from biggrasp.wrench import MAX_MARGIN, STANDARD_GRAVITY_M_S2, DisturbanceConfig
 
@@ -71,42 +71,38 @@ def _in_frame(r: wp.mat33d, v: wp.vec3d, i: int):
     return r[0, i] * v[0] + r[1, i] * v[1] + r[2, i] * v[2]
 
 
-@wp.kernel
-def _jaw_quality_kernel(
-    poses: PoseArrays,
-    target: wp.array(dtype=wp.int32),
-    failure: wp.array(dtype=wp.int32),
-    width: wp.array(dtype=float),
-    offset: wp.array(dtype=float),
-    centre: wp.array(dtype=wp.vec3),
+@wp.func
+def _quality(
+    r: wp.mat33d,
+    t: int,
+    fail: int,
+    width: float,
+    offset: float,
+    centre: wp.vec3,
     mass: wp.array(dtype=wp.float64),
     mass_centre: wp.array(dtype=wp.vec3d),
     rows: wp.array2d(dtype=wp.float64),
     limit: wp.array(dtype=wp.float64),
     shift_row: wp.array(dtype=wp.float64),
     jaw: _Polytope,
-    out: wp.array(dtype=float),
 ):
-    g = wp.tid()
-    out[g] = 0.0
-    t = target[g]
+    """The wrench resistance of one grasp in frame r (module docstring)."""
     # engaged: an antipodal grasp on an object with a weight (`wrench_resistance`'s float32 weight > 0)
-    if failure[g] != 0 or t < 1 or t >= mass.shape[0]:
-        return
+    if fail != 0 or t < 1 or t >= mass.shape[0]:
+        return wp.float32(0.0)
     m = mass[t]
     weight = m * _G
     if wp.float32(weight) <= wp.float32(0.0):
-        return
-    w64 = wp.float64(width[g])
+        return wp.float32(0.0)
+    w64 = wp.float64(width)
     floor_w = wp.max(w64, wp.float64(1e-4))
-    shift = jaw.two_force * wp.float64(offset[g]) / floor_w
+    shift = jaw.two_force * wp.float64(offset) / floor_w
     k_rows = rows.shape[0]
     for k in range(k_rows):
         if shift * shift_row[k] + limit[k] < wp.float64(0.0):
-            return  # the polytope does not hold the zero wrench: margin 0
+            return wp.float32(0.0)  # the polytope does not hold the zero wrench: margin 0
     scale_t = wp.float64(1.0) / (floor_w / wp.float64(2.0))
-    r = poses.rotation[g]
-    c = wp.vec3d(centre[g])
+    c = wp.vec3d(centre)
     lever = mass_centre[t] - c
     f_d = jaw.force_fraction * weight
     t_d = f_d * jaw.lever
@@ -136,16 +132,58 @@ def _jaw_quality_kernel(
             if den > wp.float64(1e-12):
                 best = wp.min(best, (shift * shift_row[k] + limit[k]) / den)
     if best > zero:
-        out[g] = wp.float32(wp.min(wp.max(wp.float64(1.0) - wp.float64(1.0) / wp.max(best, wp.float64(1e-300)), zero), wp.float64(1.0)))
+        return wp.float32(wp.min(wp.max(wp.float64(1.0) - wp.float64(1.0) / wp.max(best, wp.float64(1e-300)), zero), wp.float64(1.0)))
+    return wp.float32(0.0)
 
 
-def launch_jaw_quality(poses: PoseArrays, target: wp.array, failure: wp.array, width: wp.array, offset: wp.array, centre: wp.array,
+@wp.kernel
+def _jaw_quality_kernel(
+    poses: PoseArrays,
+    target: wp.array(dtype=wp.int32),
+    failure: wp.array(dtype=wp.int32),
+    width: wp.array(dtype=float),
+    offset: wp.array(dtype=float),
+    centre: wp.array(dtype=wp.vec3),
+    mass: wp.array(dtype=wp.float64),
+    mass_centre: wp.array(dtype=wp.vec3d),
+    rows: wp.array2d(dtype=wp.float64),
+    limit: wp.array(dtype=wp.float64),
+    shift_row: wp.array(dtype=wp.float64),
+    jaw: _Polytope,
+    out: wp.array(dtype=float),
+):
+    g = wp.tid()
+    out[g] = _quality(poses.rotation[g], target[g], failure[g], width[g], offset[g], centre[g], mass, mass_centre, rows, limit, shift_row, jaw)
+
+
+@wp.kernel
+def _jaw_yaw_quality_kernel(
+    poses: YawPoseArrays,
+    target: wp.array(dtype=wp.int32),
+    failure: wp.array(dtype=wp.int32),
+    width: wp.array(dtype=float),
+    offset: wp.array(dtype=float),
+    centre: wp.array(dtype=wp.vec3),
+    mass: wp.array(dtype=wp.float64),
+    mass_centre: wp.array(dtype=wp.vec3d),
+    rows: wp.array2d(dtype=wp.float64),
+    limit: wp.array(dtype=wp.float64),
+    shift_row: wp.array(dtype=wp.float64),
+    jaw: _Polytope,
+    out: wp.array(dtype=float),
+):
+    g = wp.tid()
+    out[g] = _quality(yaw_frame(poses, g), target[g], failure[g], width[g], offset[g], centre[g], mass, mass_centre, rows, limit, shift_row, jaw)
+
+
+def launch_jaw_quality(poses: PoseArrays | YawPoseArrays, target: wp.array, failure: wp.array, width: wp.array, offset: wp.array, centre: wp.array,
                        spec: JawSpec, loads: ObjectLoads, device: str) -> wp.array:
     """The wrench resistance (G,) float32 of G grasps whose poses and kernel outputs are on `device` (module docstring).
 
     Parameters
     ----------
-    poses : the poses the grasp kernel read (their rotations: the grasp frames).
+    poses : the poses the grasp kernel read (their rotations, or their points' frames turned by their yaws: the
+        grasp frames).
     target, failure : (G,) int32; width, offset : (G,) float32, metres; centre : (G,) vec3, world, metres: the grasp
         kernel's outputs (`kernel.JawGrasps`).
     spec : the jaw's parameters (μ, F, r_t).
@@ -155,8 +193,10 @@ def launch_jaw_quality(poses: PoseArrays, target: wp.array, failure: wp.array, w
     from biggrasp.plugins.jaw.model import jaw_wrench_rows, squeeze_rows
 
     n = target.shape[0]
-    arrays = (poses.rotation, target, failure, width, offset, centre)
-    if any(a.shape[0] != n for a in arrays) or any(str(a.device) != str(wp.get_device(device)) for a in arrays):
+    yawed = isinstance(poses, YawPoseArrays.instance_type)
+    count = poses.frame.shape[0] * poses.cos.shape[0] if yawed else poses.rotation.shape[0]
+    arrays = (poses.frame if yawed else poses.rotation, target, failure, width, offset, centre)
+    if count != n or any(a.shape[0] != n for a in arrays[1:]) or any(str(a.device) != str(wp.get_device(device)) for a in arrays):
         raise ValueError(f"the poses and grasp outputs must be {n} long and on {device}")
     if loads.mass_kg.ndim != 1 or loads.centre_m.shape != (len(loads.mass_kg), 3):
         raise ValueError(f"loads must be (M,) masses and (M, 3) centres, got {loads.mass_kg.shape} and {loads.centre_m.shape}")
@@ -174,7 +214,7 @@ def launch_jaw_quality(poses: PoseArrays, target: wp.array, failure: wp.array, w
         return wp.array(np.ascontiguousarray(a, dtype=np.float64), dtype=dtype, device=device)
 
     wp.launch(
-        _jaw_quality_kernel,
+        _jaw_yaw_quality_kernel if yawed else _jaw_quality_kernel,
         dim=n,
         inputs=[poses, target, failure, width, offset, centre, f64(loads.mass_kg), f64(loads.centre_m, wp.vec3d),
                 f64(A), f64(limit), f64(squeeze_rows(A, limit)), jaw],
