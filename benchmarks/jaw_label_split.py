@@ -1,16 +1,18 @@
 """The parallel jaw's label call per scene, split into its kernel call and the host work around it, for the
 labelling as it is and as it was (used by bench_grippers.py --labels).
 
-New: `JawContactModel.label`: the yaws' frames made once per pixel, the grasp kernel and the wrench-resistance
-kernel on the model's device (`plugins/jaw/quality.py`), `GraspResults` for each pixel's best yaw only. Old:
+New: `JawContactModel.label`: each pixel's yaw-0 frame made on the host, every yaw's frame by the kernel's
+threads (`evaluate_jaw_yaws`), the grasp kernel and the wrench-resistance kernel on the model's device
+(`plugins/jaw/quality.py`), `GraspPoses` and `GraspResults` for each pixel's best yaw only. Old:
 `plugins/jaw/reference.label_reference`, the labelling before that change: every yaw's frame from its repeated
 axis, `GraspResults` of every yaw, `wrench_resistance` on them in NumPy. Both are run alternately on the same view
 (old, new, old, new, ...), each from the scene alone (the height field included), and their maps compared.
 
 Columns: label, the whole call (median of the repeats); field, the jaw's height field alone (ray casting on the
-model's device, walls on the host); kernel, the launcher `evaluate_jaws` alone on the label's poses and field
-(the grasp kernel, with the quality kernel for new; poses in, results out); host, label - field - kernel: what
-runs on the host around them (frames, results, quality on the host for old, maps).
+model's device, walls on the host); kernel, the launcher alone on the label's poses and field (old:
+`evaluate_jaws` of every yaw's host-made pose; new: `evaluate_jaw_yaws` with the quality kernel; poses in, results
+out); host, label - field - kernel: what runs on the host around them (approach axes, frames, results, the quality
+on the host for old, maps).
 """
 
 from __future__ import annotations
@@ -27,10 +29,12 @@ HEADER = (f"{'seed':>4} {'pixels':>7} {'poses':>8} {'path':>4} {'label s':>8} {'
 
 def label_split(model, pipeline, seeds, repeats: int) -> list[str]:
     """Table rows (HEADER) of the old and new label call on the scenes `seeds` of `pipeline`, on `model.device`."""
-    from biggrasp.plugins.jaw.kernel import evaluate_jaws
+    from biggrasp.grasps import approach_frames
+    from biggrasp.plugins.jaw.kernel import evaluate_jaw_yaws, evaluate_jaws
     from biggrasp.plugins.jaw.model import scene_heightfield
     from biggrasp.plugins.jaw.quality import ObjectLoads
     from biggrasp.plugins.jaw.reference import label_reference
+    from biggrasp.plugins.jaw.rules import yaw_angles
     from biggrasp.quality import QualityContext
 
     rows, totals = [], {"old": np.zeros(4), "new": np.zeros(4)}
@@ -38,13 +42,15 @@ def label_split(model, pipeline, seeds, repeats: int) -> list[str]:
         scene = pipeline.scene(seed)
         view = pipeline.render(scene)
         points = view.points_world()[view.mask]
-        poses = model.poses(points, model.approach(view, points, view.object_ids[view.mask]))
+        axes = model.approach(view, points, view.object_ids[view.mask])
+        poses = model.poses(points, axes)
         context = QualityContext.of(view, scene, np.zeros((0, 2)))
         loads = ObjectLoads.of(context.masses_kg, context.centres_m)
         field = scene_heightfield(scene, model.spec, model.bank)
         paths = {"old": lambda: label_reference(model, view, scene), "new": lambda: model.label(view, scene)}
+        frames, yaw = approach_frames(axes), yaw_angles(model.spec.angles)
         kernels = {"old": lambda: evaluate_jaws(field, poses.position, poses.rotation, model.spec, model.device),
-                   "new": lambda: evaluate_jaws(field, poses.position, poses.rotation, model.spec, model.device, loads=loads)}
+                   "new": lambda: evaluate_jaw_yaws(field, points, frames, yaw, model.spec, model.device, loads=loads)}
         maps = {name: fn() for name, fn in paths.items()}  # warm: kernels compiled and loaded
         same = all(np.array_equal(maps["old"].maps[k], maps["new"].maps[k]) for k in maps["new"].maps)
         times: dict[str, dict[str, list[float]]] = {n: {"label": [], "field": [], "kernel": []} for n in paths}
