@@ -129,10 +129,37 @@ def _close(f: FieldArrays, jaw: _Jaw, o: wp.vec3, x: wp.vec3, y: wp.vec3, a: wp.
     return 0.0, -1, 0
 
 
-@wp.func
-def _grasp(f: FieldArrays, jaw: _Jaw, p: wp.vec3, x: wp.vec3, y: wp.vec3, a: wp.vec3, width_w: wp.array(dtype=float),
-           foot_u: wp.array(dtype=float), palm_u: wp.array(dtype=float)):
-    """The grasp at point p, frame (x, y, a): (target, failure, width, depth, centre, antipodal, offset)."""
+@wp.kernel
+def _jaw_kernel(
+    f: FieldArrays,
+    jaw: _Jaw,
+    poses: PoseArrays,
+    yaw_poses: YawPoseArrays,
+    yawed: int,
+    width_w: wp.array(dtype=float),
+    foot_u: wp.array(dtype=float),
+    palm_u: wp.array(dtype=float),
+    out_target: wp.array(dtype=wp.int32),
+    out_failure: wp.array(dtype=wp.int32),
+    out_width: wp.array(dtype=float),
+    out_depth: wp.array(dtype=float),
+    out_centre: wp.array(dtype=wp.vec3),
+    out_antipodal: wp.array(dtype=float),
+    out_offset: wp.array(dtype=float),
+):
+    g = wp.tid()
+    # the poses as given (yawed 0), or every yaw of every point (yawed 1; `poses` then holds none)
+    p = wp.vec3()
+    x = wp.vec3()
+    y = wp.vec3()
+    a = wp.vec3()
+    ok = int(0)
+    if yawed == 1:
+        p, x, y, a, ok = read_yaw_pose(yaw_poses, g)
+    else:
+        p, x, y, a, ok = read_pose(poses, g)
+    if ok == 0:
+        return
     t0, o0, found0 = line_surface(f, p, a, jaw.dt, jaw.steps, jaw.steps, jaw.bisections)
     o = p + t0 * a
     target = o0
@@ -226,64 +253,10 @@ def _grasp(f: FieldArrays, jaw: _Jaw, p: wp.vec3, x: wp.vec3, y: wp.vec3, a: wp.
             width = du
             offset = dw
             centre = o + ((u_plus - u_minus) * 0.5) * x + ((w_plus + w_minus) * 0.5) * y + tip * a
-    return target, failure, width, -tip, centre, antipodal, offset
-
-
-@wp.kernel
-def _jaw_kernel(
-    f: FieldArrays,
-    jaw: _Jaw,
-    poses: PoseArrays,
-    width_w: wp.array(dtype=float),
-    foot_u: wp.array(dtype=float),
-    palm_u: wp.array(dtype=float),
-    out_target: wp.array(dtype=wp.int32),
-    out_failure: wp.array(dtype=wp.int32),
-    out_width: wp.array(dtype=float),
-    out_depth: wp.array(dtype=float),
-    out_centre: wp.array(dtype=wp.vec3),
-    out_antipodal: wp.array(dtype=float),
-    out_offset: wp.array(dtype=float),
-):
-    g = wp.tid()
-    p, x, y, a, ok = read_pose(poses, g)
-    if ok == 0:
-        return
-    target, failure, width, depth, centre, antipodal, offset = _grasp(f, jaw, p, x, y, a, width_w, foot_u, palm_u)
     out_target[g] = target
     out_failure[g] = failure
     out_width[g] = width
-    out_depth[g] = depth
-    out_centre[g] = centre
-    out_antipodal[g] = antipodal
-    out_offset[g] = offset
-
-
-@wp.kernel
-def _jaw_yaw_kernel(
-    f: FieldArrays,
-    jaw: _Jaw,
-    poses: YawPoseArrays,
-    width_w: wp.array(dtype=float),
-    foot_u: wp.array(dtype=float),
-    palm_u: wp.array(dtype=float),
-    out_target: wp.array(dtype=wp.int32),
-    out_failure: wp.array(dtype=wp.int32),
-    out_width: wp.array(dtype=float),
-    out_depth: wp.array(dtype=float),
-    out_centre: wp.array(dtype=wp.vec3),
-    out_antipodal: wp.array(dtype=float),
-    out_offset: wp.array(dtype=float),
-):
-    g = wp.tid()
-    p, x, y, a, ok = read_yaw_pose(poses, g)
-    if ok == 0:
-        return
-    target, failure, width, depth, centre, antipodal, offset = _grasp(f, jaw, p, x, y, a, width_w, foot_u, palm_u)
-    out_target[g] = target
-    out_failure[g] = failure
-    out_width[g] = width
-    out_depth[g] = depth
+    out_depth[g] = -tip
     out_centre[g] = centre
     out_antipodal[g] = antipodal
     out_offset[g] = offset
@@ -339,7 +312,7 @@ def evaluate_jaws(heightfield: HeightField, points: np.ndarray, rotation: np.nda
     wp.init()
     poses = upload_poses(points, rotation, device)
     lap(stages, "poses in")
-    return _launch(_jaw_kernel, poses, heightfield, spec, device, stages, loads)
+    return _launch(poses, heightfield, spec, device, stages, loads)
 
 
 def evaluate_jaw_yaws(heightfield: HeightField, points: np.ndarray, frames: np.ndarray, yaw_rad: np.ndarray, spec: JawSpec,
@@ -358,10 +331,18 @@ def evaluate_jaw_yaws(heightfield: HeightField, points: np.ndarray, frames: np.n
     wp.init()
     poses = upload_yaw_poses(points, frames, yaw_rad, device)
     lap(stages, "poses in")
-    return _launch(_jaw_yaw_kernel, poses, heightfield, spec, device, stages, loads)
+    return _launch(poses, heightfield, spec, device, stages, loads)
 
 
-def _launch(kernel, poses: DevicePoses, heightfield: HeightField, spec: JawSpec, device: str, stages: StageTimes | None,
+def _no_poses(device: str) -> PoseArrays:
+    return upload_poses(np.zeros((0, 3)), np.zeros((0, 3, 3)), device).arrays
+
+
+def _no_yaw_poses(device: str) -> YawPoseArrays:
+    return upload_yaw_poses(np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(1), device).arrays
+
+
+def _launch(poses: DevicePoses, heightfield: HeightField, spec: JawSpec, device: str, stages: StageTimes | None,
             loads: ObjectLoads | None) -> JawGrasps:
     n = poses.count
     ints = {k: wp.empty(n, dtype=wp.int32, device=device) for k in ("target", "failure")}
@@ -370,10 +351,12 @@ def _launch(kernel, poses: DevicePoses, heightfield: HeightField, spec: JawSpec,
     lap(stages, "outputs")
     if n:
         tables = [wp.array(t, dtype=float, device=device) for t in sample_tables(spec)]
-        inputs = [heightfield.kernel_arrays(device), jaw_struct(spec), poses.arrays, *tables]
+        yawed = isinstance(poses.arrays, YawPoseArrays.instance_type)
+        given, each_yaw = (_no_poses(device), poses.arrays) if yawed else (poses.arrays, _no_yaw_poses(device))
+        inputs = [heightfield.kernel_arrays(device), jaw_struct(spec), given, each_yaw, int(yawed), *tables]
         lap(stages, "field in")
         wp.launch(
-            kernel,
+            _jaw_kernel,
             dim=n,
             inputs=inputs,
             outputs=[ints["target"], ints["failure"], floats["width"], floats["depth"], centre, floats["antipodal"], floats["offset"]],
