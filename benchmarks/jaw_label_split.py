@@ -8,16 +8,18 @@ threads (`evaluate_jaw_yaws`), the grasp kernel and the wrench-resistance kernel
 axis, `GraspResults` of every yaw, `wrench_resistance` on them in NumPy. Both are run alternately on the same view
 (old, new, old, new, ...), each from the scene alone (the height field included), and their maps compared.
 
-Columns: label, the whole call (median of the repeats); field, the jaw's height field alone (ray casting on the
-model's device, walls on the host); kernel, the launcher alone on the label's poses and field (old:
-`evaluate_jaws` of every yaw's host-made pose; new: `evaluate_jaw_yaws` with the quality kernel; poses in, results
-out); host, label - field - kernel: what runs on the host around them (approach axes, frames, results, the quality
-on the host for old, maps).
+Columns (medians over the repeats): label, the whole call; field, the jaw's height field inside it (ray casting on
+the model's device, walls on the host); kernel, the launcher inside it (old: `evaluate_jaws` of every yaw's
+host-made pose; new: `evaluate_jaw_yaws` with the quality kernel; poses in, results out, the device waited for);
+host, label - field - kernel of the same call: what runs on the host around them (approach axes, frames, results,
+the quality on the host for old, maps). Field and kernel are timed by wrapping the functions the label calls
+(`plugins/jaw/model.py`'s names) for the duration of the call.
 """
 
 from __future__ import annotations
 
-import statistics
+import time
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -27,46 +29,55 @@ HEADER = (f"{'seed':>4} {'pixels':>7} {'poses':>8} {'path':>4} {'label s':>8} {'
           f" {'old/new label':>13} {'old/new host':>12} {'maps':>9}")
 
 
+@contextmanager
+def timed_calls(module, names: tuple[str, ...], seconds: dict[str, float]):
+    """While inside, every call of `module`'s functions `names` adds its wall time to ``seconds[name]``."""
+    saved = {name: getattr(module, name) for name in names}
+
+    def timed(name, fn):
+        def call(*args, **kwargs):
+            t0 = time.perf_counter()
+            out = fn(*args, **kwargs)
+            seconds[name] = seconds.get(name, 0.0) + time.perf_counter() - t0
+            return out
+
+        return call
+
+    for name, fn in saved.items():
+        setattr(module, name, timed(name, fn))
+    try:
+        yield
+    finally:
+        for name, fn in saved.items():
+            setattr(module, name, fn)
+
+
 def label_split(model, pipeline, seeds, repeats: int) -> list[str]:
     """Table rows (HEADER) of the old and new label call on the scenes `seeds` of `pipeline`, on `model.device`."""
-    from biggrasp.grasps import approach_frames
-    from biggrasp.plugins.jaw.kernel import evaluate_jaw_yaws, evaluate_jaws
-    from biggrasp.plugins.jaw.model import scene_heightfield
-    from biggrasp.plugins.jaw.quality import ObjectLoads
+    import biggrasp.plugins.jaw.model as jaw_model
     from biggrasp.plugins.jaw.reference import label_reference
-    from biggrasp.plugins.jaw.rules import yaw_angles
-    from biggrasp.quality import QualityContext
 
     rows, totals = [], {"old": np.zeros(4), "new": np.zeros(4)}
     for seed in seeds:
         scene = pipeline.scene(seed)
         view = pipeline.render(scene)
-        points = view.points_world()[view.mask]
-        axes = model.approach(view, points, view.object_ids[view.mask])
-        poses = model.poses(points, axes)
-        context = QualityContext.of(view, scene, np.zeros((0, 2)))
-        loads = ObjectLoads.of(context.masses_kg, context.centres_m)
-        field = scene_heightfield(scene, model.spec, model.bank)
         paths = {"old": lambda: label_reference(model, view, scene), "new": lambda: model.label(view, scene)}
-        frames, yaw = approach_frames(axes), yaw_angles(model.spec.angles)
-        kernels = {"old": lambda: evaluate_jaws(field, poses.position, poses.rotation, model.spec, model.device),
-                   "new": lambda: evaluate_jaw_yaws(field, points, frames, yaw, model.spec, model.device, loads=loads)}
         maps = {name: fn() for name, fn in paths.items()}  # warm: kernels compiled and loaded
         same = all(np.array_equal(maps["old"].maps[k], maps["new"].maps[k]) for k in maps["new"].maps)
-        times: dict[str, dict[str, list[float]]] = {n: {"label": [], "field": [], "kernel": []} for n in paths}
+        times: dict[str, list[tuple[float, float, float, float]]] = {n: [] for n in paths}
         for _ in range(repeats):
             for name in ("old", "new"):
-                times[name]["label"].append(wall_s(paths[name]))
-                times[name]["field"].append(wall_s(lambda: scene_heightfield(scene, model.spec, model.bank)))
-                times[name]["kernel"].append(wall_s(kernels[name]))
-        split = {}
+                seconds: dict[str, float] = {}
+                with timed_calls(jaw_model, ("scene_heightfield", "evaluate_jaws", "evaluate_jaw_yaws"), seconds):
+                    label = wall_s(paths[name])
+                fld = seconds.get("scene_heightfield", 0.0)
+                kern = seconds.get("evaluate_jaws", 0.0) + seconds.get("evaluate_jaw_yaws", 0.0)
+                times[name].append((label, fld, kern, label - fld - kern))
+        split = {name: np.median(np.array(times[name]), axis=0) for name in paths}
         for name in ("old", "new"):
-            label, fld, kern = (statistics.median(times[name][k]) for k in ("label", "field", "kernel"))
-            split[name] = (label, fld, kern, label - fld - kern)
             totals[name] += split[name]
-        for name in ("old", "new"):
             label, fld, kern, host = split[name]
-            line = f"{seed:4d} {int(view.mask.sum()):7d} {len(poses):8d} {name:>4} {label:8.3f} {fld:8.3f} {kern:8.3f} {host:8.3f}"
+            line = f"{seed:4d} {int(view.mask.sum()):7d} {int(view.mask.sum()) * model.spec.angles:8d} {name:>4} {label:8.3f} {fld:8.3f} {kern:8.3f} {host:8.3f}"
             if name == "new":
                 line += (f" {split['old'][0] / label:12.2f}x {split['old'][3] / host:11.2f}x"
                          f" {'identical' if same else 'DIFFER':>9}")
