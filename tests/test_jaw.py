@@ -139,7 +139,8 @@ def test_the_quality_kernel_is_the_wrench_resistance_of_the_grasps_results(seed,
     assert np.array_equal(evaluate_jaw_yaws(field, points, approach_frames(axes), yaw, spec, device, loads=loads).quality, on_host.quality)
 
 
-def test_labels_match_the_host_scored_reference_on_a_window_of_a_scene(builtin_scenes, builtin_pipeline):
+@pytest.mark.parametrize("approach", ["vertical", "normal"])
+def test_labels_match_the_host_scored_reference_on_a_window_of_a_scene(approach, builtin_scenes, builtin_pipeline):
     """The labels (their quality on the device, the yaws' frames made once per pixel, results only for the best
     yaw) are the labels of every yaw's results scored on the host, map for map and bit for bit."""
     import dataclasses
@@ -149,7 +150,7 @@ def test_labels_match_the_host_scored_reference_on_a_window_of_a_scene(builtin_s
     window = np.zeros_like(view.mask)
     window[80:140, 80:160] = True
     view = dataclasses.replace(view, mask=view.mask & window)
-    model = JawContactModel(SPEC)
+    model = JawContactModel(SPEC.with_updates(approach=approach))
     new, old = model.label(view, scene), label_reference(model, view, scene)
     assert view.mask.sum() > 1000 and new.maps["holds"].sum() > 100
     assert {k for k in new.maps if not np.array_equal(new.maps[k], old.maps[k])} == set()
