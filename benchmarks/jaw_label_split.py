@@ -2,15 +2,15 @@
 labelling as it is and as it was (used by bench_grippers.py --labels).
 
 New: `JawContactModel.label`: each pixel's yaw-0 frame made on the host, every yaw's frame by the kernel's
-threads (`evaluate_jaw_yaws`), the grasp kernel and the wrench-resistance kernel on the model's device
-(`plugins/jaw/quality.py`), `GraspPoses` and `GraspResults` for each pixel's best yaw only. Old:
+threads, the grasp kernel, the wrench-resistance kernel (`plugins/jaw/quality.py`) and each pixel's best yaw on the
+model's device (`best_jaw_yaws`), `GraspPoses` and `GraspResults` for those best yaws only. Old:
 `plugins/jaw/reference.label_reference`, the labelling before that change: every yaw's frame from its repeated
 axis, `GraspResults` of every yaw, `wrench_resistance` on them in NumPy. Both are run alternately on the same view
 (old, new, old, new, ...), each from the scene alone (the height field included), and their maps compared.
 
 Columns (medians over the repeats): label, the whole call; field, the jaw's height field inside it (ray casting on
 the model's device, walls on the host); kernel, the launcher inside it (old: `evaluate_jaws` of every yaw's
-host-made pose; new: `evaluate_jaw_yaws` with the quality kernel; poses in, results out, the device waited for);
+host-made pose; new: `best_jaw_yaws`; poses in, results out, the device waited for);
 host, label - field - kernel of the same call: what runs on the host around them (approach axes, frames, results,
 the quality on the host for old, maps). Field and kernel are timed by wrapping the functions the label calls
 (`plugins/jaw/model.py`'s names) for the duration of the call.
@@ -68,10 +68,10 @@ def label_split(model, pipeline, seeds, repeats: int) -> list[str]:
         for _ in range(repeats):
             for name in ("old", "new"):
                 seconds: dict[str, float] = {}
-                with timed_calls(jaw_model, ("scene_heightfield", "evaluate_jaws", "evaluate_jaw_yaws"), seconds):
+                with timed_calls(jaw_model, ("scene_heightfield", "evaluate_jaws", "best_jaw_yaws"), seconds):
                     label = wall_s(paths[name])
                 fld = seconds.get("scene_heightfield", 0.0)
-                kern = seconds.get("evaluate_jaws", 0.0) + seconds.get("evaluate_jaw_yaws", 0.0)
+                kern = seconds.get("evaluate_jaws", 0.0) + seconds.get("best_jaw_yaws", 0.0)
                 times[name].append((label, fld, kern, label - fld - kern))
         split = {name: np.median(np.array(times[name]), axis=0) for name in paths}
         for name in ("old", "new"):

@@ -12,7 +12,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from biggrasp.grasps import GraspPoses, approach_frames
-from biggrasp.plugins.jaw.kernel import evaluate_jaw_yaws, evaluate_jaws
+from biggrasp.plugins.jaw.kernel import best_jaw_yaws, evaluate_jaw_yaws, evaluate_jaws
 from biggrasp.plugins.jaw.model import JawContactModel, jaw_results
 from biggrasp.plugins.jaw.quality import ObjectLoads
 from biggrasp.plugins.jaw.reference import evaluate_jaws_reference, label_reference
@@ -136,7 +136,16 @@ def test_the_quality_kernel_is_the_wrench_resistance_of_the_grasps_results(seed,
     yawed = GraspPoses.from_approach_yaws(points, axes, yaw)
     on_host = evaluate_jaws(field, yawed.position, yawed.rotation, spec, device, loads=loads)
     assert (on_host.quality > 0).sum() > 20
-    assert np.array_equal(evaluate_jaw_yaws(field, points, approach_frames(axes), yaw, spec, device, loads=loads).quality, on_host.quality)
+    every = evaluate_jaw_yaws(field, points, approach_frames(axes), yaw, spec, device, loads=loads)
+    assert np.array_equal(every.quality, on_host.quality)
+    # each point's best yaw picked on the device: np.argmax's (the first of equal qualities), its grasp's outputs
+    best, angle = best_jaw_yaws(field, points, approach_frames(axes), yaw, spec, loads, device)
+    expected = np.argmax(every.quality.reshape(-1, 18), axis=1)
+    assert np.array_equal(angle, expected) and len(np.unique(angle)) > 3
+    assert (every.quality.reshape(-1, 18) == 0).all(axis=1).any()  # ties at 0: the first yaw
+    picked = every.take(np.arange(200) * 18 + expected)
+    for name in (*FIELDS, "quality"):
+        assert np.array_equal(getattr(best, name), getattr(picked, name)), name
 
 
 @pytest.mark.parametrize("approach", ["vertical", "normal"])

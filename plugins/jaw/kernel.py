@@ -312,7 +312,7 @@ def evaluate_jaws(heightfield: HeightField, points: np.ndarray, rotation: np.nda
     wp.init()
     poses = upload_poses(points, rotation, device)
     lap(stages, "poses in")
-    return _launch(poses, heightfield, spec, device, stages, loads)
+    return _launch(poses, heightfield, spec, device, stages, loads)[0]
 
 
 def evaluate_jaw_yaws(heightfield: HeightField, points: np.ndarray, frames: np.ndarray, yaw_rad: np.ndarray, spec: JawSpec,
@@ -331,7 +331,56 @@ def evaluate_jaw_yaws(heightfield: HeightField, points: np.ndarray, frames: np.n
     wp.init()
     poses = upload_yaw_poses(points, frames, yaw_rad, device)
     lap(stages, "poses in")
-    return _launch(poses, heightfield, spec, device, stages, loads)
+    return _launch(poses, heightfield, spec, device, stages, loads)[0]
+
+
+@wp.kernel
+def _best_yaw_kernel(
+    yaws: int,
+    quality: wp.array(dtype=float),
+    target: wp.array(dtype=wp.int32),
+    failure: wp.array(dtype=wp.int32),
+    width: wp.array(dtype=float),
+    depth: wp.array(dtype=float),
+    centre: wp.array(dtype=wp.vec3),
+    antipodal: wp.array(dtype=float),
+    offset: wp.array(dtype=float),
+    out_angle: wp.array(dtype=wp.int32),
+    out_quality: wp.array(dtype=float),
+    out_target: wp.array(dtype=wp.int32),
+    out_failure: wp.array(dtype=wp.int32),
+    out_width: wp.array(dtype=float),
+    out_depth: wp.array(dtype=float),
+    out_centre: wp.array(dtype=wp.vec3),
+    out_antipodal: wp.array(dtype=float),
+    out_offset: wp.array(dtype=float),
+):
+    p = wp.tid()
+    best = p * yaws
+    for j in range(1, yaws):
+        if quality[p * yaws + j] > quality[best]:  # strictly: ties keep the first, as np.argmax
+            best = p * yaws + j
+    out_angle[p] = best - p * yaws
+    out_quality[p] = quality[best]
+    out_target[p] = target[best]
+    out_failure[p] = failure[best]
+    out_width[p] = width[best]
+    out_depth[p] = depth[best]
+    out_centre[p] = centre[best]
+    out_antipodal[p] = antipodal[best]
+    out_offset[p] = offset[best]
+
+
+def best_jaw_yaws(heightfield: HeightField, points: np.ndarray, frames: np.ndarray, yaw_rad: np.ndarray, spec: JawSpec,
+                  loads: ObjectLoads, device: str = "cpu", stages: StageTimes | None = None) -> tuple[JawGrasps, np.ndarray]:
+    """Each point's best yaw by wrench resistance, picked on the device: (its (P,) grasps with their `quality`,
+    (P,) int32 its index into `yaw_rad`). What `evaluate_jaw_yaws` finds, reduced to the yaw of highest quality
+    of each point (the first of equal ones), and only those P grasps copied back (stage "best").
+    """
+    wp.init()
+    poses = upload_yaw_poses(points, frames, yaw_rad, device)
+    lap(stages, "poses in")
+    return _launch(poses, heightfield, spec, device, stages, loads, best_of=len(yaw_rad))
 
 
 def _no_poses(device: str) -> PoseArrays:
@@ -343,7 +392,9 @@ def _no_yaw_poses(device: str) -> YawPoseArrays:
 
 
 def _launch(poses: DevicePoses, heightfield: HeightField, spec: JawSpec, device: str, stages: StageTimes | None,
-            loads: ObjectLoads | None) -> JawGrasps:
+            loads: ObjectLoads | None, best_of: int = 0) -> tuple[JawGrasps, np.ndarray | None]:
+    """The grasp kernel on `poses` (then the quality kernel given `loads`, then with `best_of` K each point's
+    best of its K yaws): (the grasps copied back, the best yaws' indices or None)."""
     n = poses.count
     ints = {k: wp.empty(n, dtype=wp.int32, device=device) for k in ("target", "failure")}
     floats = {k: wp.empty(n, dtype=float, device=device) for k in ("width", "depth", "antipodal", "offset")}
@@ -367,16 +418,22 @@ def _launch(poses: DevicePoses, heightfield: HeightField, spec: JawSpec, device:
     if loads is not None:
         quality = launch_jaw_quality(poses.arrays, ints["target"], ints["failure"], floats["width"], floats["offset"], centre, spec, loads, device)
         lap(stages, "quality")
+    outputs = [ints["target"], ints["failure"], floats["width"], floats["depth"], centre, floats["antipodal"], floats["offset"], quality]
+    angle = None
+    if best_of:
+        if quality is None or n % best_of:
+            raise ValueError(f"the best of {best_of} yaws needs object loads and a multiple of {best_of} poses, got {n}")
+        points = n // best_of
+        angle = wp.empty(points, dtype=wp.int32, device=device)
+        picked = [wp.empty(points, dtype=a.dtype, device=device) for a in [quality, *outputs[:-1]]]
+        if points:
+            wp.launch(_best_yaw_kernel, dim=points, inputs=[best_of, quality, *outputs[:-1]], outputs=[angle, *picked], device=device)
+        outputs = [*picked[1:], picked[0]]
+        lap(stages, "best")
     poses.check()
-    grasps = JawGrasps(
-        target=ints["target"].numpy(),
-        failure=ints["failure"].numpy(),
-        width_m=floats["width"].numpy(),
-        depth_m=floats["depth"].numpy(),
-        centre=centre.numpy(),
-        antipodal=floats["antipodal"].numpy(),
-        offset_m=floats["offset"].numpy(),
-        quality=None if quality is None else quality.numpy(),
-    )
+    target, failure, width, depth, centre_m, antipodal, offset, quality_out = (None if a is None else a.numpy() for a in outputs)
+    grasps = JawGrasps(target=target, failure=failure, width_m=width, depth_m=depth, centre=centre_m, antipodal=antipodal, offset_m=offset,
+                       quality=quality_out)
+    angle_out = None if angle is None else angle.numpy()
     lap(stages, "results out")
-    return grasps
+    return grasps, angle_out

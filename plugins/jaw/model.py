@@ -7,7 +7,7 @@ import numpy as np
 from biggrasp.contact import LabelMaps
 from biggrasp.grasps import GraspPoses, GraspResults, WrenchLimits, approach_frames, turned_frames
 from biggrasp.labelling import label_image
-from biggrasp.plugins.jaw.kernel import JawGrasps, evaluate_jaw_yaws, evaluate_jaws
+from biggrasp.plugins.jaw.kernel import JawGrasps, best_jaw_yaws, evaluate_jaws
 from biggrasp.plugins.jaw.quality import ObjectLoads
 from biggrasp.plugins.jaw.rules import yaw_angles
 from biggrasp.plugins.jaw.spec import JawSpec
@@ -155,19 +155,17 @@ class JawContactModel:
 
     def _best(self, scene, view: RenderedView, points: np.ndarray, axes: np.ndarray, uv: np.ndarray, field=None):
         """Each point's best yaw by the default metric: (its results, its quality). The kernel's threads make
-        every yaw's frame from the point's yaw-0 frame (`kernel.evaluate_jaw_yaws`) and score it on the kernel's
-        device (`quality.launch_jaw_quality`, what `wrench_resistance` finds on its results); only the best yaws
-        become `GraspPoses` and `GraspResults`, the poses `poses` gives them."""
+        every yaw's frame from the point's yaw-0 frame, score it on the kernel's device (`quality.launch_jaw_quality`,
+        what `wrench_resistance` finds on its results) and keep each point's best yaw there (`kernel.best_jaw_yaws`);
+        only those become `GraspPoses` and `GraspResults`, the poses `poses` gives them."""
         if field is None:
             field = scene_heightfield(scene, self.spec, self.bank)
         k = self.spec.angles
         frames, yaw = approach_frames(axes), yaw_angles(k)
         context = QualityContext.of(view, scene, uv)
-        every = evaluate_jaw_yaws(field, points, frames, yaw, self.spec, self.device, loads=ObjectLoads.of(context.masses_kg, context.centres_m))
-        angle = best_angles(every.quality, k)
+        best, angle = best_jaw_yaws(field, points, frames, yaw, self.spec, ObjectLoads.of(context.masses_kg, context.centres_m), self.device)
         poses = GraspPoses(np.asarray(points, dtype=np.float64).reshape(-1, 3), turned_frames(frames, np.cos(yaw)[angle], np.sin(yaw)[angle]))
-        best = np.arange(len(points)) * k + angle
-        return jaw_results(every.take(best), poses, self.spec), every.quality[best]
+        return jaw_results(best, poses, self.spec), best.quality
 
     def label(self, view: RenderedView, scene) -> LabelMaps:
         mask = view.mask
