@@ -2,8 +2,8 @@
 
 A label scores every yaw of every pixel (18 poses a pixel) to keep each pixel's best. On the host that was
 `biggrasp.quality.wrench_resistance` over the `GraspResults` of all of them: a (G, 20) limit table, a
-(G, 13, 6) load table and a (G, 13, 20) ratio table in NumPy, most of a label's time once the grasp kernel
-runs on a GPU. Here one thread computes the same numbers for one grasp from the grasp kernel's outputs, still on
+(G, 13, 6) load table and a (G, 13, 20) ratio table in NumPy, with the results' assembly most of the host work of
+a label, which a GPU running the grasp kernel did not shorten. Here one thread computes the same numbers for one grasp from the grasp kernel's outputs, still on
 the device: its wrench polytope (`model.jaw_wrench_rows`, the limits shifted by `model.squeeze_offsets`, the
 torques scaled as `model.jaw_results` scales them), the weight and disturbance loads of `biggrasp.wrench.load_wrenches`
 in its frame about the contacts' midpoint, the margin of `biggrasp.wrench.wrench_margins`, and
