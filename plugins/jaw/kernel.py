@@ -5,8 +5,9 @@ the approach axis in the grasp frame (x the closing axis, y across the fingers):
 fix how deep the fingertips go, the region between them must stay below the palm, each finger then closes
 on `width_samples` lines across its width until the surface rises above its tip, and the two contacts must
 be antipodal within the friction cone. The thread reads its pose as given (float64) and checks it
-(`biggrasp.device_poses`), so the launcher makes no pass over the poses on the host. The same source runs on
-``cpu`` and ``cuda``.
+(`biggrasp.device_poses`), so the launcher makes no pass over the poses on the host. `evaluate_jaw_yaws`
+takes a label's poses as points, their yaw-0 frames and the yaws, and each thread turns its point's frame by its
+yaw (the same float64 frame `biggrasp.grasps.yawed_frames` makes). The same source runs on ``cpu`` and ``cuda``.
 """
 
 from __future__ import annotations
@@ -16,7 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from biggrasp.device_poses import PoseArrays, read_pose, upload_poses
+from biggrasp.device_poses import DevicePoses, PoseArrays, YawPoseArrays, read_pose, read_yaw_pose, upload_poses, upload_yaw_poses
+from biggrasp.plugins.jaw.quality import ObjectLoads, launch_jaw_quality
 from biggrasp.plugins.jaw.rules import FINGERS_BLOCKED, NO_CONTACT, NO_TARGET, NOT_ANTIPODAL, NOT_FOUND_M, OTHER_OBJECT, PALM, STEEP, width_offsets
 from biggrasp.plugins.jaw.spec import MAX_WIDTH_SAMPLES, JawSpec
 from biggrasp.render.heightfield import FieldArrays, HeightField
@@ -52,6 +54,8 @@ class JawGrasps:
         (along the frame's y axis; 0 for contacts facing each other, or without both).
     antipodal : (G,) float32, the smaller cosine between the line joining the contacts and a contact normal
         (1 for contacts facing each other; antipodal where >= 1 / sqrt(1 + μ²)).
+    quality : (G,) float32 wrench resistance in [0, 1) (`quality.launch_jaw_quality`), or None where the call
+        was given no object loads.
     """
 
     target: np.ndarray
@@ -61,10 +65,15 @@ class JawGrasps:
     centre: np.ndarray
     antipodal: np.ndarray
     offset_m: np.ndarray
+    quality: np.ndarray | None = None
 
     @property
     def graspable(self) -> np.ndarray:
         return self.failure == 0
+
+    def take(self, index: np.ndarray) -> "JawGrasps":
+        """The grasps `index` selects (an index or bool array)."""
+        return JawGrasps(**{k: None if v is None else v[index] for k, v in vars(self).items()})
 
 
 @wp.struct
@@ -125,6 +134,8 @@ def _jaw_kernel(
     f: FieldArrays,
     jaw: _Jaw,
     poses: PoseArrays,
+    yaw_poses: YawPoseArrays,
+    yawed: int,
     width_w: wp.array(dtype=float),
     foot_u: wp.array(dtype=float),
     palm_u: wp.array(dtype=float),
@@ -137,7 +148,16 @@ def _jaw_kernel(
     out_offset: wp.array(dtype=float),
 ):
     g = wp.tid()
-    p, x, y, a, ok = read_pose(poses, g)
+    # the poses as given (yawed 0), or every yaw of every point (yawed 1; `poses` then holds none)
+    p = wp.vec3()
+    x = wp.vec3()
+    y = wp.vec3()
+    a = wp.vec3()
+    ok = int(0)
+    if yawed == 1:
+        p, x, y, a, ok = read_yaw_pose(yaw_poses, g)
+    else:
+        p, x, y, a, ok = read_pose(poses, g)
     if ok == 0:
         return
     t0, o0, found0 = line_surface(f, p, a, jaw.dt, jaw.steps, jaw.steps, jaw.bisections)
@@ -271,7 +291,7 @@ def sample_tables(spec: JawSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def evaluate_jaws(heightfield: HeightField, points: np.ndarray, rotation: np.ndarray, spec: JawSpec, device: str = "cpu",
-                  stages: StageTimes | None = None) -> JawGrasps:
+                  stages: StageTimes | None = None, loads: ObjectLoads | None = None) -> JawGrasps:
     """Evaluate jaw grasps at world poses over a height field.
 
     Parameters
@@ -283,6 +303,8 @@ def evaluate_jaws(heightfield: HeightField, points: np.ndarray, rotation: np.nda
     spec : gripper and model parameters.
     device : Warp device, ``"cpu"`` or ``"cuda[:N]"``.
     stages : when given, the call's wall time split into its stages (`biggrasp.stage_times`).
+    loads : when given, the grasps' wrench resistance against these objects' loads is computed on `device` too
+        (`JawGrasps.quality`, a second kernel on the first one's outputs; stage "quality").
 
     Raises ValueError for poses of the wrong shape, not finite or pointing down (the kernel checks the
     values and reports the first bad pose).
@@ -290,6 +312,89 @@ def evaluate_jaws(heightfield: HeightField, points: np.ndarray, rotation: np.nda
     wp.init()
     poses = upload_poses(points, rotation, device)
     lap(stages, "poses in")
+    return _launch(poses, heightfield, spec, device, stages, loads)[0]
+
+
+def evaluate_jaw_yaws(heightfield: HeightField, points: np.ndarray, frames: np.ndarray, yaw_rad: np.ndarray, spec: JawSpec,
+                      device: str = "cpu", stages: StageTimes | None = None, loads: ObjectLoads | None = None) -> JawGrasps:
+    """`evaluate_jaws` of every yaw of every point, P K grasps point-major: the poses of
+    ``GraspPoses.from_approach_yaws(points, axes, yaw_rad)``, made by the kernel's threads from the points' yaw-0
+    frames (`biggrasp.device_poses.upload_yaw_poses`).
+
+    Parameters
+    ----------
+    points : (P, 3) world grasp points, metres.
+    frames : (P, 3, 3) their yaw-0 frames (`biggrasp.grasps.approach_frames` of their approach axes).
+    yaw_rad : (K,) the yaws, radians.
+    The rest as `evaluate_jaws`.
+    """
+    wp.init()
+    poses = upload_yaw_poses(points, frames, yaw_rad, device)
+    lap(stages, "poses in")
+    return _launch(poses, heightfield, spec, device, stages, loads)[0]
+
+
+@wp.kernel
+def _best_yaw_kernel(
+    yaws: int,
+    quality: wp.array(dtype=float),
+    target: wp.array(dtype=wp.int32),
+    failure: wp.array(dtype=wp.int32),
+    width: wp.array(dtype=float),
+    depth: wp.array(dtype=float),
+    centre: wp.array(dtype=wp.vec3),
+    antipodal: wp.array(dtype=float),
+    offset: wp.array(dtype=float),
+    out_angle: wp.array(dtype=wp.int32),
+    out_quality: wp.array(dtype=float),
+    out_target: wp.array(dtype=wp.int32),
+    out_failure: wp.array(dtype=wp.int32),
+    out_width: wp.array(dtype=float),
+    out_depth: wp.array(dtype=float),
+    out_centre: wp.array(dtype=wp.vec3),
+    out_antipodal: wp.array(dtype=float),
+    out_offset: wp.array(dtype=float),
+):
+    p = wp.tid()
+    best = p * yaws
+    for j in range(1, yaws):
+        if quality[p * yaws + j] > quality[best]:  # strictly: ties keep the first, as np.argmax
+            best = p * yaws + j
+    out_angle[p] = best - p * yaws
+    out_quality[p] = quality[best]
+    out_target[p] = target[best]
+    out_failure[p] = failure[best]
+    out_width[p] = width[best]
+    out_depth[p] = depth[best]
+    out_centre[p] = centre[best]
+    out_antipodal[p] = antipodal[best]
+    out_offset[p] = offset[best]
+
+
+def best_jaw_yaws(heightfield: HeightField, points: np.ndarray, frames: np.ndarray, yaw_rad: np.ndarray, spec: JawSpec,
+                  loads: ObjectLoads, device: str = "cpu", stages: StageTimes | None = None) -> tuple[JawGrasps, np.ndarray]:
+    """Each point's best yaw by wrench resistance, picked on the device: (its (P,) grasps with their `quality`,
+    (P,) int32 its index into `yaw_rad`). What `evaluate_jaw_yaws` finds, reduced to the yaw of highest quality
+    of each point (the first of equal ones), and only those P grasps copied back (stage "best").
+    """
+    wp.init()
+    poses = upload_yaw_poses(points, frames, yaw_rad, device)
+    lap(stages, "poses in")
+    return _launch(poses, heightfield, spec, device, stages, loads, best_of=len(yaw_rad))
+
+
+def _no_poses(device: str) -> PoseArrays:
+    return upload_poses(np.zeros((0, 3)), np.zeros((0, 3, 3)), device).arrays
+
+
+def _no_yaw_poses(device: str) -> YawPoseArrays:
+    return upload_yaw_poses(np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(1), device).arrays
+
+
+def _launch(poses: DevicePoses, heightfield: HeightField, spec: JawSpec, device: str, stages: StageTimes | None,
+            loads: ObjectLoads | None, best_of: int = 0) -> tuple[JawGrasps, np.ndarray | None]:
+    """The grasp kernel on `poses` (then the quality kernel given `loads`, then with `best_of` K each point's
+    best of its K yaws): (the grasps copied back, the best yaws' indices or None)."""
     n = poses.count
     ints = {k: wp.empty(n, dtype=wp.int32, device=device) for k in ("target", "failure")}
     floats = {k: wp.empty(n, dtype=float, device=device) for k in ("width", "depth", "antipodal", "offset")}
@@ -297,7 +402,9 @@ def evaluate_jaws(heightfield: HeightField, points: np.ndarray, rotation: np.nda
     lap(stages, "outputs")
     if n:
         tables = [wp.array(t, dtype=float, device=device) for t in sample_tables(spec)]
-        inputs = [heightfield.kernel_arrays(device), jaw_struct(spec), poses.arrays, *tables]
+        yawed = isinstance(poses.arrays, YawPoseArrays.instance_type)
+        given, each_yaw = (_no_poses(device), poses.arrays) if yawed else (poses.arrays, _no_yaw_poses(device))
+        inputs = [heightfield.kernel_arrays(device), jaw_struct(spec), given, each_yaw, int(yawed), *tables]
         lap(stages, "field in")
         wp.launch(
             _jaw_kernel,
@@ -307,15 +414,26 @@ def evaluate_jaws(heightfield: HeightField, points: np.ndarray, rotation: np.nda
             device=device,
         )
         lap(stages, "kernel")
+    quality = None
+    if loads is not None:
+        quality = launch_jaw_quality(poses.arrays, ints["target"], ints["failure"], floats["width"], floats["offset"], centre, spec, loads, device)
+        lap(stages, "quality")
+    outputs = [ints["target"], ints["failure"], floats["width"], floats["depth"], centre, floats["antipodal"], floats["offset"], quality]
+    angle = None
+    if best_of:
+        if quality is None or n % best_of:
+            raise ValueError(f"the best of {best_of} yaws needs object loads and a multiple of {best_of} poses, got {n}")
+        points = n // best_of
+        angle = wp.empty(points, dtype=wp.int32, device=device)
+        picked = [wp.empty(points, dtype=a.dtype, device=device) for a in [quality, *outputs[:-1]]]
+        if points:
+            wp.launch(_best_yaw_kernel, dim=points, inputs=[best_of, quality, *outputs[:-1]], outputs=[angle, *picked], device=device)
+        outputs = [*picked[1:], picked[0]]
+        lap(stages, "best")
     poses.check()
-    grasps = JawGrasps(
-        target=ints["target"].numpy(),
-        failure=ints["failure"].numpy(),
-        width_m=floats["width"].numpy(),
-        depth_m=floats["depth"].numpy(),
-        centre=centre.numpy(),
-        antipodal=floats["antipodal"].numpy(),
-        offset_m=floats["offset"].numpy(),
-    )
+    target, failure, width, depth, centre_m, antipodal, offset, quality_out = (None if a is None else a.numpy() for a in outputs)
+    grasps = JawGrasps(target=target, failure=failure, width_m=width, depth_m=depth, centre=centre_m, antipodal=antipodal, offset_m=offset,
+                       quality=quality_out)
+    angle_out = None if angle is None else angle.numpy()
     lap(stages, "results out")
-    return grasps
+    return grasps, angle_out
