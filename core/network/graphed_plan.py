@@ -3,16 +3,29 @@ per image: `plan_network`'s result without its hundred-odd kernel launches and h
 
 The planner owns static buffers of one image size on the network's device: the depth and the foreground
 mask in, the maps the network predicts, the preferred (top-layer) pixels, and the ranked candidates out
-(`biggrasp.grasp_picking.ranked_rows`: K rows, the filler after the last peak flagged). Two graphs are
-captured, so that the host's top-layer mask (`biggrasp.layers.top_layer_mask`, the same function as
-`plan_network`'s) is computed while the GPU runs the network:
+(`biggrasp.grasp_picking.ranked_rows`: K rows, the filler after the last peak flagged). Where the decoding
+prefers the top layer, the preferred pixels are `biggrasp.layers.top_layer_mask(view, scene)`, `plan_network`'s
+mask, found one of two ways:
 
-    copy depth, mask -> replay network graph -> (host: top-layer mask) -> copy it -> replay decode graph
-    -> copy the K rows back (the one sync) -> pose them on the host (`biggrasp.grasp_picking.poses_at`)
+- on the device, when the view has instance ids (all below `id_slots`) and no scene is given: its ids, its
+  depth and its camera's eight numbers go in with the depth and the mask, and a third graph between the two
+  computes the mask (`biggrasp.layers_torch.top_layer_mask_of_ids`, the host's bit for bit); nothing waits for
+  the host between the network and the decoding:
 
-On a CPU the same two steps run without graphs on the same buffers (what the tests check against the
-reference decoding). A graph that cannot be captured raises NetworkError; nothing falls back to the
-uncaptured path.
+      copy depth, mask, ids, view depth, camera -> replay network graph -> replay top-layer graph
+      -> replay decoding graph -> copy the K rows back (the one sync) -> pose them on the host
+         (`biggrasp.grasp_picking.poses_at`)
+
+- on the host otherwise (a scene's geometry; a bare depth image, segmented by depth on the host; ids the
+  device's flags do not hold), computed while the GPU runs the network and copied in before the decoding:
+
+      copy depth, mask -> replay network graph -> (host: top-layer mask) -> copy it -> replay decoding graph
+      -> copy the K rows back -> pose them on the host
+
+The choice costs a pass or two over the ids on the host (any id inside the mask, their maximum);
+`top_layer_path` tells which way the last call took. On a CPU the same steps run without graphs on the same
+buffers (what the tests check against the reference decoding). A graph that cannot be captured raises
+NetworkError; nothing falls back to the uncaptured path.
 """
 
 from __future__ import annotations
@@ -26,11 +39,14 @@ import torch
 from biggrasp.errors import NetworkError
 from biggrasp.grasp_picking import RankedGrasps, pixel_map_names, poses_at, ranked_rows, unpack_rows
 from biggrasp.layers import top_layer_mask
+from biggrasp.layers_torch import CAMERA_VALUES, camera_values, ids_fit, top_layer_mask_of_ids
 from biggrasp.network.bignet import BigNet
 from biggrasp.network.plan import STEP_MAP, PlannedGrasp, approached_grasps
 from biggrasp.render.view import RenderedView
 
 WARMUP_CALLS = 3  # before capture, on a side stream (cuDNN and the caching allocator settle)
+ID_SLOTS = 1024  # covered flags of the device's top-layer mask: ids 0..1023 (a pile of the paper's s1-s4 has at most a few dozen)
+DEVICE_MASK = "device"  # `GraphedPlanner.top_layer_path` of a call whose top-layer mask was computed on the device
 
 
 class GraphedPlanner:
@@ -42,9 +58,11 @@ class GraphedPlanner:
         bfloat16 on a GPU), on the device to plan on; used as it is (not copied: keep it unchanged).
     shape : (H, W) of the depth images, multiples of the network's stride.
     top : at most this many grasps (0: the decoding's ``max_grasps``), as `biggrasp.network.plan.decode`.
+    id_slots : views whose instance ids are all below this get their top-layer mask on the device (its covered
+        flags' buffer has this many entries); others, on the host.
     """
 
-    def __init__(self, network: BigNet, shape: tuple[int, int], *, top: int) -> None:
+    def __init__(self, network: BigNet, shape: tuple[int, int], *, top: int, id_slots: int = ID_SLOTS) -> None:
         if not isinstance(network, BigNet):
             raise NetworkError(f"GraphedPlanner captures a BigNet module (for_inference(...)), got {type(network).__name__}")
         h, w = (int(x) for x in shape)
@@ -61,9 +79,17 @@ class GraphedPlanner:
         self._depth = torch.zeros((h, w), dtype=torch.float32, device=self.device)
         self._mask = torch.zeros((h, w), dtype=torch.bool, device=self.device)
         self._preferred = torch.zeros((h, w), dtype=torch.bool, device=self.device) if self.decoding.prefer_top_layer else None
+        if id_slots < 1:
+            raise NetworkError(f"id_slots must be at least 1, got {id_slots}")
+        self.id_slots = int(id_slots)
+        # the device top-layer mask's inputs: the view's ids, its depth (the network's may be another) and camera
+        self._ids = torch.zeros((h, w), dtype=torch.int32, device=self.device)
+        self._view_depth = torch.zeros((h, w), dtype=torch.float32, device=self.device)
+        self._camera = torch.zeros(CAMERA_VALUES, dtype=torch.float64, device=self.device)
+        self.top_layer_path: str | None = None  # where the last call's top-layer mask came from (None: not preferred)
         self._maps: dict[str, torch.Tensor] = {}
         self._rows = torch.zeros(0)
-        self._graphs: tuple[torch.cuda.CUDAGraph, torch.cuda.CUDAGraph] | None = None
+        self._graphs: dict[str, torch.cuda.CUDAGraph] | None = None
         self._staging: dict[str, torch.Tensor] = {}
         if self.device.type == "cuda":
             with torch.cuda.device(self.device):
@@ -82,6 +108,9 @@ class GraphedPlanner:
             out = self.network(x)
             self._maps = {k: (v[0, 0] if v.shape[1] == 1 else v[0]).float() for k, v in out.items()}  # as network_outputs
 
+    def _top_layer_step(self) -> None:
+        self._preferred.copy_(top_layer_mask_of_ids(self._mask, self._ids, self._view_depth, self._camera, self.id_slots))
+
     def _decode_step(self) -> None:
         d, maps = self.decoding, self._maps
         holds = maps[d.holds_map] if d.holds_map is not None and d.holds_map in maps else None
@@ -89,23 +118,30 @@ class GraphedPlanner:
         with torch.no_grad():
             self._rows = ranked_rows(maps[d.quality_map], self._mask, d, preferred=self._preferred, holds=holds, values=values)
 
+    def _steps(self) -> dict[str, Any]:
+        steps = {"network": self._network_step, "top layer": self._top_layer_step, "decoding": self._decode_step}
+        if self._preferred is None:
+            del steps["top layer"]
+        return steps
+
     def _capture(self) -> None:
         """Warm-up on a side stream, then one graph per step; the buffers the steps write during capture (the
         maps, the rows) are the graphs' static outputs, read by the next step and copied back by `plan`."""
-        steps = (("network", self._network_step), ("decoding", self._decode_step))
+        steps = self._steps()
         stage = "warm-up"
         try:
             side = torch.cuda.Stream(self.device)
             side.wait_stream(torch.cuda.current_stream(self.device))
             with torch.cuda.stream(side):
                 for _ in range(WARMUP_CALLS):
-                    for _, step in steps:
+                    for step in steps.values():
                         step()
             torch.cuda.current_stream(self.device).wait_stream(side)
             torch.cuda.synchronize(self.device)
-            graphs = (torch.cuda.CUDAGraph(), torch.cuda.CUDAGraph())
-            for graph, (stage, step) in zip(graphs, steps):
-                with torch.cuda.graph(graph):
+            graphs = {}
+            for stage, step in steps.items():
+                graphs[stage] = torch.cuda.CUDAGraph()
+                with torch.cuda.graph(graphs[stage]):
                     step()
         except RuntimeError as err:
             raise NetworkError(f"capturing the planner's CUDA graphs on {self.device} failed ({stage}): {err}") from err
@@ -113,6 +149,9 @@ class GraphedPlanner:
         self._staging = {"depth": torch.empty(self.shape, dtype=torch.float32, pin_memory=True),
                          "mask": torch.empty(self.shape, dtype=torch.bool, pin_memory=True),
                          "preferred": torch.empty(self.shape, dtype=torch.bool, pin_memory=True),
+                         "ids": torch.empty(self.shape, dtype=torch.int32, pin_memory=True),
+                         "view depth": torch.empty(self.shape, dtype=torch.float32, pin_memory=True),
+                         "camera": torch.empty(CAMERA_VALUES, dtype=torch.float64, pin_memory=True),
                          "rows": torch.empty(tuple(self._rows.shape), dtype=self._rows.dtype, pin_memory=True)}
 
     def _load(self, name: str, target: torch.Tensor, array: np.ndarray) -> None:
@@ -136,7 +175,8 @@ class GraphedPlanner:
         """`biggrasp.network.plan.plan_network(network, view, T_world_robot, top=top, depth=depth, scene=scene,
         approach=approach)`: grasps from the network's maps of `depth` ((H, W) float metres; default the view's)
         inside the view's foreground, the top-layer preference from `scene` when given, else from the view,
-        approached as `approach` says (on the host, after the one copy back)."""
+        approached as `approach` says (on the host, after the one copy back). `top_layer_path` tells afterwards
+        where the top-layer mask was computed."""
         with torch.cuda.device(self.device) if self.captured else contextlib.nullcontext():  # the graphs replay on that device's current stream
             rows = self._rows_of(view, depth, scene)
         picked, scores, values = unpack_rows(rows, self.shape[1], self.channels)  # copies the peaks' rows out of the buffer
@@ -148,10 +188,20 @@ class GraphedPlanner:
         """The ranked rows of one image on the host (a view of the staging buffer on CUDA: read before the next call)."""
         self._load("depth", self._depth, self._image("depth", view.depth if depth is None else depth, np.float32))
         self._load("mask", self._mask, self._image("view.mask", view.mask, bool))
-        self._step(0)
-        if self._preferred is not None:
+        self.top_layer_path = None if self._preferred is None else self._top_layer_path(view, scene)
+        if self.top_layer_path == DEVICE_MASK:
+            self._load("ids", self._ids, np.asarray(view.object_ids).astype(np.int32, copy=False))  # ids_fit: no wrap-around
+            self._load("camera", self._camera, camera_values(view.camera))
+            if depth is None:
+                self._view_depth.copy_(self._depth)
+            else:
+                self._load("view depth", self._view_depth, self._image("view.depth", view.depth, np.float32))
+        self._step("network")
+        if self.top_layer_path == DEVICE_MASK:
+            self._step("top layer")
+        elif self._preferred is not None:
             self._load("preferred", self._preferred, self._image("top-layer mask", top_layer_mask(view, scene), bool))  # while the GPU runs the network
-        self._step(1)
+        self._step("decoding")
         if self.captured:
             rows = self._staging["rows"]
             rows.copy_(self._rows, non_blocking=True)
@@ -159,18 +209,41 @@ class GraphedPlanner:
             return rows.numpy()
         return self._rows.numpy()
 
-    def _step(self, index: int) -> None:
+    def _top_layer_path(self, view: RenderedView, scene) -> str:
+        """`DEVICE_MASK` where the device's mask (`biggrasp.layers_torch.top_layer_mask_of_ids`) is the host's
+        `top_layer_mask(view, scene)` bit for bit, else why the host computes it: a scene's geometry, a view
+        without instance ids (the host segments its depth), ids the flags do not hold, a depth not float32."""
+        if scene is not None:
+            return "host (scene)"
+        ids = self._image("view.object_ids", view.object_ids, np.asarray(view.object_ids).dtype)
+        if not np.logical_and(view.mask, ids > 0).any():
+            return "host (no instance ids)"
+        if not ids_fit(ids, self.id_slots):
+            return f"host (ids not in 0..{self.id_slots - 1})"
+        if np.asarray(view.depth).dtype != np.float32:
+            return "host (view depth not float32)"
+        return DEVICE_MASK
+
+    def _step(self, name: str) -> None:
         if self._graphs is not None:
-            self._graphs[index].replay()
+            self._graphs[name].replay()
         else:
-            (self._network_step, self._decode_step)[index]()
+            self._steps()[name]()
 
     def replay(self) -> None:
-        """Both steps again on the static inputs of the last `plan` call, without its copies, its host work or
-        a wait for the device: the device's share of a call, for benchmarks to time."""
+        """The steps of the last `plan` call again (the network, the top-layer mask where it was the device's,
+        the decoding) on its static inputs, without its copies, its host work or a wait for the device: the
+        device's share of a call, for benchmarks to time."""
         with torch.cuda.device(self.device) if self.captured else contextlib.nullcontext():
-            self._step(0)
-            self._step(1)
+            self._step("network")
+            if self.top_layer_path == DEVICE_MASK:
+                self._step("top layer")
+            self._step("decoding")
+
+    def preferred(self) -> np.ndarray | None:
+        """The top-layer pixels of the last `plan` call, copied to the host ((H, W) bool; None where the decoding
+        prefers no layer)."""
+        return None if self._preferred is None else self._preferred.cpu().numpy()
 
     def maps(self) -> dict[str, np.ndarray]:
         """The maps of the last `plan` call's depth, copied to the host ((H, W) or (C, H, W) float32)."""
