@@ -6,6 +6,8 @@ the holds gate; on the CPU uncaptured, on CUDA (where present) from the replayed
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -143,6 +145,28 @@ def test_planner_gives_the_reference_decoding_of_its_maps_and_plan_networks_gras
         assert any(not np.allclose(a.direction_world, b.direction_world) for a, b in zip(by_default, got))
     # without the scene, the view's own top layer (as plan_network finds it)
     _same_plans(planner.plan(view, BASE, depth=depths[1]), plan_network(model, view, BASE, top=5, depth=depths[1]))
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_planner_finds_the_views_top_layer_on_the_device_where_it_can_and_on_the_host_otherwise(scene_labels, device):
+    scene, view, depths, _, net = scene_labels
+    model = for_inference(net, device=device)
+    assert (view.mask & ~top_layer_mask(view)).any() and top_layer_mask(view).any()  # the mask decides pixels here
+    bare = dataclasses.replace(view, object_ids=np.zeros_like(view.object_ids))  # a depth image alone: segmented on the host
+    planner = GraphedPlanner(model, view.shape, top=5)
+    few_slots = GraphedPlanner(model, view.shape, top=5, id_slots=int(view.object_ids.max()))
+    cases = [(planner, view, depths[0], None, "device"), (planner, view, None, None, "device"),  # None: the view's own depth
+             (planner, view, depths[1], scene, "host (scene)"), (planner, bare, depths[1], None, "host (no instance ids)"),
+             (few_slots, view, depths[0], None, f"host (ids not in 0..{int(view.object_ids.max()) - 1})"),
+             (planner, view, depths[1], None, "device")]  # after host calls, the device's again on the same buffers
+    along_network = ApproachConfig(source="network")  # as the reference decoding poses them
+    for p, v, depth, sc, path in cases:
+        got = p.plan(v, BASE, depth=depth, scene=sc, approach=along_network)
+        assert p.top_layer_path == path
+        assert np.array_equal(p.preferred(), top_layer_mask(v, sc))
+        assert len(got) == 5
+        _same_plans(got, plan_network(model, v, BASE, top=5, depth=depth, scene=sc, approach=along_network))
+        _same_plans(got, _reference_plan(p, v, sc))
 
 
 @pytest.mark.parametrize("device", DEVICES)
