@@ -200,13 +200,18 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
       mask runs while the network computes, so this may be less than network + decode);
     * ``graphed``: `GraphedPlanner.plan`, depth to poses in one call, its network ``bf16 fused`` on CUDA
       (an eager module is what it captures; ``bf16 fused subpixel`` or ``fp16 fused`` where that one's CUDA graph
-      was the fastest) and on the CPU the fastest variant when that is a module;
-    * ``graphed steps``: `GraphedPlanner.replay`, its network and decoding steps alone on the last call's
-      inputs, then the wait for them (on CUDA the two graphs' device time and their launch);
+      was the fastest) and on the CPU the fastest variant when that is a module; the view has instance ids, so
+      its top-layer mask is computed on the device (the planner's `top_layer_path`, reported);
+    * ``graphed, host mask``: the same with a second planner of the same module whose one id slot holds none of
+      the view's ids, so that it takes the host's top-layer mask (as every call did before the device's);
+    * ``graphed steps``: `GraphedPlanner.replay`, its steps alone on the last call's inputs (the network, the
+      top-layer mask where the device computed it, the decoding), then the wait for them (on CUDA the graphs'
+      device time and their launch); ``graphed steps, host mask`` the same of the second planner (no top-layer
+      step: the difference is the device's mask);
     * ``host top-layer mask``, ``host approach``: two of the host's steps in a call, alone: the top-layer mask
       of the view and, for the depth-normal approach, `depth_approach` at the 5 grasps' pixels.
 
-    The eight are called in turn every repeat, so a shared machine's load weighs on all alike; the medians and
+    The ten are called in turn every repeat, so a shared machine's load weighs on all alike; the medians and
     minima are reported, and whether the decodings gave the same grasps: the device decoding, the reference
     and plan_network the same pixels; the graphed planner the same pixels, scores, step and holds values and
     poses (to 1e-12) as the reference decoding of its own maps and as plan_network with its module."""
@@ -255,9 +260,10 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
     timed_graphs = [g for g in graph_of if g in graph_ms and graph_of[g] in variants]
     if timed_graphs:
         graphed_name = graph_of[min(timed_graphs, key=graph_ms.__getitem__)]
-    planner, graphed_error = None, None
+    planner, host_planner, graphed_error = None, None, None
     try:
         planner = GraphedPlanner(variants[graphed_name], view.shape, top=5)  # captured here, on CUDA
+        host_planner = GraphedPlanner(variants[graphed_name], view.shape, top=5, id_slots=1)  # ids >= 1: the host's mask
     except (KeyError, NetworkError) as err:  # reported in the row; the other figures still print
         graphed_error = f"{type(err).__name__}: {str(err).splitlines()[0][:160]}"
         print(f"  {device} graphed planner ({graphed_name}) failed: {graphed_error}", file=sys.stderr)
@@ -265,9 +271,12 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
     def graphed_call():
         return planner.plan(view, base, depth=depth, approach=along) if planner is not None else None
 
-    def graphed_steps():  # the device's share of graphed_call: both steps replayed, then the wait for them
-        if planner is not None:
-            planner.replay()
+    def graphed_host_call():
+        return host_planner.plan(view, base, depth=depth, approach=along) if host_planner is not None else None
+
+    def graphed_steps(p):  # the device's share of a call of planner p: its steps replayed, then the wait for them
+        if p is not None:
+            p.replay()
             _sync(device)
 
     from biggrasp.network.plan import TABLE_TOLERANCE_M
@@ -280,12 +289,12 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
         if along.resolve(decoding) == "depth" and grasps:
             depth_approach(depth, view.camera, np.array([g.pixel for g in grasps]), along.radius_m, along.max_tilt_rad, min_height_m=TABLE_TOLERANCE_M)
 
-    times: dict[str, list[float]] = {"network": [], "decode": [], "decode, NumPy reference": [], "depth to pose": [], "graphed": [], "graphed steps": [],
-                                     "host top-layer mask": [], "host approach": []}
+    times: dict[str, list[float]] = {"network": [], "decode": [], "decode, NumPy reference": [], "depth to pose": [], "graphed": [],
+                                     "graphed, host mask": [], "graphed steps": [], "graphed steps, host mask": [], "host top-layer mask": [], "host approach": []}
     with torch.no_grad():
         for _ in range(3):  # warm-up
             maps = maps_on_device()
-            new(maps), old(maps), plan_network(net, view, base, top=5, depth=depth, approach=along), graphed_call(), graphed_steps()
+            new(maps), old(maps), plan_network(net, view, base, top=5, depth=depth, approach=along), graphed_call(), graphed_host_call(), graphed_steps(planner), graphed_steps(host_planner)
         for _ in range(repeats):
             t0 = time.perf_counter()
             maps = maps_on_device()
@@ -298,23 +307,29 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
             t4 = time.perf_counter()
             graphed = graphed_call()
             t5 = time.perf_counter()
-            graphed_steps()
+            graphed_host = graphed_host_call()
             t6 = time.perf_counter()
-            host_mask()
+            graphed_steps(planner)
             t7 = time.perf_counter()
-            host_approach(grasps)
+            graphed_steps(host_planner)
             t8 = time.perf_counter()
-            for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t7 - t6, t8 - t7)):
+            host_mask()
+            t9 = time.perf_counter()
+            host_approach(grasps)
+            t10 = time.perf_counter()
+            for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t7 - t6, t8 - t7, t9 - t8, t10 - t9)):
                 times[key].append(1e3 * dt)
     same = [g.pixel for g in grasps] == [g.pixel for g in reference] == [g.pixel for g in whole]
     row = {"device": str(device), "network_variant": name, "grasps": len(grasps), "foreground_px": int(view.mask.sum()),
            "same_grasps_as_reference": same, "repeats": repeats, "graphed_variant": graphed_name, "graphed_error": graphed_error,
            "approach": along.resolve(decoding)}
     if planner is None:
-        del times["graphed"], times["graphed steps"]
+        del times["graphed"], times["graphed, host mask"], times["graphed steps"], times["graphed steps, host mask"]
     else:
         row["graphed_captured"] = planner.captured
         row["graphed_grasps"] = len(graphed)
+        row["graphed_top_layer_path"], row["graphed_host_mask_top_layer_path"] = planner.top_layer_path, host_planner.top_layer_path
+        row["graphed_host_mask_same_grasps"] = _same_grasps(graphed_host, graphed)
         # the reference decoding of the planner's own maps (of the last call's depth, the benchmark's one image)
         row["graphed_same_as_reference"] = _same_grasps(graphed, approached_grasps(old_ranked(planner.maps()), view, depth, decoding, base, along))
         with torch.no_grad():
@@ -323,11 +338,12 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
             eager_maps = {k: v.cpu().numpy() for k, v in network_outputs(variants[graphed_name], depth).items()}
         row["graphed_maps_equal_eager"] = all(np.array_equal(v, eager_maps[k]) for k, v in planner.maps().items())
     for key, values in times.items():
-        slug = key.replace(", NumPy reference", "_reference").replace(" ", "_")
+        slug = key.replace(", NumPy reference", "_reference").replace(",", "").replace(" ", "_")
         row[f"{slug}_ms"], row[f"{slug}_min_ms"] = statistics.median(values), min(values)
     row["decode_speedup_vs_reference"] = row["decode_reference_ms"] / row["decode_ms"]
     if planner is not None:
         row["graphed_speedup_vs_depth_to_pose"] = row["depth_to_pose_ms"] / row["graphed_ms"]
+        row["graphed_speedup_vs_host_mask"] = row["graphed_host_mask_ms"] / row["graphed_ms"]
     print(f"  {device} depth to pose ({name}): {row['depth_to_pose_ms']:.2f} ms; network {row['network_ms']:.2f} ms, decode {row['decode_ms']:.2f} ms "
           f"(NumPy reference {row['decode_reference_ms']:.2f} ms)", file=sys.stderr)
     return [row]
@@ -539,15 +555,21 @@ def main() -> None:
             print(f"depth to pose {r['device']}, graphed planner ({r['graphed_variant']}): {r['graphed_error']}")
         else:
             how = "in CUDA graphs" if r["graphed_captured"] else "uncaptured"
-            print(f"depth to pose {r['device']}, graphed planner ({r['graphed_variant']} {how}, {r['graphed_grasps']} grasps): "
+            print(f"depth to pose {r['device']}, graphed planner ({r['graphed_variant']} {how}, {r['graphed_grasps']} grasps, top-layer mask: "
+                  f"{r['graphed_top_layer_path']}): "
                   f"{r['graphed_ms']:.2f} / {r['graphed_min_ms']:.2f} ms beside plan_network {r['depth_to_pose_ms']:.2f} / {r['depth_to_pose_min_ms']:.2f} ms "
                   f"({r['network_variant']}): plan_network / graphed {r['graphed_speedup_vs_depth_to_pose']:.2f}x; "
                   f"same grasps: {yes(r['graphed_same_as_reference'])} (reference decoding of its maps), "
                   f"{yes(r['graphed_same_as_plan_network'])} (plan_network, {r['graphed_variant']}; maps bit-equal to its eager call's: "
                   f"{yes(r['graphed_maps_equal_eager'])})")
-            print(f"depth to pose {r['device']}, graphed planner: its two steps replayed alone {r['graphed_steps_ms']:.2f} / {r['graphed_steps_min_ms']:.2f} ms "
-                  f"(the rest of a call is the copies and the host's work: top-layer mask {r['host_top-layer_mask_ms']:.2f} ms, "
-                  f"approach {r['host_approach_ms']:.2f} ms ({r['approach']}), and posing)")
+            print(f"depth to pose {r['device']}, graphed planner, top-layer mask {r['graphed_top_layer_path']} vs {r['graphed_host_mask_top_layer_path']}: "
+                  f"{r['graphed_ms']:.2f} / {r['graphed_min_ms']:.2f} ms vs {r['graphed_host_mask_ms']:.2f} / {r['graphed_host_mask_min_ms']:.2f} ms: "
+                  f"host mask / {r['graphed_top_layer_path']} mask {r['graphed_speedup_vs_host_mask']:.2f}x; same grasps: {yes(r['graphed_host_mask_same_grasps'])}")
+            print(f"depth to pose {r['device']}, graphed planner: its steps replayed alone {r['graphed_steps_ms']:.2f} / {r['graphed_steps_min_ms']:.2f} ms "
+                  f"(top-layer mask {r['graphed_top_layer_path']}; {r['graphed_steps_host_mask_ms']:.2f} / {r['graphed_steps_host_mask_min_ms']:.2f} ms "
+                  f"without its step) "
+                  f"(the rest of a call is the copies and the host's work: the host's top-layer mask {r['host_top-layer_mask_ms']:.2f} ms "
+                  f"where it is the host's, approach {r['host_approach_ms']:.2f} ms ({r['approach']}), and posing)")
     for r in report["training"]:
         if "error" in r:
             print(f"training {r['device']}: compiled {r['compiled']}: {r['error']}")
