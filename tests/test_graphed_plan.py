@@ -157,7 +157,7 @@ def test_planner_finds_the_views_top_layer_on_the_device_where_it_can_and_on_the
     few_slots = GraphedPlanner(model, view.shape, top=5, id_slots=int(view.object_ids.max()))
     cases = [(planner, view, depths[0], None, "device"), (planner, view, None, None, "device"),  # None: the view's own depth
              (planner, view, depths[1], scene, "host (scene)"), (planner, bare, depths[1], None, "host (no instance ids)"),
-             (few_slots, view, depths[0], None, f"host (ids not in 0..{int(view.object_ids.max()) - 1})"),
+             (few_slots, view, depths[0], None, f"host (ids beyond id_slots={int(view.object_ids.max())})"),
              (planner, view, depths[1], None, "device")]  # after host calls, the device's again on the same buffers
     along_network = ApproachConfig(source="network")  # as the reference decoding poses them
     for p, v, depth, sc, path in cases:

@@ -219,7 +219,7 @@ class GraphedPlanner:
         if not np.logical_and(view.mask, ids > 0).any():
             return "host (no instance ids)"
         if not ids_fit(ids, self.id_slots):
-            return f"host (ids not in 0..{self.id_slots - 1})"
+            return f"host (ids beyond id_slots={self.id_slots})"
         if np.asarray(view.depth).dtype != np.float32:
             return "host (view depth not float32)"
         return DEVICE_MASK
