@@ -33,7 +33,8 @@ the network and the decoding (on the network's device) also timed apart, and the
 reference (`depth_to_pose`); beside it, depth to pose through `biggrasp.network.graphed_plan.GraphedPlanner`
 (on CUDA the eager ``bf16 fused`` network and the static-shape decoding captured in CUDA graphs; on the CPU
 the fastest fused variant, uncaptured), with whether its grasps are those of the reference decoding of its
-own maps and of `plan_network` with the same module. With ``--data DIR`` the benchmark also reads that dataset's scenes through
+own maps and of `plan_network` with the same module, and which way it computed the top-layer mask (the
+view has instance ids: on the device), beside a planner of the same module that takes the host's mask. With ``--data DIR`` the benchmark also reads that dataset's scenes through
 the DataLoader with 0, 2 and 8 workers, and through ``train --preload`` (the bulk read into tensors with 1, 2
 and 8 threads, then batches gathered from them with the step's noise), and reports scenes/s of each (what
 keeps a GPU fed; ``--loader-only`` skips the rest).
