@@ -155,7 +155,7 @@ do_evaluate() {
     done
     if labelled_by "$S1" "$GRIPPER"; then
         log "evaluate: $CHECKPOINT on the s1 held-out scenes of $S1"
-        "${BG[@]}" evaluate --data "$S1" --checkpoint "$CHECKPOINT" --split test --device "$DEVICE" --batch 16 --png "$WORK/fig8-s1$TAG.png" --json >"$WORK/evaluate-s1$TAG.json"
+        "${BG[@]}" evaluate --data "$S1" --checkpoint "$CHECKPOINT" --split test --device "$DEVICE" --batch 16 --png "$WORK/fig8-s1$TAG.png" --record "$WORK/evaluate-s1$TAG.mcap" --json >"$WORK/evaluate-s1$TAG.json"
         show_errors "$WORK/evaluate-s1$TAG.json"
     fi
     local others=()
@@ -164,7 +164,7 @@ do_evaluate() {
     [[ "$S3_SCENES" -gt 0 ]] && labelled_by "$S3" "$GRIPPER" && others+=(--data "$S3")
     if [[ ${#others[@]} -gt 0 ]]; then
         log "evaluate: every scene of ${others[*]}"
-        "${BG[@]}" evaluate "${others[@]}" --checkpoint "$CHECKPOINT" --split all --device "$DEVICE" --batch 4 --json >"$WORK/evaluate-tests$TAG.json"
+        "${BG[@]}" evaluate "${others[@]}" --checkpoint "$CHECKPOINT" --split all --device "$DEVICE" --batch 4 --record "$WORK/evaluate-tests$TAG.mcap" --json >"$WORK/evaluate-tests$TAG.json"
         show_errors "$WORK/evaluate-tests$TAG.json"
     fi
     keep "$WORK"/evaluate-*"$TAG".json "$WORK/fig8-s1$TAG.png"

@@ -75,3 +75,17 @@ def test_on_unseen_household_scenes_it_beats_the_training_means(card, shared_mes
     assert entry["scenes"] == 2 and entry["pixels"] > 10_000
     for key in ("eps_q", "eps_d_deg", "eps_s_mm"):
         assert entry["errors"][key] < entry["baseline_errors"][key], (key, entry["errors"], entry["baseline_errors"])
+
+
+def test_evaluating_a_shipped_model_records_into_the_current_directory_not_the_package(tmp_path, monkeypatch):
+    from biggrasp.network.evaluate import default_record
+
+    monkeypatch.delenv("BIGGRASP_MODELS_DIR", raising=False)
+    monkeypatch.chdir(tmp_path)
+    assert default_record(MODELS_DIR / "jaw.safetensors") == tmp_path / "evaluate-jaw.mcap"
+    other = tmp_path / "models"
+    other.mkdir()
+    monkeypatch.setenv("BIGGRASP_MODELS_DIR", str(other))
+    assert default_record(other / "suction.safetensors") == tmp_path / "evaluate-suction.mcap"
+    run = tmp_path / "run" / "model.safetensors"  # a training run's checkpoint: its record beside it
+    assert default_record(run) == tmp_path / "run" / "evaluate-model.mcap"

@@ -113,7 +113,7 @@ def evaluate(
     device: Annotated[str, typer.Option("--device", help="cpu, cuda, cuda:N or auto")] = "cpu",
     workers: Annotated[int, typer.Option("--workers", help="data-loader processes", min=0, max=256)] = 2,
     png: Annotated[Optional[Path], typer.Option("--png", help="picture like the paper's Fig. 8: depth, labels, predictions and errors of a few scenes")] = None,
-    record: Annotated[Optional[Path], typer.Option("--record", help="MCAP run record (default: beside the checkpoint)")] = None,
+    record: Annotated[Optional[Path], typer.Option("--record", help="MCAP run record (default: beside the checkpoint; for a shipped model, the current directory)")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print JSON: per dataset its scenario and eps_d_deg, eps_q, eps_s_mm ...")] = False,
 ) -> None:
     """Prediction errors over foreground pixels (eq. 25) per dataset, beside the paper's Table II."""

@@ -124,6 +124,18 @@ def evaluate_dataset(model, root: Path, *, training: dict[str, Any], split: str,
     return result, kept
 
 
+def default_record(checkpoint: Path) -> Path:
+    """Where `evaluate` writes its MCAP record when none is named: beside `checkpoint`, except for a shipped
+    model (one in the package's models folder or in ``$BIGGRASP_MODELS_DIR``), whose record goes into the
+    current directory, so that evaluating a shipped model never writes into the installed package."""
+    from biggrasp.models import MODELS_DIR, models_dir
+
+    name = f"evaluate-{checkpoint.stem}.mcap"
+    if checkpoint.resolve().parent in {MODELS_DIR.resolve(), models_dir().resolve()}:
+        return Path.cwd() / name
+    return checkpoint.with_name(name)
+
+
 def evaluate_datasets(data: Sequence[Path], checkpoint: Path, *, split: str = "test", max_scenes: int | None = None, batch: int = 8,
                       device: str = "cpu", workers: int = 2, png: Path | None = None, record: Path | None = None,
                       argv: list[str] | None = None) -> dict[str, Any]:
@@ -138,7 +150,7 @@ def evaluate_datasets(data: Sequence[Path], checkpoint: Path, *, split: str = "t
     if torch_device.type == "cuda":
         model = model.to(memory_format=torch.channels_last)
     training = document.get("training", {})
-    record = record or path.with_name(f"evaluate-{path.stem}.mcap")
+    record = record or default_record(path)
     config = {"checkpoint": str(path), "data": [str(d) for d in data], "split": split, "max_scenes": max_scenes, "batch": batch, "device": str(torch_device)}
     results, figures = [], []
     with Recorder(record, command="evaluate", config=config, seed=training.get("config", {}).get("seed"), argv=argv if argv is not None else sys.argv) as rec:
