@@ -136,6 +136,26 @@ def test_eq25_errors_angle_is_sign_free_and_steps_are_in_mm():
     assert error_key(HeadOutput(map="width", channels=1, activation="sigmoid"), "m") == "eps_width_mm"
 
 
+def test_errors_where_the_quality_label_is_positive_count_only_those_pixels():
+    head = NetworkHeadSpec.model_validate({
+        "branches": [{"name": "b", "outputs": [
+            {"map": "quality", "channels": 1, "activation": "sigmoid"},
+            {"map": "sin2phi", "channels": 1, "activation": "tanh"}]}],
+        "decoding": {},
+    })
+    units = {"quality": "1", "sin2phi": "1"}
+    everywhere, graspable = ErrorMeter(head, units), ErrorMeter(head, units, positive_map="quality")
+    batch = {"mask": torch.tensor([[[True, True, True, False]]]), "quality": torch.tensor([[[0.0, 0.5, 0.8, 0.9]]]),
+             "sin2phi": torch.tensor([[[0.0, 1.0, -1.0, 1.0]]])}
+    outputs = {"quality": torch.tensor([[[[0.1, 0.5, 0.6, 0.0]]]]), "sin2phi": torch.tensor([[[[0.0, 0.5, -0.5, 0.0]]]])}
+    for meter in (everywhere, graspable):
+        meter.add(outputs, batch)
+    assert (everywhere.count, graspable.count) == (3, 2)  # the masked-out pixel never counts; the q = 0 one only in the first
+    assert everywhere.means()["eps_sin2phi"] == pytest.approx(1.0 / 3.0)
+    assert graspable.means()["eps_sin2phi"] == pytest.approx(0.5)
+    assert graspable.means()["eps_q"] == pytest.approx(0.1)
+
+
 # ---------------------------------------------------------------------------------------------- checkpoints
 
 

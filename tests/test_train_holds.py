@@ -189,9 +189,13 @@ def test_evaluate_scores_holds_and_judges_grasps_also_for_a_checkpoint_without_h
 
     header, rows = table_rows({"datasets": [new_r]})
     assert header[:3] == ["metric", "this model (data)", "training means (data)"]
-    assert [r[0] for r in rows] == ["eps_q", "eps_holds", "eps_d_deg", "eps_s_mm", "holds_accuracy", "holds_precision", "holds_recall",
+    graspable = [f"{k}, quality label > 0" for k in ("eps_q", "eps_holds", "eps_d_deg", "eps_s_mm")]
+    assert [r[0] for r in rows] == ["eps_q", "eps_holds", "eps_d_deg", "eps_s_mm", *graspable, "holds_accuracy", "holds_precision", "holds_recall",
                                     "holds_majority_accuracy", "top1_holds", "top5_holds", "top1_holds_quality_only"]
-    assert rows[4][1] == f"{new_r['holds_accuracy']:.4g}"
+    # over the pixels whose quality label is above 0: fewer pixels, no paper column
+    assert 0 < new_r["graspable_pixels"] < new_r["pixels"] and set(new_r["errors_graspable"]) == set(new_r["errors"])
+    assert all(r[3:] == ["-", "-"] for r in rows if r[0] in graspable)
+    assert rows[8][1] == f"{new_r['holds_accuracy']:.4g}"
 
 
 # ---------------------------------------------------------------------------------------------- learning

@@ -85,7 +85,11 @@ def evaluate_dataset(model, root: Path, *, training: dict[str, Any], split: str,
     meter = ErrorMeter(model.head, units)
     flags = FlagMeter(model.head)
     grasps = TopGraspMeter(model.head.decoding, top=TOP_GRASPS) if judge_grasps else None
+    # the same errors where the quality label is above 0 (a grasp there has some quality): what a planner reads
+    quality_map = model.head.decoding.quality_map
+    graspable = ErrorMeter(model.head, units, positive_map=quality_map) if quality_map in maps else None
     baseline = ErrorMeter(model.head, units) if training.get("train_means") else None
+    baseline_graspable = ErrorMeter(model.head, units, positive_map=quality_map) if baseline is not None and graspable is not None else None
     baseline_flags = FlagMeter(model.head) if baseline is not None else None
     kept: list[dict[str, np.ndarray]] = []
     cuda = device.type == "cuda"
@@ -97,6 +101,8 @@ def evaluate_dataset(model, root: Path, *, training: dict[str, Any], split: str,
                 outputs = model(b["depth"])
             outputs = {k: v.float() for k, v in outputs.items()}
             per_pixel = meter.add(outputs, b)
+            if graspable is not None:
+                graspable.add(outputs, b)
             flags.add(outputs, b)
             if grasps is not None:
                 grasps.add(outputs, b)
@@ -105,6 +111,8 @@ def evaluate_dataset(model, root: Path, *, training: dict[str, Any], split: str,
                 on_cpu = {k: v.cpu() for k, v in b.items()}
                 baseline.add(constant, on_cpu)
                 baseline_flags.add(constant, on_cpu)
+                if baseline_graspable is not None:
+                    baseline_graspable.add(constant, on_cpu)
             for i in range(min(FIGURE_SCENES - len(kept), len(b["depth"]))):
                 entry = {"scene": int(b["scene"][i]), "depth": b["depth"][i, 0].cpu().numpy(), "mask": b["mask"][i].cpu().numpy()}
                 for o in model.head.outputs:
@@ -118,6 +126,9 @@ def evaluate_dataset(model, root: Path, *, training: dict[str, Any], split: str,
         "data": str(root), "scenario": dataset_scenario(layout), "split": split, "scenes": n, "pixels": meter.count,
         "image": [layout.height, layout.width], "seconds": time.perf_counter() - t0, "errors": errors, "error_keys": meter.keys,
         "baseline_errors": baseline.means() if baseline is not None else None,
+        "graspable_pixels": graspable.count if graspable is not None else None,
+        "errors_graspable": graspable.means() if graspable is not None else None,
+        "baseline_errors_graspable": baseline_graspable.means() if baseline_graspable is not None else None,
         "flags": flag_scores, "baseline_flags": baseline_flags.means() if baseline_flags is not None else None,
         "grasps": grasps.means() if grasps is not None else None, **errors, **flag_scores,
     }
@@ -173,14 +184,15 @@ def evaluate_datasets(data: Sequence[Path], checkpoint: Path, *, split: str = "t
 
 
 def table_rows(result: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
-    """Header and rows of the printed table: per error (eq. 25), flag score and decoded-grasp holding share,
+    """Header and rows of the printed table: per error (eq. 25; again over the pixels whose quality label is
+    above 0), flag score and decoded-grasp holding share,
     this model, the training-mean prediction and the paper's BIG-Net II and I (Table II, errors only) for each
     dataset's scenario."""
     header = ["metric"]
     for r in result["datasets"]:
         tag = r["scenario"] or Path(r["data"]).name
         header += [f"this model ({tag})", f"training means ({tag})", f"paper BIG-Net II ({tag})", f"paper BIG-Net I ({tag})"]
-    sections = (("errors", "baseline_errors"), ("flags", "baseline_flags"), ("grasps", None))
+    sections = (("errors", "baseline_errors"), ("errors_graspable", "baseline_errors_graspable"), ("flags", "baseline_flags"), ("grasps", None))
     keys: list[tuple[str, str | None, str]] = []
     for r in result["datasets"]:
         for section, baseline in sections:
@@ -194,11 +206,13 @@ def table_rows(result: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
 
     rows = []
     for section, baseline, key in keys:
-        row = [key]
+        paper = section == "errors"  # the paper's errors are over all foreground pixels
+        row = [key if section != "errors_graspable" else f"{key}, quality label > 0"]
         for r in result["datasets"]:
             sc = r["scenario"]
             row += [fmt((r.get(section) or {}).get(key)), fmt((r.get(baseline) or {}).get(key) if baseline else None),
-                    fmt(PAPER_TABLE_II["BIG-Net II"].get(sc, {}).get(key)), fmt(PAPER_TABLE_II["BIG-Net I"].get(sc, {}).get(key))]
+                    fmt(PAPER_TABLE_II["BIG-Net II"].get(sc, {}).get(key) if paper else None),
+                    fmt(PAPER_TABLE_II["BIG-Net I"].get(sc, {}).get(key) if paper else None)]
         rows.append(row)
     return header, rows
 

@@ -70,16 +70,22 @@ class ErrorMeter:
     units : map name -> the map's unit (from its `MapSpec`), which sets degrees / mm.
     """
 
-    def __init__(self, head: NetworkHeadSpec, units: Mapping[str, str]) -> None:
+    def __init__(self, head: NetworkHeadSpec, units: Mapping[str, str], *, positive_map: str | None = None) -> None:
         self.outputs = list(head.outputs)
         self.units = {o.map: units.get(o.map, "1") for o in self.outputs}
         self.keys = {o.map: error_key(o, self.units[o.map]) for o in self.outputs}
         self.sums = {o.map: 0.0 for o in self.outputs}
         self.count = 0
+        self.positive_map = positive_map
 
     def add(self, outputs: Mapping[str, torch.Tensor], batch: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        """Add one batch; returns {map: (N, H, W) per-pixel error} (0 off the mask) for pictures."""
+        """Add one batch; returns {map: (N, H, W) per-pixel error} (0 off the mask) for pictures. With
+        `positive_map`, only the foreground pixels where that map's label is above 0 count (e.g. where some
+        grasp has quality: the only pixels whose angle or width a planner reads)."""
         mask = batch["mask"].to(torch.bool)
+        if self.positive_map is not None:
+            label = batch[self.positive_map]
+            mask = mask & (label.reshape(mask.shape) > 0).to(mask.device)
         self.count += int(mask.sum())
         per_pixel = {}
         for o in self.outputs:
