@@ -104,7 +104,9 @@ def test_export_writes_a_float16_model_with_its_card_and_loses_nothing_measurabl
         assert value == pytest.approx(evaluation["errors_float32"][key], rel=5e-3), key
     compared = card["float16_vs_float32"]
     assert compared["pixels"] > 0 and max(compared["max_abs_foreground"].values()) < 0.05
-    assert "# Model card: BIG-Net for `chameleon_dhef`" in (tmp_path / "card.md").read_text()
+    assert 0 < evaluation["graspable_pixels"] <= evaluation["pixels"] and set(evaluation["errors_graspable"]) == set(evaluation["errors"])
+    card_md = (tmp_path / "card.md").read_text()
+    assert "# Model card: BIG-Net for `chameleon_dhef`" in card_md and "quality label is above 0" in card_md
     # the float32 export holds exactly the run's weights
     run_tensors, exported = load_tensors(tiny_run["run"] / "model.safetensors"), load_tensors(f32)
     assert run_tensors.keys() == exported.keys() and all(torch.equal(run_tensors[k], exported[k]) for k in run_tensors)

@@ -159,7 +159,8 @@ def export_model(
         own = config.get("data") and Path(config["data"]).resolve() == root.resolve()
         split = "test" if own else "all"
         result, _ = evaluate_dataset(shipped, root, training=training, split=split, max_scenes=scenes, batch=batch, device=torch_device, workers=0)
-        entry = {key: result[key] for key in ("data", "scenario", "split", "scenes", "pixels", "errors", "baseline_errors", "flags", "grasps")}
+        entry = {key: result[key] for key in ("data", "scenario", "split", "scenes", "pixels", "errors", "baseline_errors", "graspable_pixels",
+                                              "errors_graspable", "baseline_errors_graspable", "flags", "grasps")}
         if dtype == "float16":
             full, _ = evaluate_dataset(reference, root, training=training, split=split, max_scenes=scenes, batch=batch, device=torch_device, workers=0)
             entry["errors_float32"] = full["errors"]
@@ -229,9 +230,15 @@ def card_markdown(card: dict[str, Any]) -> str:
                   + "; predicting the training means: " + ", ".join(f"{k} {x:.4g}" for k, x in (m.get("baseline_errors") or {}).items()) + "."]
     if m["evaluations"]:
         lines += ["", "| data | scenario | split | scenes | errors | float32 weights | training means |", "|---|---|---|---|---|---|---|"]
+        fmt = lambda errs: ", ".join(f"{k} {x:.4g}" for k, x in (errs or {}).items()) or "-"  # noqa: E731
         for e in m["evaluations"]:
-            fmt = lambda errs: ", ".join(f"{k} {x:.4g}" for k, x in (errs or {}).items()) or "-"  # noqa: E731
             lines.append(f"| {e['data']} | {e['scenario'] or 'custom'} | {e['split']} | {e['scenes']} | {fmt(e['errors'])} | {fmt(e.get('errors_float32'))} | {fmt(e['baseline_errors'])} |")
+        graspable = [e for e in m["evaluations"] if e.get("errors_graspable")]
+        if graspable:
+            lines += ["", "The same over the pixels whose quality label is above 0 (where a planner reads the other maps):", "",
+                      "| data | pixels | errors | training means |", "|---|---|---|---|"]
+            for e in graspable:
+                lines.append(f"| {e['data']} | {e['graspable_pixels']:,} | {fmt(e['errors_graspable'])} | {fmt(e.get('baseline_errors_graspable'))} |")
         scored = [e for e in m["evaluations"] if e.get("flags") or e.get("grasps")]
         if scored:
             lines += ["", "Whether grasps hold (flag outputs at 0.5 over foreground pixels; the decoded grasps judged by the labels' holds):", ""]
