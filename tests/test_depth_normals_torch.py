@@ -14,7 +14,7 @@ import torch
 
 from biggrasp.network.plan import TABLE_TOLERANCE_M
 from biggrasp.render.depth_normals import depth_approach
-from biggrasp.render.depth_normals_torch import (NEAREST_DEPTH_M, approach_camera_values, approach_values, depth_approach_torch, inverse_z_row,
+from biggrasp.render.depth_normals_torch import (NEAREST_DEPTH_M, approach_camera_values, approach_values, depth_approach_torch, focal_px, inverse_z_row,
                                                  smallest_eigenvectors, static_half_width)
 from test_depth_normals import CAMERA, RADIUS, plane_depth, sphere_depth
 
@@ -27,7 +27,7 @@ PIXELS = np.concatenate([PIXELS, [[0, 0], [239, 239], [0, 239], [239, 0], [120, 
 
 def _device(depth, pixels, camera=CAMERA, radius=RADIUS, tilt=TILT, half=None, device="cpu", filler=0):
     """depth_approach_torch at `pixels` (u, v), with `filler` extra rows of junk indices after them."""
-    half = static_half_width(camera, radius) if half is None else half
+    half = static_half_width(focal_px(camera), radius) if half is None else half
     flat = np.concatenate([pixels[:, 1] * depth.shape[1] + pixels[:, 0], np.full(filler, -7.5)]).astype(np.float64)
     t = lambda a: torch.from_numpy(np.ascontiguousarray(a)).to(device)  # noqa: E731
     axes, overflow = depth_approach_torch(t(depth.astype(np.float32)), t(flat), t(approach_camera_values(camera)), t(inverse_z_row(camera)),
@@ -153,7 +153,7 @@ def test_closed_form_eigenvectors_are_lapacks_and_degenerate_ones_are_orthogonal
 def test_a_candidate_wider_than_the_static_window_is_flagged(device):
     depth = plane_depth(np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 0.05]))
     own = math.ceil(RADIUS * CAMERA.K[0, 0] / (CAMERA.position[2] - 0.05))  # the pixels' own half-width
-    assert static_half_width(CAMERA, RADIUS) >= own
+    assert static_half_width(focal_px(CAMERA), RADIUS) >= own
     got, overflow = _device(depth, PIXELS, half=own - 1, device=device)
     assert overflow.all()
     got, overflow = _device(depth, PIXELS, half=own, device=device)
@@ -162,7 +162,7 @@ def test_a_candidate_wider_than_the_static_window_is_flagged(device):
     empty[tuple(PIXELS[:5, ::-1].T)] = 0.0  # no point at the pixel: no window, no overflow
     assert not _device(empty, PIXELS[:5], half=0, device=device)[1].any()
     with pytest.raises(ValueError):
-        static_half_width(CAMERA, RADIUS, nearest_depth_m=0.0)
+        static_half_width(focal_px(CAMERA), RADIUS, nearest_depth_m=0.0)
 
 
 @pytest.fixture(scope="module")

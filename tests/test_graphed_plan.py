@@ -140,11 +140,12 @@ def test_planner_gives_the_reference_decoding_of_its_maps_and_plan_networks_gras
         _same_plans(got, plan_network(model, view, BASE, top=5, depth=depth, scene=scene, approach=along_network))
         # the default approach (the chameleon's: the depth image's normal) as plan_network's, the same pixels
         by_default = planner.plan(view, BASE, depth=depth, scene=scene)
-        _same_plans(by_default, plan_network(model, view, BASE, top=5, depth=depth, scene=scene))
+        assert planner.approach_path == "device"
+        _same_depth_plans(by_default, plan_network(model, view, BASE, top=5, depth=depth, scene=scene))
         assert [g.pixel for g in by_default] == [g.pixel for g in got]
         assert any(not np.allclose(a.direction_world, b.direction_world) for a, b in zip(by_default, got))
     # without the scene, the view's own top layer (as plan_network finds it)
-    _same_plans(planner.plan(view, BASE, depth=depths[1]), plan_network(model, view, BASE, top=5, depth=depths[1]))
+    _same_depth_plans(planner.plan(view, BASE, depth=depths[1]), plan_network(model, view, BASE, top=5, depth=depths[1]))
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -167,6 +168,46 @@ def test_planner_finds_the_views_top_layer_on_the_device_where_it_can_and_on_the
         assert len(got) == 5
         _same_plans(got, plan_network(model, v, BASE, top=5, depth=depth, scene=sc, approach=along_network))
         _same_plans(got, _reference_plan(p, v, sc))
+
+
+def _same_depth_plans(got, expected):
+    """The same grasps but for the approach axes, which are the host's to 1e-6 (`depth_approach_torch`'s float32
+    axes are the host's, or within float32 rounding of them)."""
+    assert [g.pixel for g in got] == [e.pixel for e in expected]
+    for g, e in zip(got, expected):
+        assert (g.rank, g.quality, g.score, g.step_m, g.holds, g.depth_m) == (e.rank, e.quality, e.score, e.step_m, e.holds, e.depth_m)
+        for name in ("point_world", "point_camera", "point_robot", "network_direction_world"):
+            np.testing.assert_allclose(getattr(g, name), getattr(e, name), rtol=0, atol=1e-12)
+        for name in ("direction_world", "direction_camera", "direction_robot"):
+            np.testing.assert_allclose(getattr(g, name), getattr(e, name), rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_planner_computes_the_depth_normal_approach_on_the_device_and_on_the_host_past_its_window(scene_labels, device):
+    scene, view, depths, _, net = scene_labels
+    model = for_inference(net, device=device)
+    planner = GraphedPlanner(model, view.shape, top=12, camera=view.camera)
+    assert planner.device_approach and planner.approach_half_px == 8  # ceil(0.010 m 262.5 px / 0.35 m)
+    configs = [ApproachConfig(), ApproachConfig(source="depth", radius_m=0.006, max_tilt_rad=0.4), ApproachConfig(radius_m=0.0)]
+    for depth in (*depths, None):
+        for along in configs:  # each call's radius and tilt go in as the graph's static inputs
+            got = planner.plan(view, BASE, depth=depth, scene=scene, approach=along)
+            assert planner.approach_path == "device" and len(got) == 12
+            _same_depth_plans(got, plan_network(model, view, BASE, top=12, depth=depth, scene=scene, approach=along))
+        tilted = [np.degrees(np.arccos(g.direction_world[2])) for g in planner.plan(view, BASE, depth=depth, approach=configs[1])]
+        assert max(tilted) > 5.0 and max(tilted) < np.degrees(0.4) + 1e-4  # the normals tilt, at most to the limit
+    assert planner.plan(view, BASE, depth=depths[0], approach=ApproachConfig(source="network")) and planner.approach_path == "network"
+    # a radius wider than the window covers, or a window too small for the pile's depths: the host's approach, exactly
+    wide = ApproachConfig(radius_m=0.03)
+    _same_plans(planner.plan(view, BASE, depth=depths[0], approach=wide), plan_network(model, view, BASE, top=12, depth=depths[0], approach=wide))
+    assert planner.approach_path == "host (window beyond 8 px)"
+    narrow = GraphedPlanner(model, view.shape, top=12, camera=view.camera, nearest_depth_m=5.0)
+    assert narrow.approach_half_px == 1
+    _same_plans(narrow.plan(view, BASE, depth=depths[1]), plan_network(model, view, BASE, top=12, depth=depths[1]))
+    assert narrow.approach_path == "host (window beyond 1 px)"
+    # after a host call, the device's again on the same buffers
+    _same_depth_plans(planner.plan(view, BASE, depth=depths[1]), plan_network(model, view, BASE, top=12, depth=depths[1]))
+    assert planner.approach_path == "device"
 
 
 @pytest.mark.parametrize("device", DEVICES)

@@ -41,12 +41,17 @@ from biggrasp.grasp_picking import RankedGrasps, pixel_map_names, poses_at, rank
 from biggrasp.layers import top_layer_mask
 from biggrasp.layers_torch import CAMERA_VALUES, camera_values, ids_fit, top_layer_mask_of_ids
 from biggrasp.network.bignet import BigNet
-from biggrasp.network.plan import STEP_MAP, PlannedGrasp, approached_grasps
+from biggrasp.network.plan import STEP_MAP, TABLE_TOLERANCE_M, PlannedGrasp, approached_grasps, depth_approached_grasps
+from biggrasp.render.camera import Camera, CameraConfig
+from biggrasp.render.depth_normals import ApproachConfig
+from biggrasp.render.depth_normals_torch import (APPROACH_CAMERA_VALUES, APPROACH_VALUES, NEAREST_DEPTH_M, approach_camera_values, approach_values,
+                                                 depth_approach_torch, focal_px, inverse_z_row, static_half_width)
 from biggrasp.render.view import RenderedView
 
 WARMUP_CALLS = 3  # before capture, on a side stream (cuDNN and the caching allocator settle)
 ID_SLOTS = 1024  # covered flags of the device's top-layer mask: ids 0..1023 (a pile of the paper's s1-s4 has at most a few dozen)
 DEVICE_MASK = "device"  # `GraphedPlanner.top_layer_path` of a call whose top-layer mask was computed on the device
+DEVICE_APPROACH = "device"  # `GraphedPlanner.approach_path` of a call whose depth-normal axes were computed on the device
 
 
 class GraphedPlanner:
@@ -60,9 +65,16 @@ class GraphedPlanner:
     top : at most this many grasps (0: the decoding's ``max_grasps``), as `biggrasp.network.plan.decode`.
     id_slots : views whose instance ids are all below this get their top-layer mask on the device (its covered
         flags' buffer has this many entries); others, on the host.
+    camera : the camera whose images it plans on (None: `CameraConfig`'s default focal length, the s1 camera's),
+        for the depth-normal approach's static window: its half-width covers `approach_radius_m` at
+        `nearest_depth_m` (`biggrasp.render.depth_normals_torch.static_half_width`); a call with a candidate
+        nearer the camera, a larger radius or a longer focal length takes the host's approach instead.
+    approach_radius_m : the largest `ApproachConfig.radius_m` the window covers (default: the config's default).
+    nearest_depth_m : the nearest candidate depth the window covers, metres along the optical axis.
     """
 
-    def __init__(self, network: BigNet, shape: tuple[int, int], *, top: int, id_slots: int = ID_SLOTS) -> None:
+    def __init__(self, network: BigNet, shape: tuple[int, int], *, top: int, id_slots: int = ID_SLOTS, camera: Camera | None = None,
+                 approach_radius_m: float | None = None, nearest_depth_m: float = NEAREST_DEPTH_M) -> None:
         if not isinstance(network, BigNet):
             raise NetworkError(f"GraphedPlanner captures a BigNet module (for_inference(...)), got {type(network).__name__}")
         h, w = (int(x) for x in shape)
@@ -87,6 +99,17 @@ class GraphedPlanner:
         self._view_depth = torch.zeros((h, w), dtype=torch.float32, device=self.device)
         self._camera = torch.zeros(CAMERA_VALUES, dtype=torch.float64, device=self.device)
         self.top_layer_path: str | None = None  # where the last call's top-layer mask came from (None: not preferred)
+        # the depth-normal approach on the device, for heads it may resolve to (a direction map, no yaw)
+        self.device_approach = self.decoding.approach == "map" and self.decoding.angle_maps is None
+        radius = ApproachConfig().radius_m if approach_radius_m is None else float(approach_radius_m)
+        self.approach_half_px = static_half_width(focal_px(camera) if camera is not None else CameraConfig().focal_px, radius, nearest_depth_m)
+        self._approach_camera = torch.zeros(APPROACH_CAMERA_VALUES, dtype=torch.float64, device=self.device)
+        self._z_row = torch.zeros(4, dtype=torch.float64, device=self.device)
+        self._approach_values = torch.zeros(APPROACH_VALUES, dtype=torch.float64, device=self.device)
+        self._approach_camera[1] = self._approach_camera[3] = self._approach_camera[4] = 1.0  # warm-up and capture on finite numbers
+        self._approach = torch.zeros(0)
+        self._approach_on_device = False  # whether the last call ran the approach step
+        self.approach_path: str | None = None  # how the last call's approach axes came: "network", DEVICE_APPROACH or "host (...)"
         self._maps: dict[str, torch.Tensor] = {}
         self._rows = torch.zeros(0)
         self._graphs: dict[str, torch.cuda.CUDAGraph] | None = None
@@ -118,10 +141,20 @@ class GraphedPlanner:
         with torch.no_grad():
             self._rows = ranked_rows(maps[d.quality_map], self._mask, d, preferred=self._preferred, holds=holds, values=values)
 
+    def _approach_step(self) -> None:
+        """The depth-normal axes at the ranked rows' pixels and the overflow flag, as (K, 4) float64 (the float32
+        axes, then 1 where the candidate's window exceeds the static one)."""
+        with torch.no_grad():
+            axes, overflow = depth_approach_torch(self._depth, self._rows[:, 0], self._approach_camera, self._z_row, self._approach_values,
+                                                  self.approach_half_px, TABLE_TOLERANCE_M)
+            self._approach = torch.cat([axes.to(torch.float64), overflow.to(torch.float64)[:, None]], dim=1)
+
     def _steps(self) -> dict[str, Any]:
-        steps = {"network": self._network_step, "top layer": self._top_layer_step, "decoding": self._decode_step}
+        steps = {"network": self._network_step, "top layer": self._top_layer_step, "decoding": self._decode_step, "approach": self._approach_step}
         if self._preferred is None:
             del steps["top layer"]
+        if not self.device_approach:
+            del steps["approach"]
         return steps
 
     def _capture(self) -> None:
@@ -152,7 +185,11 @@ class GraphedPlanner:
                          "ids": torch.empty(self.shape, dtype=torch.int32, pin_memory=True),
                          "view depth": torch.empty(self.shape, dtype=torch.float32, pin_memory=True),
                          "camera": torch.empty(CAMERA_VALUES, dtype=torch.float64, pin_memory=True),
-                         "rows": torch.empty(tuple(self._rows.shape), dtype=self._rows.dtype, pin_memory=True)}
+                         "rows": torch.empty(tuple(self._rows.shape), dtype=self._rows.dtype, pin_memory=True),
+                         "approach camera": torch.empty(APPROACH_CAMERA_VALUES, dtype=torch.float64, pin_memory=True),
+                         "z row": torch.empty(4, dtype=torch.float64, pin_memory=True),
+                         "approach values": torch.empty(APPROACH_VALUES, dtype=torch.float64, pin_memory=True),
+                         "approach": torch.empty(tuple(self._approach.shape), dtype=torch.float64, pin_memory=True)}
 
     def _load(self, name: str, target: torch.Tensor, array: np.ndarray) -> None:
         """`array` into the static input `target`: on CUDA through its pinned staging buffer, not waiting for the
@@ -175,19 +212,35 @@ class GraphedPlanner:
         """`biggrasp.network.plan.plan_network(network, view, T_world_robot, top=top, depth=depth, scene=scene,
         approach=approach)`: grasps from the network's maps of `depth` ((H, W) float metres; default the view's)
         inside the view's foreground, the top-layer preference from `scene` when given, else from the view,
-        approached as `approach` says (on the host, after the one copy back). `top_layer_path` tells afterwards
-        where the top-layer mask was computed."""
+        approached as `approach` says (the depth-normal axes computed on the device, copied back with the rows;
+        on the host where a candidate's window exceeds the static one). `top_layer_path` and `approach_path`
+        tell afterwards where the top-layer mask and the approach axes were computed."""
+        approach = ApproachConfig() if approach is None else approach
+        along_depth = approach.resolve(self.decoding) == "depth"  # ConfigError for a head that cannot
         with torch.cuda.device(self.device) if self.captured else contextlib.nullcontext():  # the graphs replay on that device's current stream
-            rows = self._rows_of(view, depth, scene)
+            rows, axes = self._rows_of(view, depth, scene, approach if along_depth else None)
+        valid = rows[:, 1] > 0
         picked, scores, values = unpack_rows(rows, self.shape[1], self.channels)  # copies the peaks' rows out of the buffer
         vs, us = picked[:, 0], picked[:, 1]
         ranked = RankedGrasps.of(poses_at(view, self.decoding, vs, us, values), vs, us, scores, values, self.decoding)
-        return approached_grasps(ranked, view, view.depth if depth is None else depth, self.decoding, T_world_robot, approach)
+        if not along_depth:
+            self.approach_path = "network"
+            return approached_grasps(ranked, view, view.depth if depth is None else depth, self.decoding, T_world_robot, approach)
+        if axes[valid, 3].any():
+            self.approach_path = f"host (window beyond {self.approach_half_px} px)"
+            return approached_grasps(ranked, view, view.depth if depth is None else depth, self.decoding, T_world_robot, approach)
+        self.approach_path = DEVICE_APPROACH
+        return depth_approached_grasps(ranked, axes[valid, :3].astype(np.float32), view, self.decoding, T_world_robot)
 
-    def _rows_of(self, view: RenderedView, depth: np.ndarray | None, scene) -> np.ndarray:
-        """The ranked rows of one image on the host (a view of the staging buffer on CUDA: read before the next call)."""
+    def _rows_of(self, view: RenderedView, depth: np.ndarray | None, scene, approach: ApproachConfig | None) -> tuple[np.ndarray, np.ndarray | None]:
+        """The ranked rows of one image on the host and, with `approach` (the depth normal's), the (K, 4) axes
+        and overflow flags at them (views of the staging buffers on CUDA: read before the next call)."""
         self._load("depth", self._depth, self._image("depth", view.depth if depth is None else depth, np.float32))
         self._load("mask", self._mask, self._image("view.mask", view.mask, bool))
+        if approach is not None:
+            self._load("approach camera", self._approach_camera, approach_camera_values(view.camera))
+            self._load("z row", self._z_row, inverse_z_row(view.camera))
+            self._load("approach values", self._approach_values, approach_values(approach.radius_m, approach.max_tilt_rad, view.camera))
         self.top_layer_path = None if self._preferred is None else self._top_layer_path(view, scene)
         if self.top_layer_path == DEVICE_MASK:
             self._load("ids", self._ids, np.asarray(view.object_ids).astype(np.int32, copy=False))  # ids_fit: no wrap-around
@@ -202,12 +255,19 @@ class GraphedPlanner:
         elif self._preferred is not None:
             self._load("preferred", self._preferred, self._image("top-layer mask", top_layer_mask(view, scene), bool))  # while the GPU runs the network
         self._step("decoding")
+        self._approach_on_device = approach is not None
+        if approach is not None:
+            self._step("approach")
         if self.captured:
             rows = self._staging["rows"]
             rows.copy_(self._rows, non_blocking=True)
+            axes = None
+            if approach is not None:
+                axes = self._staging["approach"]
+                axes.copy_(self._approach, non_blocking=True)
             torch.cuda.current_stream(self.device).synchronize()
-            return rows.numpy()
-        return self._rows.numpy()
+            return rows.numpy(), None if axes is None else axes.numpy()
+        return self._rows.numpy(), None if approach is None else self._approach.numpy()
 
     def _top_layer_path(self, view: RenderedView, scene) -> str:
         """`DEVICE_MASK` where the device's mask (`biggrasp.layers_torch.top_layer_mask_of_ids`) is the host's
@@ -232,13 +292,15 @@ class GraphedPlanner:
 
     def replay(self) -> None:
         """The steps of the last `plan` call again (the network, the top-layer mask where it was the device's,
-        the decoding) on its static inputs, without its copies, its host work or a wait for the device: the
+        the decoding, the depth-normal approach where it ran) on its static inputs, without its copies, its host work or a wait for the device: the
         device's share of a call, for benchmarks to time."""
         with torch.cuda.device(self.device) if self.captured else contextlib.nullcontext():
             self._step("network")
             if self.top_layer_path == DEVICE_MASK:
                 self._step("top layer")
             self._step("decoding")
+            if self._approach_on_device:
+                self._step("approach")
 
     def preferred(self) -> np.ndarray | None:
         """The top-layer pixels of the last `plan` call, copied to the host ((H, W) bool; None where the decoding

@@ -161,13 +161,30 @@ def with_approach(ranked, depth: np.ndarray, camera: Camera, decoding, approach)
     what stands more than `TABLE_TOLERANCE_M` above the table, as for `depth_view`)."""
     if approach.resolve(decoding) == "network" or len(ranked.pixels) == 0:
         return ranked
+    from biggrasp.render.depth_normals import depth_approach
+
+    return reposed(ranked, depth_approach(depth, camera, ranked.pixels, approach.radius_m, approach.max_tilt_rad, min_height_m=TABLE_TOLERANCE_M))
+
+
+def reposed(ranked, axes: np.ndarray) -> Any:
+    """`ranked` (`RankedGrasps`) re-posed at its points along `axes` ((N, 3) unit approach axes, one a grasp)."""
     import dataclasses
 
     from biggrasp.grasps import GraspPoses
-    from biggrasp.render.depth_normals import depth_approach
 
-    axes = depth_approach(depth, camera, ranked.pixels, approach.radius_m, approach.max_tilt_rad, min_height_m=TABLE_TOLERANCE_M)
     return dataclasses.replace(ranked, poses=GraspPoses.from_approach(ranked.poses.position, axes))
+
+
+def depth_approached_grasps(ranked, axes: np.ndarray, view: RenderedView, decoding, T_world_robot: np.ndarray) -> list[PlannedGrasp]:
+    """`approached_grasps`' grasps for the depth-normal approach, its axes given ((N, 3) float32, `depth_approach`'s
+    at the grasps' pixels, e.g. computed on a GPU): posed along them, each also carrying the network's direction
+    (`PlannedGrasp.network_direction_world`)."""
+    import dataclasses
+
+    if len(ranked.pixels) == 0:
+        return []
+    grasps = planned_grasps(reposed(ranked, axes), view, decoding, T_world_robot)
+    return [dataclasses.replace(g, network_direction_world=np.asarray(ranked.poses.approach[g.rank], dtype=np.float64)) for g in grasps]
 
 
 def network_outputs(model, depth: np.ndarray) -> dict[str, Any]:
@@ -205,15 +222,15 @@ def approached_grasps(ranked, view: RenderedView, depth: np.ndarray, decoding, T
     `approach` (`ApproachConfig`; None: its defaults) says: along the predicted direction, or along the surface
     normal of `depth` (`with_approach`; each grasp then also carries the network's direction,
     `PlannedGrasp.network_direction_world`)."""
-    import dataclasses
-
     from biggrasp.render.depth_normals import ApproachConfig
 
     approach = ApproachConfig() if approach is None else approach
-    if approach.resolve(decoding) == "network":
+    if approach.resolve(decoding) == "network" or len(ranked.pixels) == 0:
         return planned_grasps(ranked, view, decoding, T_world_robot)
-    grasps = planned_grasps(with_approach(ranked, depth, view.camera, decoding, approach), view, decoding, T_world_robot)
-    return [dataclasses.replace(g, network_direction_world=np.asarray(ranked.poses.approach[g.rank], dtype=np.float64)) for g in grasps]
+    from biggrasp.render.depth_normals import depth_approach
+
+    axes = depth_approach(depth, view.camera, ranked.pixels, approach.radius_m, approach.max_tilt_rad, min_height_m=TABLE_TOLERANCE_M)
+    return depth_approached_grasps(ranked, axes, view, decoding, T_world_robot)
 
 
 def plan_labels(planner: str, labels, view: RenderedView, scene, decoding, T_world_robot: np.ndarray, *, top: int, seed: int) -> list[PlannedGrasp]:

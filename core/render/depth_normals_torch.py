@@ -36,8 +36,7 @@ def approach_camera_values(camera: Camera) -> np.ndarray:
     """(17,) float64: what the back-projection reads of `camera`: cx, fx, cy, fy, the larger focal length,
     T_world_camera's rotation (row-major) and translation (the camera centre, that normals are turned to)."""
     K, T = np.asarray(camera.K, np.float64), np.asarray(camera.T_world_camera, np.float64)
-    f = max(float(K[0, 0]), float(K[1, 1]))
-    return np.concatenate([[K[0, 2], K[0, 0], K[1, 2], K[1, 1], f], T[:3, :3].reshape(-1), T[:3, 3]])
+    return np.concatenate([[K[0, 2], K[0, 0], K[1, 2], K[1, 1], focal_px(camera)], T[:3, :3].reshape(-1), T[:3, 3]])
 
 
 def inverse_z_row(camera: Camera) -> np.ndarray:
@@ -49,18 +48,22 @@ def inverse_z_row(camera: Camera) -> np.ndarray:
 def approach_values(radius_m: float, max_tilt_rad: float, camera: Camera) -> np.ndarray:
     """(6,) float64: radius, radius², radius times the larger focal length, the tilt limit and its sine and
     cosine, each computed as the host computes it (Python floats), so that the device compares the same numbers."""
-    f = max(float(camera.K[0, 0]), float(camera.K[1, 1]))
     limit = float(max_tilt_rad)
-    return np.array([radius_m, radius_m * radius_m, radius_m * f, limit, math.sin(limit), math.cos(limit)], np.float64)
+    return np.array([radius_m, radius_m * radius_m, radius_m * focal_px(camera), limit, math.sin(limit), math.cos(limit)], np.float64)
 
 
-def static_half_width(camera: Camera, radius_m: float, nearest_depth_m: float = NEAREST_DEPTH_M) -> int:
+def static_half_width(focal: float, radius_m: float, nearest_depth_m: float = NEAREST_DEPTH_M) -> int:
     """The window half-width (px) that covers `radius_m` for every candidate at least `nearest_depth_m` from the
-    camera along its axis: ceil(radius f / nearest), f the larger focal length (as `window_radii`)."""
-    if not nearest_depth_m > 0 or not radius_m >= 0:
-        raise ValueError(f"nearest_depth_m must be > 0 and radius_m >= 0, got {nearest_depth_m}, {radius_m}")
-    f = max(float(camera.K[0, 0]), float(camera.K[1, 1]))
-    return int(min(math.ceil(radius_m * f / nearest_depth_m), MAX_HALF_PX))
+    camera along its axis: ceil(radius f / nearest), `focal` the camera's larger focal length in px (`focal_px`,
+    as `window_radii` takes it)."""
+    if not nearest_depth_m > 0 or not radius_m >= 0 or not focal > 0:
+        raise ValueError(f"focal and nearest_depth_m must be > 0 and radius_m >= 0, got {focal}, {nearest_depth_m}, {radius_m}")
+    return int(min(math.ceil(radius_m * focal / nearest_depth_m), MAX_HALF_PX))
+
+
+def focal_px(camera: Camera) -> float:
+    """The larger of the camera's focal lengths, px (the one `window_radii` sizes windows with)."""
+    return max(float(camera.K[0, 0]), float(camera.K[1, 1]))
 
 
 def _cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -139,7 +142,9 @@ def approach_axes_torch(normals: torch.Tensor, values: torch.Tensor) -> torch.Te
     horizontal = torch.linalg.vector_norm(a[:, :2], dim=1)
     tilt = torch.atan2(horizontal, a[:, 2])
     heading = a[:, :2] / torch.clamp(horizontal, min=1e-300)[:, None]
-    heading = torch.where((horizontal <= 1e-12)[:, None], torch.tensor([1.0, 0.0], dtype=a.dtype, device=a.device), heading)
+    east = torch.zeros_like(heading)
+    east[:, 0] = 1.0  # no tensor from a Python list: that copy from the host could not be captured
+    heading = torch.where((horizontal <= 1e-12)[:, None], east, heading)
     limited = torch.cat([heading * sin_limit, cos_limit.expand(len(a))[:, None]], dim=1)
     a = torch.where((tilt > limit)[:, None], limited, a)
     a = a / torch.linalg.vector_norm(a, dim=1)[:, None]
