@@ -34,7 +34,9 @@ reference (`depth_to_pose`); beside it, depth to pose through `biggrasp.network.
 (on CUDA the eager ``bf16 fused`` network and the static-shape decoding captured in CUDA graphs; on the CPU
 the fastest fused variant, uncaptured), with whether its grasps are those of the reference decoding of its
 own maps and of `plan_network` with the same module, and which way it computed the top-layer mask (the
-view has instance ids: on the device), beside a planner of the same module that takes the host's mask. With ``--data DIR`` the benchmark also reads that dataset's scenes through
+view has instance ids: on the device), beside a planner of the same module that takes the host's mask, and
+which way it computed the depth-normal approach axes (on the device, copied back with the rows), beside a
+planner of the same module that takes the host's approach. With ``--data DIR`` the benchmark also reads that dataset's scenes through
 the DataLoader with 0, 2 and 8 workers, and through ``train --preload`` (the bulk read into tensors with 1, 2
 and 8 threads, then batches gathered from them with the step's noise), and reports scenes/s of each (what
 keeps a GPU fed; ``--loader-only`` skips the rest).
@@ -205,17 +207,23 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
       its top-layer mask is computed on the device (the planner's `top_layer_path`, reported);
     * ``graphed, host mask``: the same with a second planner of the same module whose one id slot holds none of
       the view's ids, so that it takes the host's top-layer mask (as every call did before the device's);
+    * ``graphed, host approach``: with the depth-normal approach, a third planner of the same module whose static
+      window (1 px: built for a nearest depth of 1 km) every candidate overflows, so that each call takes the
+      host's `depth_approach` after the copy back (the device's approach step still runs, its result unused);
+      the planners' `approach_path` is reported (``device``: the axes came back with the rows);
     * ``graphed steps``: `GraphedPlanner.replay`, its steps alone on the last call's inputs (the network, the
-      top-layer mask where the device computed it, the decoding), then the wait for them (on CUDA the graphs'
+      top-layer mask where the device computed it, the decoding, the depth-normal approach where it ran), then the wait for them (on CUDA the graphs'
       device time and their launch); ``graphed steps, host mask`` the same of the second planner (no top-layer
       step: the difference is the device's mask);
     * ``host top-layer mask``, ``host approach``: two of the host's steps in a call, alone: the top-layer mask
       of the view and, for the depth-normal approach, `depth_approach` at the 5 grasps' pixels.
 
-    The ten are called in turn every repeat, so a shared machine's load weighs on all alike; the medians and
+    The eleven are called in turn every repeat, so a shared machine's load weighs on all alike; the medians and
     minima are reported, and whether the decodings gave the same grasps: the device decoding, the reference
     and plan_network the same pixels; the graphed planner the same pixels, scores, step and holds values and
-    poses (to 1e-12) as the reference decoding of its own maps and as plan_network with its module."""
+    poses (points to 1e-12; directions to 1e-12, or 1e-6 with the depth-normal approach, whose device axes are
+    float32 within float32 rounding of the host's) as the reference decoding of its own maps and as
+    plan_network with its module."""
     import numpy as np
     import torch
 
@@ -261,10 +269,12 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
     timed_graphs = [g for g in graph_of if g in graph_ms and graph_of[g] in variants]
     if timed_graphs:
         graphed_name = graph_of[min(timed_graphs, key=graph_ms.__getitem__)]
-    planner, host_planner, graphed_error = None, None, None
+    planner, host_planner, host_approach_planner, graphed_error = None, None, None, None
     try:
-        planner = GraphedPlanner(variants[graphed_name], view.shape, top=5)  # captured here, on CUDA
-        host_planner = GraphedPlanner(variants[graphed_name], view.shape, top=5, id_slots=1)  # ids >= 1: the host's mask
+        planner = GraphedPlanner(variants[graphed_name], view.shape, top=5, camera=view.camera)  # captured here, on CUDA
+        host_planner = GraphedPlanner(variants[graphed_name], view.shape, top=5, id_slots=1, camera=view.camera)  # ids >= 1: the host's mask
+        # a 1 px window: every candidate overflows it, so the host computes the depth-normal axes
+        host_approach_planner = GraphedPlanner(variants[graphed_name], view.shape, top=5, camera=view.camera, nearest_depth_m=1000.0)
     except (KeyError, NetworkError) as err:  # reported in the row; the other figures still print
         graphed_error = f"{type(err).__name__}: {str(err).splitlines()[0][:160]}"
         print(f"  {device} graphed planner ({graphed_name}) failed: {graphed_error}", file=sys.stderr)
@@ -274,6 +284,9 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
 
     def graphed_host_call():
         return host_planner.plan(view, base, depth=depth, approach=along) if host_planner is not None else None
+
+    def graphed_host_approach_call():
+        return host_approach_planner.plan(view, base, depth=depth, approach=along) if host_approach_planner is not None else None
 
     def graphed_steps(p):  # the device's share of a call of planner p: its steps replayed, then the wait for them
         if p is not None:
@@ -291,11 +304,11 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
             depth_approach(depth, view.camera, np.array([g.pixel for g in grasps]), along.radius_m, along.max_tilt_rad, min_height_m=TABLE_TOLERANCE_M)
 
     times: dict[str, list[float]] = {"network": [], "decode": [], "decode, NumPy reference": [], "depth to pose": [], "graphed": [],
-                                     "graphed, host mask": [], "graphed steps": [], "graphed steps, host mask": [], "host top-layer mask": [], "host approach": []}
+                                     "graphed, host mask": [], "graphed, host approach": [], "graphed steps": [], "graphed steps, host mask": [], "host top-layer mask": [], "host approach": []}
     with torch.no_grad():
         for _ in range(3):  # warm-up
             maps = maps_on_device()
-            new(maps), old(maps), plan_network(net, view, base, top=5, depth=depth, approach=along), graphed_call(), graphed_host_call(), graphed_steps(planner), graphed_steps(host_planner)
+            new(maps), old(maps), plan_network(net, view, base, top=5, depth=depth, approach=along), graphed_call(), graphed_host_call(), graphed_host_approach_call(), graphed_steps(planner), graphed_steps(host_planner)
         for _ in range(repeats):
             t0 = time.perf_counter()
             maps = maps_on_device()
@@ -310,6 +323,8 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
             t5 = time.perf_counter()
             graphed_host = graphed_host_call()
             t6 = time.perf_counter()
+            graphed_host_approach = graphed_host_approach_call()
+            t6a = time.perf_counter()
             graphed_steps(planner)
             t7 = time.perf_counter()
             graphed_steps(host_planner)
@@ -318,23 +333,27 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
             t9 = time.perf_counter()
             host_approach(grasps)
             t10 = time.perf_counter()
-            for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t7 - t6, t8 - t7, t9 - t8, t10 - t9)):
+            for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t6a - t6, t7 - t6a, t8 - t7, t9 - t8, t10 - t9)):
                 times[key].append(1e3 * dt)
     same = [g.pixel for g in grasps] == [g.pixel for g in reference] == [g.pixel for g in whole]
     row = {"device": str(device), "network_variant": name, "grasps": len(grasps), "foreground_px": int(view.mask.sum()),
            "same_grasps_as_reference": same, "repeats": repeats, "graphed_variant": graphed_name, "graphed_error": graphed_error,
            "approach": along.resolve(decoding)}
     if planner is None:
-        del times["graphed"], times["graphed, host mask"], times["graphed steps"], times["graphed steps, host mask"]
+        del times["graphed"], times["graphed, host mask"], times["graphed, host approach"], times["graphed steps"], times["graphed steps, host mask"]
     else:
         row["graphed_captured"] = planner.captured
         row["graphed_grasps"] = len(graphed)
         row["graphed_top_layer_path"], row["graphed_host_mask_top_layer_path"] = planner.top_layer_path, host_planner.top_layer_path
+        tol = 1e-6 if row["approach"] == "depth" else 1e-12  # directions: the device's float32 axes vs the host's
         row["graphed_host_mask_same_grasps"] = _same_grasps(graphed_host, graphed)
+        row["graphed_approach_path"], row["graphed_host_approach_path"] = planner.approach_path, host_approach_planner.approach_path
+        row["graphed_approach_half_px"] = planner.approach_half_px
+        row["graphed_host_approach_same_grasps"] = _same_grasps(graphed_host_approach, graphed, tol)
         # the reference decoding of the planner's own maps (of the last call's depth, the benchmark's one image)
-        row["graphed_same_as_reference"] = _same_grasps(graphed, approached_grasps(old_ranked(planner.maps()), view, depth, decoding, base, along))
+        row["graphed_same_as_reference"] = _same_grasps(graphed, approached_grasps(old_ranked(planner.maps()), view, depth, decoding, base, along), tol)
         with torch.no_grad():
-            row["graphed_same_as_plan_network"] = _same_grasps(graphed, plan_network(variants[graphed_name], view, base, top=5, depth=depth, approach=along))
+            row["graphed_same_as_plan_network"] = _same_grasps(graphed, plan_network(variants[graphed_name], view, base, top=5, depth=depth, approach=along), tol)
             # where not, whether the network gave other maps (cuDNN may choose a nondeterministic algorithm)
             eager_maps = {k: v.cpu().numpy() for k, v in network_outputs(variants[graphed_name], depth).items()}
         row["graphed_maps_equal_eager"] = all(np.array_equal(v, eager_maps[k]) for k, v in planner.maps().items())
@@ -345,21 +364,24 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
     if planner is not None:
         row["graphed_speedup_vs_depth_to_pose"] = row["depth_to_pose_ms"] / row["graphed_ms"]
         row["graphed_speedup_vs_host_mask"] = row["graphed_host_mask_ms"] / row["graphed_ms"]
+        row["graphed_speedup_vs_host_approach"] = row["graphed_host_approach_ms"] / row["graphed_ms"]
     print(f"  {device} depth to pose ({name}): {row['depth_to_pose_ms']:.2f} ms; network {row['network_ms']:.2f} ms, decode {row['decode_ms']:.2f} ms "
           f"(NumPy reference {row['decode_reference_ms']:.2f} ms)", file=sys.stderr)
     return [row]
 
 
-def _same_grasps(got, expected) -> bool:
+def _same_grasps(got, expected, direction_atol: float = 1e-12) -> bool:
     """Whether two lists of `PlannedGrasp`s are the same grasps: pixels, quality, score, step and holds equal,
-    points and directions in every frame within 1e-12."""
+    points in every frame within 1e-12, directions within `direction_atol` (1e-6 where one side's depth-normal
+    axes came from the device: float32 axes within float32 rounding of the host's)."""
     import numpy as np
 
     if [g.pixel for g in got] != [e.pixel for e in expected]:
         return False
     frames = ("point_world", "direction_world", "point_camera", "direction_camera", "point_robot", "direction_robot")
     return all((g.quality, g.score, g.step_m, g.holds) == (e.quality, e.score, e.step_m, e.holds)
-               and all(np.allclose(getattr(g, f), getattr(e, f), rtol=0, atol=1e-12) for f in frames) for g, e in zip(got, expected))
+               and all(np.allclose(getattr(g, f), getattr(e, f), rtol=0, atol=direction_atol if f.startswith("direction") else 1e-12) for f in frames)
+               for g, e in zip(got, expected))
 
 
 def random_training_batch(head, batch: int, device) -> dict:
@@ -566,6 +588,11 @@ def main() -> None:
             print(f"depth to pose {r['device']}, graphed planner, top-layer mask {r['graphed_top_layer_path']} vs {r['graphed_host_mask_top_layer_path']}: "
                   f"{r['graphed_ms']:.2f} / {r['graphed_min_ms']:.2f} ms vs {r['graphed_host_mask_ms']:.2f} / {r['graphed_host_mask_min_ms']:.2f} ms: "
                   f"host mask / {r['graphed_top_layer_path']} mask {r['graphed_speedup_vs_host_mask']:.2f}x; same grasps: {yes(r['graphed_host_mask_same_grasps'])}")
+            print(f"depth to pose {r['device']}, graphed planner, approach ({r['approach']}) path {r['graphed_approach_path']} "
+                  f"(static window {r['graphed_approach_half_px']} px each side) vs {r['graphed_host_approach_path']}: "
+                  f"{r['graphed_ms']:.2f} / {r['graphed_min_ms']:.2f} ms vs {r['graphed_host_approach_ms']:.2f} / {r['graphed_host_approach_min_ms']:.2f} ms: "
+                  f"host approach / {r['graphed_approach_path']} {r['graphed_speedup_vs_host_approach']:.2f}x; "
+                  f"same grasps: {yes(r['graphed_host_approach_same_grasps'])}")
             print(f"depth to pose {r['device']}, graphed planner: its steps replayed alone {r['graphed_steps_ms']:.2f} / {r['graphed_steps_min_ms']:.2f} ms "
                   f"(top-layer mask {r['graphed_top_layer_path']}; {r['graphed_steps_host_mask_ms']:.2f} / {r['graphed_steps_host_mask_min_ms']:.2f} ms "
                   f"without its step) "

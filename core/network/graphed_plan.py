@@ -2,30 +2,44 @@
 per image: `plan_network`'s result without its hundred-odd kernel launches and host round trips.
 
 The planner owns static buffers of one image size on the network's device: the depth and the foreground
-mask in, the maps the network predicts, the preferred (top-layer) pixels, and the ranked candidates out
-(`biggrasp.grasp_picking.ranked_rows`: K rows, the filler after the last peak flagged). Where the decoding
-prefers the top layer, the preferred pixels are `biggrasp.layers.top_layer_mask(view, scene)`, `plan_network`'s
-mask, found one of two ways:
+mask in, the maps the network predicts, the preferred (top-layer) pixels, the ranked candidates out
+(`biggrasp.grasp_picking.ranked_rows`: K rows, the filler after the last peak flagged) and, for the
+depth-normal approach, their approach axes. Where the decoding prefers the top layer, the preferred pixels
+are `biggrasp.layers.top_layer_mask(view, scene)`, `plan_network`'s mask, found one of two ways:
 
 - on the device, when the view has instance ids (all below `id_slots`) and no scene is given: its ids, its
-  depth and its camera's eight numbers go in with the depth and the mask, and a third graph between the two
-  computes the mask (`biggrasp.layers_torch.top_layer_mask_of_ids`, the host's bit for bit); nothing waits for
-  the host between the network and the decoding:
+  depth and its camera's eight numbers go in with the depth and the mask, and a graph between the network's
+  and the decoding's computes the mask (`biggrasp.layers_torch.top_layer_mask_of_ids`, the host's bit for
+  bit); nothing waits for the host between the network and the decoding:
 
       copy depth, mask, ids, view depth, camera -> replay network graph -> replay top-layer graph
-      -> replay decoding graph -> copy the K rows back (the one sync) -> pose them on the host
-         (`biggrasp.grasp_picking.poses_at`)
+      -> replay decoding graph [-> replay approach graph] -> copy the K rows [and axes] back (the one sync)
+      -> pose them on the host (`biggrasp.grasp_picking.poses_at`)
 
 - on the host otherwise (a scene's geometry; a bare depth image, segmented by depth on the host; ids the
   device's flags do not hold), computed while the GPU runs the network and copied in before the decoding:
 
       copy depth, mask -> replay network graph -> (host: top-layer mask) -> copy it -> replay decoding graph
-      -> copy the K rows back -> pose them on the host
+      [-> replay approach graph] -> copy the K rows [and axes] back -> pose them on the host
 
 The choice costs a pass or two over the ids on the host (any id inside the mask, their maximum);
-`top_layer_path` tells which way the last call took. On a CPU the same steps run without graphs on the same
-buffers (what the tests check against the reference decoding). A graph that cannot be captured raises
-NetworkError; nothing falls back to the uncaptured path.
+`top_layer_path` tells which way the last call took.
+
+The approach: for heads whose approach may be the depth image's normal (a direction map, no yaw: the
+chameleon's and the suction cup's, `ApproachConfig`), a graph after the decoding's computes
+`biggrasp.render.depth_normals.depth_approach` at the K rows' pixels
+(`biggrasp.render.depth_normals_torch.depth_approach_torch`, float32 axes equal to the host's or within 1e-6
+rad of them). Its inputs are static buffers copied in each call where the call's `ApproachConfig` resolves
+to ``depth`` (the view's camera, the config's radius and tilt limit: one graph serves every config), and its
+window is `approach_half_px` pixels each side, fixed when the planner is built (from `camera`,
+`approach_radius_m` and `nearest_depth_m`). Where a candidate's own window (`window_radii`) is wider, the
+device flags it in the axes' buffer; that call then poses the grasps with the host's `depth_approach` after
+the copy back, so that no result differs from `plan_network`'s silently. `approach_path` tells which way the
+last call took: ``device``, ``network`` (the predicted directions), or ``host (window beyond N px)``.
+
+On a CPU the same steps run without graphs on the same buffers (what the tests check against the reference
+decoding and the host's approach). A graph that cannot be captured raises NetworkError; nothing falls back
+to the uncaptured path.
 """
 
 from __future__ import annotations
