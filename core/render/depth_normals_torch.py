@@ -66,21 +66,15 @@ def focal_px(camera: Camera) -> float:
     return max(float(camera.K[0, 0]), float(camera.K[1, 1]))
 
 
-def _cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    return torch.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1], a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-                        a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], dim=-1)
-
-
 def _rows_cross(m: torch.Tensor) -> torch.Tensor:
     """(K, 3) unit vectors along the longest cross product of two rows of (K, 3, 3) `m` (the null vector of a
     rank-2 matrix; zero where every cross product is zero)."""
-    rows = m.unbind(dim=1)
-    crosses = torch.stack([_cross(rows[0], rows[1]), _cross(rows[0], rows[2]), _cross(rows[1], rows[2])], dim=1)
+    crosses = torch.linalg.cross(m, m.roll(-1, dims=1), dim=-1)  # r0 x r1, r1 x r2, r2 x r0
     lengths = torch.linalg.vector_norm(crosses, dim=-1)
     best = lengths.argmax(dim=1, keepdim=True)
-    vector = crosses.gather(1, best[..., None].expand(-1, 1, 3))[:, 0]
-    length = lengths.gather(1, best)
-    return torch.where(length > 0, vector / torch.where(length > 0, length, torch.ones_like(length)), torch.zeros_like(vector))
+    vector = torch.take_along_dim(crosses, best[..., None], dim=1)[:, 0]
+    length = torch.take_along_dim(lengths, best, dim=1)
+    return vector / torch.where(length > 0, length, math.inf)  # 0 / inf: zero
 
 
 def smallest_eigenvectors(a: torch.Tensor) -> torch.Tensor:
@@ -95,40 +89,30 @@ def smallest_eigenvectors(a: torch.Tensor) -> torch.Tensor:
     eigenvalues are close (an elongated patch). Degenerate cases, where the eigenvector is not unique (LAPACK's
     choice is then as arbitrary): a double smallest eigenvalue (collinear points) gives a vector orthogonal to
     v1; a multiple of the identity (or zero), +z."""
-    scale = a.abs().amax(dim=(1, 2))
-    b = a / torch.where(scale > 0, scale, torch.ones_like(scale))[:, None, None]
-    q = (b[:, 0, 0] + b[:, 1, 1] + b[:, 2, 2]) / 3.0
-    p1 = b[:, 0, 1] ** 2 + b[:, 0, 2] ** 2 + b[:, 1, 2] ** 2
-    p2 = (b[:, 0, 0] - q) ** 2 + (b[:, 1, 1] - q) ** 2 + (b[:, 2, 2] - q) ** 2 + 2.0 * p1
-    p = torch.sqrt(p2 / 6.0)
+    scale = a.abs().amax(dim=(1, 2), keepdim=True)
+    b = a / torch.where(scale > 0, scale, 1.0)
     eye = torch.eye(3, dtype=a.dtype, device=a.device)
-    c = (b - q[:, None, None] * eye) / torch.where(p > 0, p, torch.ones_like(p))[:, None, None]
-    half_det = (c[:, 0, 0] * (c[:, 1, 1] * c[:, 2, 2] - c[:, 1, 2] * c[:, 2, 1]) - c[:, 0, 1] * (c[:, 1, 0] * c[:, 2, 2] - c[:, 1, 2] * c[:, 2, 0])
-                + c[:, 0, 2] * (c[:, 1, 0] * c[:, 2, 1] - c[:, 1, 1] * c[:, 2, 0])) / 2.0
-    phi = torch.acos(torch.clamp(half_det, -1.0, 1.0)) / 3.0
-    smallest = q + 2.0 * p * torch.cos(phi + 2.0 * math.pi / 3.0)
-    largest = q + 2.0 * p * torch.cos(phi)
-    # the smallest directly (its gap is the larger one)
-    direct = _rows_cross(b - smallest[:, None, None] * eye)
-    # else the largest first, then the 2 x 2 problem orthogonal to it
-    v1 = _rows_cross(b - largest[:, None, None] * eye)
-    x_major = (v1[:, 0].abs() > v1[:, 1].abs())[:, None]
-    zero = torch.zeros_like(v1[:, 0])
-    u_x = torch.stack([-v1[:, 2], zero, v1[:, 0]], dim=1)
-    u_y = torch.stack([zero, v1[:, 2], -v1[:, 1]], dim=1)
-    u = torch.where(x_major, u_x, u_y)
-    u_length = torch.linalg.vector_norm(u, dim=1, keepdim=True)
-    u = u / torch.where(u_length > 0, u_length, torch.ones_like(u_length))
-    w = _cross(v1, u)
-    bu, bw = torch.einsum("kij,kj->ki", b, u), torch.einsum("kij,kj->ki", b, w)
-    m00, m01, m11 = (u * bu).sum(dim=1), (u * bw).sum(dim=1), (w * bw).sum(dim=1)
-    theta = 0.5 * torch.atan2(2.0 * m01, m00 - m11)  # (cos θ, sin θ): the larger of the two; the smaller is orthogonal
+    q = b.diagonal(dim1=1, dim2=2).mean(dim=1)[:, None, None]
+    centred = b - q * eye
+    p = torch.sqrt((centred * centred).sum(dim=(1, 2), keepdim=True) / 6.0)
+    c = centred / torch.where(p > 0, p, 1.0)
+    half_det = (c[:, 0] * torch.linalg.cross(c[:, 1], c[:, 2], dim=-1)).sum(dim=-1) / 2.0
+    phi = torch.acos(half_det.clamp(-1.0, 1.0)) / 3.0
+    smallest_first = half_det < 0
+    # the eigenvalue with the larger gap: the smallest (det < 0) or the largest, and its eigenvector
+    first = q + 2.0 * p * torch.cos(torch.where(smallest_first, phi + 2.0 * math.pi / 3.0, phi))[:, None, None]
+    v = _rows_cross(b - first * eye)
+    # the 2 x 2 problem orthogonal to the largest's v: the basis u = v x (e_y or e_x, the axis v leans from less), w = v x u
+    u = torch.linalg.cross(v, torch.where((v[:, 0].abs() > v[:, 1].abs())[:, None], eye[1], eye[0]), dim=-1)
+    u = u / torch.where(u.norm(dim=1, keepdim=True) > 0, u.norm(dim=1, keepdim=True), 1.0)
+    w = torch.linalg.cross(v, u, dim=-1)
+    uw = torch.stack([u, w], dim=2)  # (K, 3, 2)
+    m = uw.transpose(1, 2) @ b @ uw  # (K, 2, 2)
+    theta = 0.5 * torch.atan2(2.0 * m[:, 0, 1], m[:, 0, 0] - m[:, 1, 1])  # (cos θ, sin θ): the larger of the two; the smaller is orthogonal
     deflated = -torch.sin(theta)[:, None] * u + torch.cos(theta)[:, None] * w
-    out = torch.where((half_det < 0)[:, None], direct, deflated)
-    vertical = torch.zeros_like(out)
-    vertical[:, 2] = 1.0
-    usable = (p > 0) & (torch.linalg.vector_norm(out, dim=1) > 0.5)
-    return torch.where(usable[:, None], out, vertical)
+    out = torch.where(smallest_first[:, None], v, deflated)
+    usable = (p[:, 0, 0] > 0) & (torch.linalg.vector_norm(out, dim=1) > 0.5)
+    return torch.where(usable[:, None], out, eye[2])
 
 
 def approach_axes_torch(normals: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
@@ -191,20 +175,21 @@ def depth_approach_torch(depth: torch.Tensor, flat: torch.Tensor, camera: torch.
     dev = depth.device
     index = torch.nan_to_num(flat.to(torch.float64), nan=0.0).clamp(0, h * w - 1).to(torch.int64)
     pv, pu = index // w, index % w
-    centre = _world_points(pu.to(torch.float64), pv.to(torch.float64), depth.reshape(-1)[index], camera)  # (K, 3)
+    offsets = torch.arange(-half_px, half_px + 1, device=dev)
+    side = 2 * half_px + 1
+    dv, du = offsets[:, None].expand(side, side).reshape(-1), offsets[None, :].expand(side, side).reshape(-1)  # (S,) row-major: the centre is S // 2
+    ring = torch.maximum(dv.abs(), du.abs()).to(torch.float64)  # the smallest half-width whose window holds the offset
+    wv, wu = pv[:, None] + dv, pu[:, None] + du  # (K, S)
+    inside = (wv >= 0) & (wv < h) & (wu >= 0) & (wu < w)
+    points = _world_points(wu.to(torch.float64), wv.to(torch.float64), depth.reshape(-1)[wv.clamp(0, h - 1) * w + wu.clamp(0, w - 1)], camera)
+    centre = points[:, side * side // 2]  # (K, 3): the pixel's own point
     finite = torch.isfinite(centre).all(dim=-1)
     # the pixel's own half-width, as window_radii computes it from the (NaN -> 0) point
     z = (torch.nan_to_num(centre, nan=0.0) * z_row[:3]).sum(dim=-1) + z_row[3]
     radius2, radius_f = values[1], values[2]
     own = torch.clamp(torch.ceil(radius_f / torch.clamp(z, min=1e-6)), max=float(MAX_HALF_PX))
     overflow = finite & (own > half_px)
-    offsets = torch.arange(-half_px, half_px + 1, device=dev)
-    dv, du = offsets[:, None].expand(-1, 2 * half_px + 1).reshape(-1), offsets[None, :].expand(2 * half_px + 1, -1).reshape(-1)
-    wv, wu = pv[:, None] + dv[None], pu[:, None] + du[None]  # (K, S)
-    inside = (wv >= 0) & (wv < h) & (wu >= 0) & (wu < w)
-    inside &= (dv.abs()[None].to(torch.float64) <= own[:, None]) & (du.abs()[None].to(torch.float64) <= own[:, None])
-    wd = depth.reshape(-1)[(wv.clamp(0, h - 1) * w + wu.clamp(0, w - 1))]
-    points = _world_points(wu.to(torch.float64), wv.to(torch.float64), wd, camera)  # (K, S, 3)
+    inside &= ring <= own[:, None]
     foreground = torch.nan_to_num(points[..., 2], nan=-math.inf) > min_height_m
     d = points - centre[:, None]
     kept = inside & foreground & ((d * d).sum(dim=-1) <= radius2)  # NaN compares False
