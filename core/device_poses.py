@@ -169,3 +169,13 @@ def upload_poses(position: np.ndarray, rotation: np.ndarray, device: str) -> Dev
     arrays.rotation = wp.array(rotation, dtype=wp.mat33d, device=device, copy=False)
     arrays.bad = wp.full(2, n, dtype=wp.int32, device=device)
     return DevicePoses(arrays=arrays, count=n)
+
+
+def no_poses(device: str) -> PoseArrays:
+    """Empty `PoseArrays` on `device`: the unused pose input of a kernel that reads either kind (a flag says which)."""
+    return upload_poses(np.zeros((0, 3)), np.zeros((0, 3, 3)), device).arrays
+
+
+def no_yaw_poses(device: str) -> YawPoseArrays:
+    """Empty `YawPoseArrays` on `device` (see `no_poses`)."""
+    return upload_yaw_poses(np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(1), device).arrays

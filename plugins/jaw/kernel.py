@@ -17,7 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from biggrasp.device_poses import DevicePoses, PoseArrays, YawPoseArrays, read_pose, read_yaw_pose, upload_poses, upload_yaw_poses
+from biggrasp.device_poses import (DevicePoses, PoseArrays, YawPoseArrays, no_poses, no_yaw_poses, read_pose, read_yaw_pose, upload_poses,
+                                   upload_yaw_poses)
 from biggrasp.plugins.jaw.quality import ObjectLoads, launch_jaw_quality
 from biggrasp.plugins.jaw.rules import FINGERS_BLOCKED, NO_CONTACT, NO_TARGET, NOT_ANTIPODAL, NOT_FOUND_M, OTHER_OBJECT, PALM, STEEP, width_offsets
 from biggrasp.plugins.jaw.spec import MAX_WIDTH_SAMPLES, JawSpec
@@ -383,14 +384,6 @@ def best_jaw_yaws(heightfield: HeightField, points: np.ndarray, frames: np.ndarr
     return _launch(poses, heightfield, spec, device, stages, loads, best_of=len(yaw_rad))
 
 
-def _no_poses(device: str) -> PoseArrays:
-    return upload_poses(np.zeros((0, 3)), np.zeros((0, 3, 3)), device).arrays
-
-
-def _no_yaw_poses(device: str) -> YawPoseArrays:
-    return upload_yaw_poses(np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(1), device).arrays
-
-
 def _launch(poses: DevicePoses, heightfield: HeightField, spec: JawSpec, device: str, stages: StageTimes | None,
             loads: ObjectLoads | None, best_of: int = 0) -> tuple[JawGrasps, np.ndarray | None]:
     """The grasp kernel on `poses` (then the quality kernel given `loads`, then with `best_of` K each point's
@@ -403,7 +396,7 @@ def _launch(poses: DevicePoses, heightfield: HeightField, spec: JawSpec, device:
     if n:
         tables = [wp.array(t, dtype=float, device=device) for t in sample_tables(spec)]
         yawed = isinstance(poses.arrays, YawPoseArrays.instance_type)
-        given, each_yaw = (_no_poses(device), poses.arrays) if yawed else (poses.arrays, _no_yaw_poses(device))
+        given, each_yaw = (no_poses(device), poses.arrays) if yawed else (poses.arrays, no_yaw_poses(device))
         inputs = [heightfield.kernel_arrays(device), jaw_struct(spec), given, each_yaw, int(yawed), *tables]
         lap(stages, "field in")
         wp.launch(

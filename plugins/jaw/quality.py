@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from biggrasp.device_poses import PoseArrays, YawPoseArrays, yaw_frame
+from biggrasp.device_poses import PoseArrays, YawPoseArrays, no_poses, no_yaw_poses, yaw_frame
 from biggrasp.plugins.jaw.spec import JawSpec
 from biggrasp.wrench import MAX_MARGIN, STANDARD_GRAVITY_M_S2, DisturbanceConfig
 
@@ -139,6 +139,8 @@ def _quality(
 @wp.kernel
 def _jaw_quality_kernel(
     poses: PoseArrays,
+    yaw_poses: YawPoseArrays,
+    yawed: int,
     target: wp.array(dtype=wp.int32),
     failure: wp.array(dtype=wp.int32),
     width: wp.array(dtype=float),
@@ -153,27 +155,13 @@ def _jaw_quality_kernel(
     out: wp.array(dtype=float),
 ):
     g = wp.tid()
-    out[g] = _quality(poses.rotation[g], target[g], failure[g], width[g], offset[g], centre[g], mass, mass_centre, rows, limit, shift_row, jaw)
-
-
-@wp.kernel
-def _jaw_yaw_quality_kernel(
-    poses: YawPoseArrays,
-    target: wp.array(dtype=wp.int32),
-    failure: wp.array(dtype=wp.int32),
-    width: wp.array(dtype=float),
-    offset: wp.array(dtype=float),
-    centre: wp.array(dtype=wp.vec3),
-    mass: wp.array(dtype=wp.float64),
-    mass_centre: wp.array(dtype=wp.vec3d),
-    rows: wp.array2d(dtype=wp.float64),
-    limit: wp.array(dtype=wp.float64),
-    shift_row: wp.array(dtype=wp.float64),
-    jaw: _Polytope,
-    out: wp.array(dtype=float),
-):
-    g = wp.tid()
-    out[g] = _quality(yaw_frame(poses, g), target[g], failure[g], width[g], offset[g], centre[g], mass, mass_centre, rows, limit, shift_row, jaw)
+    # the grasp frames as given (yawed 0), or every point's frame turned by every yaw (yawed 1; `poses` then empty)
+    r = wp.mat33d()
+    if yawed == 1:
+        r = yaw_frame(yaw_poses, g)
+    else:
+        r = poses.rotation[g]
+    out[g] = _quality(r, target[g], failure[g], width[g], offset[g], centre[g], mass, mass_centre, rows, limit, shift_row, jaw)
 
 
 def launch_jaw_quality(poses: PoseArrays | YawPoseArrays, target: wp.array, failure: wp.array, width: wp.array, offset: wp.array, centre: wp.array,
@@ -213,10 +201,11 @@ def launch_jaw_quality(poses: PoseArrays | YawPoseArrays, target: wp.array, fail
     def f64(a, dtype=wp.float64):
         return wp.array(np.ascontiguousarray(a, dtype=np.float64), dtype=dtype, device=device)
 
+    given, each_yaw = (no_poses(device), poses) if yawed else (poses, no_yaw_poses(device))
     wp.launch(
-        _jaw_yaw_quality_kernel if yawed else _jaw_quality_kernel,
+        _jaw_quality_kernel,
         dim=n,
-        inputs=[poses, target, failure, width, offset, centre, f64(loads.mass_kg), f64(loads.centre_m, wp.vec3d),
+        inputs=[given, each_yaw, int(yawed), target, failure, width, offset, centre, f64(loads.mass_kg), f64(loads.centre_m, wp.vec3d),
                 f64(A), f64(limit), f64(squeeze_rows(A, limit)), jaw],
         outputs=[out],
         device=device,
