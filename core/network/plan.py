@@ -161,9 +161,15 @@ def with_approach(ranked, depth: np.ndarray, camera: Camera, decoding, approach)
     what stands more than `TABLE_TOLERANCE_M` above the table, as for `depth_view`)."""
     if approach.resolve(decoding) == "network" or len(ranked.pixels) == 0:
         return ranked
+    return reposed(ranked, depth_axes(ranked, depth, camera, approach))
+
+
+def depth_axes(ranked, depth: np.ndarray, camera: Camera, approach) -> np.ndarray:
+    """(N, 3) float32 depth-normal approach axes at `ranked`'s pixels (`depth_approach` with `approach`'s radius
+    and tilt limit; the foreground is what stands more than `TABLE_TOLERANCE_M` above the table)."""
     from biggrasp.render.depth_normals import depth_approach
 
-    return reposed(ranked, depth_approach(depth, camera, ranked.pixels, approach.radius_m, approach.max_tilt_rad, min_height_m=TABLE_TOLERANCE_M))
+    return depth_approach(depth, camera, ranked.pixels, approach.radius_m, approach.max_tilt_rad, min_height_m=TABLE_TOLERANCE_M)
 
 
 def reposed(ranked, axes: np.ndarray) -> Any:
@@ -227,10 +233,7 @@ def approached_grasps(ranked, view: RenderedView, depth: np.ndarray, decoding, T
     approach = ApproachConfig() if approach is None else approach
     if approach.resolve(decoding) == "network" or len(ranked.pixels) == 0:
         return planned_grasps(ranked, view, decoding, T_world_robot)
-    from biggrasp.render.depth_normals import depth_approach
-
-    axes = depth_approach(depth, view.camera, ranked.pixels, approach.radius_m, approach.max_tilt_rad, min_height_m=TABLE_TOLERANCE_M)
-    return depth_approached_grasps(ranked, axes, view, decoding, T_world_robot)
+    return depth_approached_grasps(ranked, depth_axes(ranked, depth, view.camera, approach), view, decoding, T_world_robot)
 
 
 def plan_labels(planner: str, labels, view: RenderedView, scene, decoding, T_world_robot: np.ndarray, *, top: int, seed: int) -> list[PlannedGrasp]:
