@@ -16,17 +16,7 @@ import numpy as np
 import torch
 
 from biggrasp.layers import JUMP_M
-from biggrasp.render.camera import Camera
-
-CAMERA_VALUES = 8  # cx, fx, cy, fy, T[2, 0], T[2, 1], T[2, 2], T[2, 3]: what a pixel's height needs
-
-
-def camera_values(camera: Camera) -> np.ndarray:
-    """(8,) float64: the intrinsics and the world-z row of the camera's pose that `heights` reads
-    (cx, fx, cy, fy in pixels; T_world_camera[2, :] in metres)."""
-    K, T = np.asarray(camera.K), np.asarray(camera.T_world_camera)
-    return np.array([K[0, 2], K[0, 0], K[1, 2], K[1, 1], T[2, 0], T[2, 1], T[2, 2], T[2, 3]], np.float64)
-
+from biggrasp.render.camera import DEVICE_CAMERA_VALUES
 
 def ids_fit(object_ids: np.ndarray, slots: int) -> bool:
     """Whether `top_layer_mask_of_ids` with `slots` flags is exact for these ids ((H, W) integers): all below
@@ -45,14 +35,16 @@ def heights(depth: torch.Tensor, camera: torch.Tensor) -> torch.Tensor:
     """(H, W) float64 metres above the table of every pixel of `depth` ((H, W) float32 metres along the optical
     axis; 0 or less: no hit), 0 where there is no hit or the height is NaN, as
     ``np.nan_to_num(view.heights_world(), nan=0.0)`` computes it (the same float64 operations in the same
-    order). `camera`: (8,) float64 `camera_values`, on `depth`'s device."""
-    if depth.ndim != 2 or camera.shape != (CAMERA_VALUES,) or camera.dtype != torch.float64:
-        raise ValueError(f"heights takes an (H, W) depth and ({CAMERA_VALUES},) float64 camera values, got {tuple(depth.shape)} and "
+    order). `camera`: (17,) float64 `biggrasp.render.camera.device_camera_values`, on `depth`'s device (it reads
+    the intrinsics and the world-z row of the camera's pose)."""
+    if depth.ndim != 2 or camera.shape != (DEVICE_CAMERA_VALUES,) or camera.dtype != torch.float64:
+        raise ValueError(f"heights takes an (H, W) depth and ({DEVICE_CAMERA_VALUES},) float64 camera values, got {tuple(depth.shape)} and "
                          f"{tuple(camera.shape)} {camera.dtype}")
     h, w = depth.shape
     u = torch.arange(w, dtype=torch.float64, device=depth.device)[None, :]
     v = torch.arange(h, dtype=torch.float64, device=depth.device)[:, None]
-    cx, fx, cy, fy, t0, t1, t2, t3 = camera.unbind()
+    cx, fx, cy, fy = camera[0], camera[1], camera[2], camera[3]
+    t0, t1, t2, t3 = camera[11], camera[12], camera[13], camera[16]  # R[2, :] and t[2]: T_world_camera[2, :]
     factor = (u - cx) / fx * t0 + (v - cy) / fy * t1 + t2
     height = factor * depth.to(torch.float64) + t3
     return torch.nan_to_num(torch.where(depth <= 0, torch.zeros_like(height), height), nan=0.0)
@@ -85,7 +77,7 @@ def top_layer_mask_of_ids(mask: torch.Tensor, object_ids: torch.Tensor, depth: t
     object_ids : (H, W) int32 or int64, the view's instance ids (0: none); inside `mask` all below `slots`
         (`ids_fit`), else the result is wrong for the larger ones.
     depth : (H, W) float32, the view's depth in metres along the optical axis (0: no hit).
-    camera : (8,) float64, `camera_values` of the view's camera.
+    camera : (17,) float64, `device_camera_values` of the view's camera.
     slots : the size of the covered flags' buffer.
     """
     if mask.shape != object_ids.shape or mask.shape != depth.shape or mask.dtype != torch.bool:

@@ -13,8 +13,9 @@ import pytest
 import torch
 
 from biggrasp.network.plan import TABLE_TOLERANCE_M
+from biggrasp.render.camera import device_camera_values
 from biggrasp.render.depth_normals import depth_approach
-from biggrasp.render.depth_normals_torch import (NEAREST_DEPTH_M, approach_camera_values, approach_values, depth_approach_torch, focal_px, inverse_z_row,
+from biggrasp.render.depth_normals_torch import (NEAREST_DEPTH_M, approach_values, depth_approach_torch, focal_px, inverse_z_row,
                                                  smallest_eigenvectors, static_half_width)
 from test_depth_normals import CAMERA, RADIUS, plane_depth, sphere_depth
 
@@ -30,7 +31,7 @@ def _device(depth, pixels, camera=CAMERA, radius=RADIUS, tilt=TILT, half=None, d
     half = static_half_width(focal_px(camera), radius) if half is None else half
     flat = np.concatenate([pixels[:, 1] * depth.shape[1] + pixels[:, 0], np.full(filler, -7.5)]).astype(np.float64)
     t = lambda a: torch.from_numpy(np.ascontiguousarray(a)).to(device)  # noqa: E731
-    axes, overflow = depth_approach_torch(t(depth.astype(np.float32)), t(flat), t(approach_camera_values(camera)), t(inverse_z_row(camera)),
+    axes, overflow = depth_approach_torch(t(depth.astype(np.float32)), t(flat), t(device_camera_values(camera)), t(inverse_z_row(camera)),
                                           t(approach_values(radius, tilt, camera)), half, TABLE_TOLERANCE_M)
     assert axes.dtype == torch.float32 and axes.shape == (len(flat), 3) and overflow.shape == (len(flat),)
     return axes.cpu().numpy()[: len(pixels)], overflow.cpu().numpy()[: len(pixels)]

@@ -12,7 +12,8 @@ import pytest
 import torch
 
 from biggrasp.layers import covered_segments, top_layer_mask
-from biggrasp.layers_torch import camera_values, covered_flags, heights, ids_fit, top_layer_mask_of_ids
+from biggrasp.layers_torch import covered_flags, heights, ids_fit, top_layer_mask_of_ids
+from biggrasp.render.camera import device_camera_values
 
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
 SLOTS = 64
@@ -20,7 +21,7 @@ SLOTS = 64
 
 def _device_mask(view, device: str, slots: int = SLOTS) -> np.ndarray:
     t = lambda a: torch.from_numpy(np.ascontiguousarray(a)).to(device)  # noqa: E731
-    return top_layer_mask_of_ids(t(view.mask), t(view.object_ids), t(view.depth), t(camera_values(view.camera)), slots).cpu().numpy()
+    return top_layer_mask_of_ids(t(view.mask), t(view.object_ids), t(view.depth), t(device_camera_values(view.camera)), slots).cpu().numpy()
 
 
 def _check_view(view, device: str) -> None:
@@ -64,7 +65,7 @@ def test_heights_are_the_views_float64_heights_with_no_hit_and_nan_as_zero(built
     depth[5, 7] = -1.0
     depth[6, 8] = np.nan
     view = dataclasses.replace(view, depth=depth)
-    got = heights(torch.from_numpy(depth).to(device), torch.from_numpy(camera_values(view.camera)).to(device))
+    got = heights(torch.from_numpy(depth).to(device), torch.from_numpy(device_camera_values(view.camera)).to(device))
     assert got.dtype == torch.float64
     expected = np.nan_to_num(view.heights_world(), nan=0.0)
     assert np.array_equal(got.cpu().numpy(), expected) and expected[0, 0] == 0.0 and expected[6, 8] == 0.0

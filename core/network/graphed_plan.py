@@ -8,9 +8,10 @@ depth-normal approach, their approach axes. Where the decoding prefers the top l
 are `biggrasp.layers.top_layer_mask(view, scene)`, `plan_network`'s mask, found one of two ways:
 
 - on the device, when the view has instance ids (all below `id_slots`) and no scene is given: its ids, its
-  depth and its camera's eight numbers go in with the depth and the mask, and a graph between the network's
-  and the decoding's computes the mask (`biggrasp.layers_torch.top_layer_mask_of_ids`, the host's bit for
-  bit); nothing waits for the host between the network and the decoding:
+  depth and its camera's numbers (`biggrasp.render.camera.device_camera_values`, one buffer that the approach
+  reads too) go in with the depth and the mask, and a graph between the network's and the decoding's computes
+  the mask (`biggrasp.layers_torch.top_layer_mask_of_ids`, the host's bit for bit); nothing waits for the host
+  between the network and the decoding:
 
       copy depth, mask, ids, view depth, camera -> replay network graph -> replay top-layer graph
       -> replay decoding graph [-> replay approach graph] -> copy the K rows [and axes] back (the one sync)
@@ -53,13 +54,13 @@ import torch
 from biggrasp.errors import NetworkError
 from biggrasp.grasp_picking import RankedGrasps, pixel_map_names, poses_at, ranked_rows, unpack_rows
 from biggrasp.layers import top_layer_mask
-from biggrasp.layers_torch import CAMERA_VALUES, camera_values, ids_fit, top_layer_mask_of_ids
+from biggrasp.layers_torch import ids_fit, top_layer_mask_of_ids
 from biggrasp.network.bignet import BigNet
 from biggrasp.network.plan import STEP_MAP, TABLE_TOLERANCE_M, PlannedGrasp, approached_grasps, depth_approached_grasps
-from biggrasp.render.camera import Camera, CameraConfig
+from biggrasp.render.camera import DEVICE_CAMERA_VALUES, Camera, CameraConfig, device_camera_values
 from biggrasp.render.depth_normals import ApproachConfig
-from biggrasp.render.depth_normals_torch import (APPROACH_CAMERA_VALUES, APPROACH_VALUES, NEAREST_DEPTH_M, approach_camera_values, approach_values,
-                                                 depth_approach_torch, focal_px, inverse_z_row, static_half_width)
+from biggrasp.render.depth_normals_torch import (APPROACH_VALUES, NEAREST_DEPTH_M, approach_values, depth_approach_torch, focal_px, inverse_z_row,
+                                                 static_half_width)
 from biggrasp.render.view import RenderedView
 
 WARMUP_CALLS = 3  # before capture, on a side stream (cuDNN and the caching allocator settle)
@@ -111,16 +112,15 @@ class GraphedPlanner:
         # the device top-layer mask's inputs: the view's ids, its depth (the network's may be another) and camera
         self._ids = torch.zeros((h, w), dtype=torch.int32, device=self.device)
         self._view_depth = torch.zeros((h, w), dtype=torch.float32, device=self.device)
-        self._camera = torch.zeros(CAMERA_VALUES, dtype=torch.float64, device=self.device)
+        self._camera = torch.zeros(DEVICE_CAMERA_VALUES, dtype=torch.float64, device=self.device)  # the view's camera (mask and approach)
         self.top_layer_path: str | None = None  # where the last call's top-layer mask came from (None: not preferred)
         # the depth-normal approach on the device, for heads it may resolve to (a direction map, no yaw)
         self.device_approach = self.decoding.approach == "map" and self.decoding.angle_maps is None
         radius = ApproachConfig().radius_m if approach_radius_m is None else float(approach_radius_m)
         self.approach_half_px = static_half_width(focal_px(camera) if camera is not None else CameraConfig().focal_px, radius, nearest_depth_m)
-        self._approach_camera = torch.zeros(APPROACH_CAMERA_VALUES, dtype=torch.float64, device=self.device)
         self._z_row = torch.zeros(4, dtype=torch.float64, device=self.device)
         self._approach_values = torch.zeros(APPROACH_VALUES, dtype=torch.float64, device=self.device)
-        self._approach_camera[1] = self._approach_camera[3] = self._approach_camera[4] = 1.0  # warm-up and capture on finite numbers
+        self._camera[1] = self._camera[3] = self._camera[4] = 1.0  # warm-up and capture on finite numbers
         self._approach = torch.zeros(0)
         self._approach_on_device = False  # whether the last call ran the approach step
         self.approach_path: str | None = None  # how the last call's approach axes came: "network", DEVICE_APPROACH or "host (...)"
@@ -159,7 +159,7 @@ class GraphedPlanner:
         """The depth-normal axes at the ranked rows' pixels and the overflow flag, as (K, 4) float64 (the float32
         axes, then 1 where the candidate's window exceeds the static one)."""
         with torch.no_grad():
-            axes, overflow = depth_approach_torch(self._depth, self._rows[:, 0], self._approach_camera, self._z_row, self._approach_values,
+            axes, overflow = depth_approach_torch(self._depth, self._rows[:, 0], self._camera, self._z_row, self._approach_values,
                                                   self.approach_half_px, TABLE_TOLERANCE_M)
             self._approach = torch.cat([axes.to(torch.float64), overflow.to(torch.float64)[:, None]], dim=1)
 
@@ -198,9 +198,8 @@ class GraphedPlanner:
                          "preferred": torch.empty(self.shape, dtype=torch.bool, pin_memory=True),
                          "ids": torch.empty(self.shape, dtype=torch.int32, pin_memory=True),
                          "view depth": torch.empty(self.shape, dtype=torch.float32, pin_memory=True),
-                         "camera": torch.empty(CAMERA_VALUES, dtype=torch.float64, pin_memory=True),
+                         "camera": torch.empty(DEVICE_CAMERA_VALUES, dtype=torch.float64, pin_memory=True),
                          "rows": torch.empty(tuple(self._rows.shape), dtype=self._rows.dtype, pin_memory=True),
-                         "approach camera": torch.empty(APPROACH_CAMERA_VALUES, dtype=torch.float64, pin_memory=True),
                          "z row": torch.empty(4, dtype=torch.float64, pin_memory=True),
                          "approach values": torch.empty(APPROACH_VALUES, dtype=torch.float64, pin_memory=True),
                          "approach": torch.empty(tuple(self._approach.shape), dtype=torch.float64, pin_memory=True)}
@@ -237,28 +236,25 @@ class GraphedPlanner:
         picked, scores, values = unpack_rows(rows, self.shape[1], self.channels)  # copies the peaks' rows out of the buffer
         vs, us = picked[:, 0], picked[:, 1]
         ranked = RankedGrasps.of(poses_at(view, self.decoding, vs, us, values), vs, us, scores, values, self.decoding)
-        if not along_depth:
-            self.approach_path = "network"
-            return approached_grasps(ranked, view, view.depth if depth is None else depth, self.decoding, T_world_robot, approach)
-        if axes[valid, 3].any():
-            self.approach_path = f"host (window beyond {self.approach_half_px} px)"
-            return approached_grasps(ranked, view, view.depth if depth is None else depth, self.decoding, T_world_robot, approach)
-        self.approach_path = DEVICE_APPROACH
-        return depth_approached_grasps(ranked, axes[valid, :3].astype(np.float32), view, self.decoding, T_world_robot)
+        if along_depth and not axes[valid, 3].any():
+            self.approach_path = DEVICE_APPROACH
+            return depth_approached_grasps(ranked, axes[valid, :3].astype(np.float32), view, self.decoding, T_world_robot)
+        self.approach_path = f"host (window beyond {self.approach_half_px} px)" if along_depth else "network"
+        return approached_grasps(ranked, view, view.depth if depth is None else depth, self.decoding, T_world_robot, approach)
 
     def _rows_of(self, view: RenderedView, depth: np.ndarray | None, scene, approach: ApproachConfig | None) -> tuple[np.ndarray, np.ndarray | None]:
         """The ranked rows of one image on the host and, with `approach` (the depth normal's), the (K, 4) axes
         and overflow flags at them (views of the staging buffers on CUDA: read before the next call)."""
         self._load("depth", self._depth, self._image("depth", view.depth if depth is None else depth, np.float32))
         self._load("mask", self._mask, self._image("view.mask", view.mask, bool))
+        self.top_layer_path = None if self._preferred is None else self._top_layer_path(view, scene)
+        if approach is not None or self.top_layer_path == DEVICE_MASK:
+            self._load("camera", self._camera, device_camera_values(view.camera))
         if approach is not None:
-            self._load("approach camera", self._approach_camera, approach_camera_values(view.camera))
             self._load("z row", self._z_row, inverse_z_row(view.camera))
             self._load("approach values", self._approach_values, approach_values(approach.radius_m, approach.max_tilt_rad, view.camera))
-        self.top_layer_path = None if self._preferred is None else self._top_layer_path(view, scene)
         if self.top_layer_path == DEVICE_MASK:
             self._load("ids", self._ids, np.asarray(view.object_ids).astype(np.int32, copy=False))  # ids_fit: no wrap-around
-            self._load("camera", self._camera, camera_values(view.camera))
             if depth is None:
                 self._view_depth.copy_(self._depth)
             else:

@@ -80,6 +80,17 @@ class Camera:
         return origins, directions
 
 
+DEVICE_CAMERA_VALUES = 17  # cx, fx, cy, fy, max(fx, fy), R (9, row-major), t (3): see device_camera_values
+
+
+def device_camera_values(camera: Camera) -> np.ndarray:
+    """(17,) float64: what device code back-projects pixels with (`biggrasp.layers_torch`,
+    `biggrasp.render.depth_normals_torch`): cx, fx, cy, fy and the larger focal length (px), then
+    T_world_camera's rotation (row-major) and translation (the camera centre, metres)."""
+    K, T = np.asarray(camera.K, np.float64), np.asarray(camera.T_world_camera, np.float64)
+    return np.concatenate([[K[0, 2], K[0, 0], K[1, 2], K[1, 1], max(K[0, 0], K[1, 1])], T[:3, :3].reshape(-1), T[:3, 3]])
+
+
 def overhead_camera(config: CameraConfig, table_size_m: float) -> Camera:
     """Camera above the table centre at the height where the table exactly fills the image width.
 

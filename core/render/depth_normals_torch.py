@@ -23,20 +23,12 @@ import math
 import numpy as np
 import torch
 
-from biggrasp.render.camera import Camera
+from biggrasp.render.camera import DEVICE_CAMERA_VALUES, Camera
 from biggrasp.render.depth_normals import MIN_POINTS
 
 NEAREST_DEPTH_M = 0.35  # a candidate nearer the camera than this may overflow the static window (the s1 camera: 0.77 m above the table)
-APPROACH_CAMERA_VALUES = 17  # cx, fx, cy, fy, f = max(fx, fy), R (9, row-major), t (3): see approach_camera_values
 APPROACH_VALUES = 6  # radius, radius², radius f, tilt limit, sin and cos of it: see approach_values
 MAX_HALF_PX = 4096  # window_radii's cap
-
-
-def approach_camera_values(camera: Camera) -> np.ndarray:
-    """(17,) float64: what the back-projection reads of `camera`: cx, fx, cy, fy, the larger focal length,
-    T_world_camera's rotation (row-major) and translation (the camera centre, that normals are turned to)."""
-    K, T = np.asarray(camera.K, np.float64), np.asarray(camera.T_world_camera, np.float64)
-    return np.concatenate([[K[0, 2], K[0, 0], K[1, 2], K[1, 1], focal_px(camera)], T[:3, :3].reshape(-1), T[:3, 3]])
 
 
 def inverse_z_row(camera: Camera) -> np.ndarray:
@@ -156,7 +148,7 @@ def depth_approach_torch(depth: torch.Tensor, flat: torch.Tensor, camera: torch.
     depth : (H, W) float32 metres along the optical axis (0: no return).
     flat : (K,) float64 or integer flat pixel indices v W + u (values outside the image, NaN, are clamped:
         filler rows may hold anything; their results are meaningless).
-    camera : (17,) float64 `approach_camera_values`; z_row : (4,) float64 `inverse_z_row`.
+    camera : (17,) float64 `biggrasp.render.camera.device_camera_values`; z_row : (4,) float64 `inverse_z_row`.
     values : (6,) float64 `approach_values` (radius, tilt limit).
     half_px : the static window's half-width (`static_half_width`).
     min_height_m : the foreground is what stands more than this above the table (world z = 0).
@@ -166,8 +158,8 @@ def depth_approach_torch(depth: torch.Tensor, flat: torch.Tensor, camera: torch.
     ((K, 3) float32 unit approach axes, (K,) bool overflow: the pixel's own window (`window_radii`) is wider
     than `half_px`, so its axis may differ from the host's).
     """
-    if depth.ndim != 2 or camera.shape != (APPROACH_CAMERA_VALUES,) or values.shape != (APPROACH_VALUES,) or z_row.shape != (4,):
-        raise ValueError(f"depth_approach_torch takes an (H, W) depth, ({APPROACH_CAMERA_VALUES},) camera, (4,) z row and "
+    if depth.ndim != 2 or camera.shape != (DEVICE_CAMERA_VALUES,) or values.shape != (APPROACH_VALUES,) or z_row.shape != (4,):
+        raise ValueError(f"depth_approach_torch takes an (H, W) depth, ({DEVICE_CAMERA_VALUES},) camera, (4,) z row and "
                          f"({APPROACH_VALUES},) values, got {tuple(depth.shape)}, {tuple(camera.shape)}, {tuple(z_row.shape)}, {tuple(values.shape)}")
     if half_px < 0:
         raise ValueError(f"half_px must be >= 0, got {half_px}")
