@@ -153,8 +153,8 @@ class JawContactModel:
             field = scene_heightfield(scene, self.spec, self.bank)
         return jaw_results(evaluate_jaws(field, poses.position, poses.rotation, self.spec, self.device), poses, self.spec)
 
-    def _best(self, scene, view: RenderedView, points: np.ndarray, axes: np.ndarray, uv: np.ndarray, field=None):
-        """Each point's best yaw by the default metric: (its results, its quality). The kernel's threads make
+    def _best(self, scene, points: np.ndarray, axes: np.ndarray, context: QualityContext, field=None):
+        """Each point's best yaw by the default metric (its loads from `context`): (its results, its quality). The kernel's threads make
         every yaw's frame from the point's yaw-0 frame, score it on the kernel's device (`quality.launch_jaw_quality`,
         what `wrench_resistance` finds on its results) and keep each point's best yaw there (`kernel.best_jaw_yaws`);
         only those become `GraspPoses` and `GraspResults`, the poses `poses` gives them."""
@@ -162,7 +162,6 @@ class JawContactModel:
             field = scene_heightfield(scene, self.spec, self.bank)
         k = self.spec.angles
         frames, yaw = approach_frames(axes), yaw_angles(k)
-        context = QualityContext.of(view, scene, uv)
         best, angle = best_jaw_yaws(field, points, frames, yaw, self.spec, ObjectLoads.of(context.masses_kg, context.centres_m), self.device)
         poses = GraspPoses(np.asarray(points, dtype=np.float64).reshape(-1, 3), turned_frames(frames, np.cos(yaw)[angle], np.sin(yaw)[angle]))
         return jaw_results(best, poses, self.spec), best.quality
@@ -172,13 +171,12 @@ class JawContactModel:
         points = view.points_world()[mask]
         axes = self.approach(view, points, view.object_ids[mask])
         context = QualityContext.for_labels(view, scene, mask)
-        results, quality = self._best(scene, view, points, axes, context.uv)
+        results, quality = self._best(scene, points, axes, context)
         return jaw_label_maps(mask, results, quality, context)
 
     def grasp_at(self, view: RenderedView, scene, xy: np.ndarray, approach: np.ndarray | None = None) -> GraspResults:
         """The best yaw at the surface point above world (x, y), on a height field local to the gripper."""
         field, point, owner = surface_above(scene.geometry(self.bank), xy, self.spec.field_margin_m, self.spec.heightfield_cell_m)
         axis = chosen_axis(approach, owner, lambda: self.approach(view, point, np.array([owner])))
-        uv = view.camera.project(point)
-        results, _ = self._best(scene, view, point, axis, uv, field)
+        results, _ = self._best(scene, point, axis, QualityContext.of(view, scene, view.camera.project(point)), field)
         return results
