@@ -241,3 +241,29 @@ def test_planner_refuses_other_images_and_modules(scene_labels):
         GraphedPlanner(for_inference(net), (100, 120), top=5)
     with pytest.raises(NetworkError, match="BigNet"):
         GraphedPlanner(torch.nn.Conv2d(1, 1, 3), view.shape, top=5)
+
+
+def test_branch_streams_are_refused_off_cuda(scene_labels):
+    _, view, depths, _, net = scene_labels
+    model = for_inference(net)
+    x = torch.from_numpy(depths[0][None, None].astype(np.float32))
+    with pytest.raises(NetworkError, match="one CUDA stream per branch"):
+        model(x, streams=[object()] * len(model.branches))
+    with pytest.raises(NetworkError, match="branch_streams needs a network on CUDA"):
+        GraphedPlanner(model, view.shape, top=5, branch_streams=True)
+
+
+@pytest.mark.skipif("cuda" not in DEVICES, reason="branch streams run on CUDA")
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_branch_streams_give_the_same_maps_and_grasps(scene_labels, dtype):
+    scene, view, depths, _, net = scene_labels
+    model = for_inference(net, device="cuda").to(dtype)
+    streams = [torch.cuda.Stream() for _ in model.branches]
+    x = torch.from_numpy(depths[0][None, None].astype(np.float32)).to("cuda", dtype).contiguous(memory_format=torch.channels_last)
+    with torch.no_grad():
+        plain, split = model(x), model(x, streams=streams)
+    assert all(torch.equal(plain[k], split[k]) for k in plain)
+    planner = GraphedPlanner(model, view.shape, top=5, branch_streams=True)
+    assert planner.captured
+    for depth in depths:
+        _same_plans(planner.plan(view, BASE, depth=depth, scene=scene), plan_network(model, view, BASE, top=5, depth=depth, scene=scene))

@@ -19,7 +19,7 @@ output the chameleon's head adds (2,410,314).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any, Literal
 
 import torch
@@ -197,22 +197,43 @@ class BigNet(nn.Module):
         mean = (depth * valid).sum(dim=(1, 2, 3), keepdim=True) / valid.sum(dim=(1, 2, 3), keepdim=True).clamp_min(1.0)
         return (depth - mean) * valid
 
-    def forward_raw(self, depth: torch.Tensor) -> dict[str, torch.Tensor]:
-        """{map: (N, C, H, W)} before each output's activation."""
+    def forward_raw(self, depth: torch.Tensor, *, streams: Sequence[torch.cuda.Stream] | None = None) -> dict[str, torch.Tensor]:
+        """{map: (N, C, H, W)} before each output's activation.
+
+        streams : CUDA only, one stream per branch: each branch runs on its own stream once the trunk is done,
+            and the caller's stream waits for all of them. The branches are independent, and at batch 1 their
+            small kernels leave most of the GPU idle, so they overlap (inside a CUDA graph too: the graph
+            records the fork and the join). Same kernels, same results."""
         self.check_input(depth)
         x = self.trunk(self.encoder(self.normalise(depth)))
         raw: dict[str, torch.Tensor] = {}
-        for branch in self.branches.values():
-            raw.update(branch(x))
+        if streams is None:
+            for branch in self.branches.values():
+                raw.update(branch(x))
+        else:
+            if x.device.type != "cuda" or len(streams) != len(self.branches):
+                raise NetworkError(f"streams: one CUDA stream per branch ({len(self.branches)}) for a network on CUDA, "
+                                   f"got {len(streams)} for one on {x.device}")
+            main = torch.cuda.current_stream(x.device)
+            for stream, branch in zip(streams, self.branches.values()):
+                stream.wait_stream(main)
+                with torch.cuda.stream(stream):
+                    x.record_stream(stream)  # the allocator must not reuse the trunk's memory before this stream is done
+                    raw.update(branch(x))
+            for stream in streams:
+                main.wait_stream(stream)
+            for value in raw.values():
+                value.record_stream(main)
         return {name: raw[name] for name in self._outputs}
 
     def activate(self, raw: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """Each output's activation and scale applied to `forward_raw`'s values."""
         return {name: _activate(self._outputs[name], x) for name, x in raw.items()}
 
-    def forward(self, depth: torch.Tensor, *, with_raw: bool = False):
-        """{map: (N, C, H, W)} after activation; with `with_raw`, (that, the values before activation)."""
-        raw = self.forward_raw(depth)
+    def forward(self, depth: torch.Tensor, *, with_raw: bool = False, streams: Sequence[torch.cuda.Stream] | None = None):
+        """{map: (N, C, H, W)} after activation; with `with_raw`, (that, the values before activation).
+        `streams`: see `forward_raw`."""
+        raw = self.forward_raw(depth, streams=streams)
         out = self.activate(raw)
         return (out, raw) if with_raw else out
 

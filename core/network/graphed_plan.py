@@ -86,10 +86,12 @@ class GraphedPlanner:
         nearer the camera, a larger radius or a longer focal length takes the host's approach instead.
     approach_radius_m : the largest `ApproachConfig.radius_m` the window covers (default: the config's default).
     nearest_depth_m : the nearest candidate depth the window covers, metres along the optical axis.
+    branch_streams : CUDA only: the network graph runs each head branch on its own stream after the trunk
+        (`BigNet.forward_raw`'s ``streams``; same kernels, same maps), so that their small batch-1 kernels overlap.
     """
 
     def __init__(self, network: BigNet, shape: tuple[int, int], *, top: int, id_slots: int = ID_SLOTS, camera: Camera | None = None,
-                 approach_radius_m: float | None = None, nearest_depth_m: float = NEAREST_DEPTH_M) -> None:
+                 approach_radius_m: float | None = None, nearest_depth_m: float = NEAREST_DEPTH_M, branch_streams: bool = False) -> None:
         if not isinstance(network, BigNet):
             raise NetworkError(f"GraphedPlanner captures a BigNet module (for_inference(...)), got {type(network).__name__}")
         h, w = (int(x) for x in shape)
@@ -128,6 +130,9 @@ class GraphedPlanner:
         self._rows = torch.zeros(0)
         self._graphs: dict[str, torch.cuda.CUDAGraph] | None = None
         self._staging: dict[str, torch.Tensor] = {}
+        if branch_streams and self.device.type != "cuda":
+            raise NetworkError(f"branch_streams needs a network on CUDA, not on {self.device}")
+        self._streams = [torch.cuda.Stream(self.device) for _ in network.branches] if branch_streams else None
         if self.device.type == "cuda":
             with torch.cuda.device(self.device):
                 self._capture()
@@ -142,7 +147,7 @@ class GraphedPlanner:
     def _network_step(self) -> None:
         with torch.no_grad():
             x = self._depth.to(self.dtype)[None, None].contiguous(memory_format=torch.channels_last)
-            out = self.network(x)
+            out = self.network(x, streams=self._streams)
             self._maps = {k: (v[0, 0] if v.shape[1] == 1 else v[0]).float() for k, v in out.items()}  # as network_outputs
 
     def _top_layer_step(self) -> None:
