@@ -269,12 +269,14 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
     timed_graphs = [g for g in graph_of if g in graph_ms and graph_of[g] in variants]
     if timed_graphs:
         graphed_name = graph_of[min(timed_graphs, key=graph_ms.__getitem__)]
-    planner, host_planner, host_approach_planner, graphed_error = None, None, None, None
+    planner, host_planner, host_approach_planner, one_stream_planner, graphed_error = None, None, None, None, None
     try:
         planner = GraphedPlanner(variants[graphed_name], view.shape, top=5, camera=view.camera)  # captured here, on CUDA
         host_planner = GraphedPlanner(variants[graphed_name], view.shape, top=5, id_slots=1, camera=view.camera)  # ids >= 1: the host's mask
         # a 1 px window: every candidate overflows it, so the host computes the depth-normal axes
         host_approach_planner = GraphedPlanner(variants[graphed_name], view.shape, top=5, camera=view.camera, nearest_depth_m=1000.0)
+        if device.type == "cuda":  # the network's graph with its head branches one after another on one stream
+            one_stream_planner = GraphedPlanner(variants[graphed_name], view.shape, top=5, camera=view.camera, branch_streams=False)
     except (KeyError, NetworkError) as err:  # reported in the row; the other figures still print
         graphed_error = f"{type(err).__name__}: {str(err).splitlines()[0][:160]}"
         print(f"  {device} graphed planner ({graphed_name}) failed: {graphed_error}", file=sys.stderr)
@@ -287,6 +289,9 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
 
     def graphed_host_approach_call():
         return host_approach_planner.plan(view, base, depth=depth, approach=along) if host_approach_planner is not None else None
+
+    def graphed_one_stream_call():
+        return one_stream_planner.plan(view, base, depth=depth, approach=along) if one_stream_planner is not None else None
 
     def graphed_steps(p):  # the device's share of a call of planner p: its steps replayed, then the wait for them
         if p is not None:
@@ -304,11 +309,13 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
             depth_approach(depth, view.camera, np.array([g.pixel for g in grasps]), along.radius_m, along.max_tilt_rad, min_height_m=TABLE_TOLERANCE_M)
 
     times: dict[str, list[float]] = {"network": [], "decode": [], "decode, NumPy reference": [], "depth to pose": [], "graphed": [],
-                                     "graphed, host mask": [], "graphed, host approach": [], "graphed steps": [], "graphed steps, host mask": [], "host top-layer mask": [], "host approach": []}
+                                     "graphed, host mask": [], "graphed, host approach": [], "graphed steps": [], "graphed steps, host mask": [], "host top-layer mask": [], "host approach": [],
+                                     "graphed, one stream": []}
     with torch.no_grad():
         for _ in range(3):  # warm-up
             maps = maps_on_device()
             new(maps), old(maps), plan_network(net, view, base, top=5, depth=depth, approach=along), graphed_call(), graphed_host_call(), graphed_host_approach_call(), graphed_steps(planner), graphed_steps(host_planner)
+            graphed_one_stream_call()
         for _ in range(repeats):
             t0 = time.perf_counter()
             maps = maps_on_device()
@@ -333,12 +340,16 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
             t9 = time.perf_counter()
             host_approach(grasps)
             t10 = time.perf_counter()
-            for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t6a - t6, t7 - t6a, t8 - t7, t9 - t8, t10 - t9)):
+            graphed_one_stream = graphed_one_stream_call()
+            t11 = time.perf_counter()
+            for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t6a - t6, t7 - t6a, t8 - t7, t9 - t8, t10 - t9, t11 - t10)):
                 times[key].append(1e3 * dt)
     same = [g.pixel for g in grasps] == [g.pixel for g in reference] == [g.pixel for g in whole]
     row = {"device": str(device), "network_variant": name, "grasps": len(grasps), "foreground_px": int(view.mask.sum()),
            "same_grasps_as_reference": same, "repeats": repeats, "graphed_variant": graphed_name, "graphed_error": graphed_error,
            "approach": along.resolve(decoding)}
+    if one_stream_planner is None:
+        del times["graphed, one stream"]
     if planner is None:
         del times["graphed"], times["graphed, host mask"], times["graphed, host approach"], times["graphed steps"], times["graphed steps, host mask"]
     else:
@@ -350,6 +361,9 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
         row["graphed_approach_path"], row["graphed_host_approach_path"] = planner.approach_path, host_approach_planner.approach_path
         row["graphed_approach_half_px"] = planner.approach_half_px
         row["graphed_host_approach_same_grasps"] = _same_grasps(graphed_host_approach, graphed, tol)
+        row["graphed_branch_streams"] = planner.branch_streams
+        if one_stream_planner is not None:
+            row["graphed_one_stream_same_grasps"] = _same_grasps(graphed_one_stream, graphed)
         # the reference decoding of the planner's own maps (of the last call's depth, the benchmark's one image)
         row["graphed_same_as_reference"] = _same_grasps(graphed, approached_grasps(old_ranked(planner.maps()), view, depth, decoding, base, along), tol)
         with torch.no_grad():
@@ -365,6 +379,8 @@ def depth_to_pose(gripper: str, device, repeats: int, rows: list[dict], variants
         row["graphed_speedup_vs_depth_to_pose"] = row["depth_to_pose_ms"] / row["graphed_ms"]
         row["graphed_speedup_vs_host_mask"] = row["graphed_host_mask_ms"] / row["graphed_ms"]
         row["graphed_speedup_vs_host_approach"] = row["graphed_host_approach_ms"] / row["graphed_ms"]
+        if one_stream_planner is not None:
+            row["graphed_speedup_vs_one_stream"] = row["graphed_one_stream_ms"] / row["graphed_ms"]
     print(f"  {device} depth to pose ({name}): {row['depth_to_pose_ms']:.2f} ms; network {row['network_ms']:.2f} ms, decode {row['decode_ms']:.2f} ms "
           f"(NumPy reference {row['decode_reference_ms']:.2f} ms)", file=sys.stderr)
     return [row]
@@ -593,6 +609,10 @@ def main() -> None:
                   f"{r['graphed_ms']:.2f} / {r['graphed_min_ms']:.2f} ms vs {r['graphed_host_approach_ms']:.2f} / {r['graphed_host_approach_min_ms']:.2f} ms: "
                   f"host approach / {r['graphed_approach_path']} {r['graphed_speedup_vs_host_approach']:.2f}x; "
                   f"same grasps: {yes(r['graphed_host_approach_same_grasps'])}")
+            if "graphed_one_stream_ms" in r:
+                print(f"depth to pose {r['device']}, graphed planner, head branches on their own streams vs one stream: "
+                      f"{r['graphed_ms']:.2f} / {r['graphed_min_ms']:.2f} ms vs {r['graphed_one_stream_ms']:.2f} / {r['graphed_one_stream_min_ms']:.2f} ms: "
+                      f"one stream / branch streams {r['graphed_speedup_vs_one_stream']:.2f}x; same grasps: {yes(r['graphed_one_stream_same_grasps'])}")
             print(f"depth to pose {r['device']}, graphed planner: its steps replayed alone {r['graphed_steps_ms']:.2f} / {r['graphed_steps_min_ms']:.2f} ms "
                   f"(top-layer mask {r['graphed_top_layer_path']}; {r['graphed_steps_host_mask_ms']:.2f} / {r['graphed_steps_host_mask_min_ms']:.2f} ms "
                   f"without its step) "

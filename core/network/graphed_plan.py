@@ -86,12 +86,14 @@ class GraphedPlanner:
         nearer the camera, a larger radius or a longer focal length takes the host's approach instead.
     approach_radius_m : the largest `ApproachConfig.radius_m` the window covers (default: the config's default).
     nearest_depth_m : the nearest candidate depth the window covers, metres along the optical axis.
-    branch_streams : CUDA only: the network graph runs each head branch on its own stream after the trunk
-        (`BigNet.forward_raw`'s ``streams``; same kernels, same maps), so that their small batch-1 kernels overlap.
+    branch_streams : the network graph runs each head branch on its own CUDA stream after the trunk
+        (`BigNet.forward_raw`'s ``streams``; same kernels, same maps), so that their small batch-1 kernels overlap
+        (on an H200 the bf16 network's graph took 0.743 instead of 1.133 ms). None (default): on CUDA, not on
+        the CPU; True off CUDA is refused.
     """
 
     def __init__(self, network: BigNet, shape: tuple[int, int], *, top: int, id_slots: int = ID_SLOTS, camera: Camera | None = None,
-                 approach_radius_m: float | None = None, nearest_depth_m: float = NEAREST_DEPTH_M, branch_streams: bool = False) -> None:
+                 approach_radius_m: float | None = None, nearest_depth_m: float = NEAREST_DEPTH_M, branch_streams: bool | None = None) -> None:
         if not isinstance(network, BigNet):
             raise NetworkError(f"GraphedPlanner captures a BigNet module (for_inference(...)), got {type(network).__name__}")
         h, w = (int(x) for x in shape)
@@ -130,9 +132,12 @@ class GraphedPlanner:
         self._rows = torch.zeros(0)
         self._graphs: dict[str, torch.cuda.CUDAGraph] | None = None
         self._staging: dict[str, torch.Tensor] = {}
+        if branch_streams is None:
+            branch_streams = self.device.type == "cuda"
         if branch_streams and self.device.type != "cuda":
             raise NetworkError(f"branch_streams needs a network on CUDA, not on {self.device}")
         self._streams = [torch.cuda.Stream(self.device) for _ in network.branches] if branch_streams else None
+        self.branch_streams = bool(branch_streams)
         if self.device.type == "cuda":
             with torch.cuda.device(self.device):
                 self._capture()
