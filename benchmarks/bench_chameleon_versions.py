@@ -1,14 +1,15 @@
-"""Two versions of the chameleon kernel module side by side in one run: grasps/s, the ratio, and bit-for-bit checks.
+"""Versions of the chameleon kernel module side by side in one run: grasps/s, the ratios, and bit-for-bit checks.
 
     git show REV:plugins/chameleon_dhef/kernel.py > /tmp/old_kernel.py
-    python benchmarks/bench_chameleon_versions.py --baseline /tmp/old_kernel.py --device cuda [--grasps 1000000] [--layout split]
+    python benchmarks/bench_chameleon_versions.py --baseline /tmp/old_kernel.py [OTHER_kernel.py ...] --device cuda [--grasps 1000000] [--layout split]
 
-The baseline module is built from the file (as `cuda_build.py --source` does), beside this checkout's
-`biggrasp.plugins.chameleon_dhef.kernel`. Both label the same batch: `--grasps` foreground pixels of one unsettled
-s1 scene drawn with replacement, along the smoothed normal and straight down, in `--layout` (each device's default
-if omitted). The two are timed alternately, so that both see the same clocks: on CUDA the kernels alone (CUDA events),
-on the CPU the whole call. It prints grasps/s of each, how many times faster this checkout is, whether the results
-are the same bit for bit, and on CUDA each kernel's time per million grasps in each version.
+Each baseline module is built from its file (as `cuda_build.py --source` does), beside this checkout's
+`biggrasp.plugins.chameleon_dhef.kernel`. All label the same batch: `--grasps` foreground pixels of one unsettled
+s1 scene drawn with replacement (or in image order, repeated, with `--order pixels`, as labels take them), along the
+smoothed normal and straight down, in `--layout` (each device's default if omitted). They are timed alternately, so
+that all see the same clocks: on CUDA the kernels alone (CUDA events), on the CPU the whole call. It prints grasps/s
+of each, how many times faster this checkout is than each baseline, whether the results are the same bit for bit as
+this checkout's, and on CUDA each kernel's time per million grasps in each version.
 """
 
 from __future__ import annotations
@@ -26,8 +27,8 @@ from timing import kernel_s, wall_s
 _KERNEL_NAME = re.compile(r"^forward kernel (\w+)_[0-9a-f]{8}$")
 
 
-def _load(path: str):
-    spec = importlib.util.spec_from_file_location(f"baseline_{Path(path).stem}", path)
+def _load(path: str, index: int):
+    spec = importlib.util.spec_from_file_location(f"baseline{index}_{Path(path).stem}", path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module
     spec.loader.exec_module(module)
@@ -50,12 +51,14 @@ def _per_kernel_s(fn) -> dict[str, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--baseline", required=True, help="the other version's kernel.py")
+    parser.add_argument("--baseline", required=True, nargs="+", help="the other versions' kernel.py files")
     parser.add_argument("--device", default="cuda")
     parser.add_argument("--grasps", type=int, default=1_000_000)
     parser.add_argument("--layout", choices=("split", "fused"), default=None)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0, help="the scene's seed")
+    parser.add_argument("--order", choices=("drawn", "pixels"), default="drawn",
+                        help="drawn: pixels drawn at random with replacement; pixels: the scene's pixels in image order, repeated (as labels take them)")
     args = parser.parse_args()
 
     import warp as wp
@@ -68,8 +71,10 @@ def main() -> None:
 
     wp.init()
     cuda = not wp.get_device(args.device).is_cpu
-    baseline = _load(args.baseline)
-    versions = {"baseline": baseline, "this": this}
+    names = [Path(path).stem for path in args.baseline]
+    names = [f"{name}#{k}" if names.count(name) > 1 else name for k, name in enumerate(names)]
+    versions = {name: _load(path, k) for k, (name, path) in enumerate(zip(names, args.baseline))}
+    versions["this"] = this
     spec = ChameleonSpec()
     pipeline = ScenePipeline(PipelineConfig.for_scenario("s1", settle={"engine": "none"}), load_registry())
     scene = pipeline.scene(args.seed)
@@ -77,13 +82,16 @@ def main() -> None:
     field = scene_heightfield(scene.geometry(pipeline.bank), scene.table_size_m, spec)
     points = view.points_world()[view.mask]
     normal = ChameleonContactModel(spec).approach(view, points, view.object_ids[view.mask])
-    batch = np.random.default_rng(0).integers(len(points), size=args.grasps)
+    if args.order == "drawn":
+        batch = np.random.default_rng(0).integers(len(points), size=args.grasps)
+    else:
+        batch = np.arange(args.grasps) % len(points)
     points = points[batch]
     modes = {"normal": normal[batch], "vertical": np.tile(np.float32([0.0, 0.0, 1.0]), (args.grasps, 1))}
     timer = kernel_s if cuda else wall_s
     what = "kernels alone (CUDA events)" if cuda else "whole call (wall clock)"
-    print(f"# warp {wp.__version__}, {wp.get_device(args.device).name}; {args.grasps:,} grasps of an unsettled s1 scene (seed {args.seed}, "
-          f"{len(view.points_world()[view.mask]):,} pixels); layout {args.layout or 'default'}; {what}, medians of {args.repeats}; baseline {args.baseline}")
+    print(f"# warp {wp.__version__}, {wp.get_device(args.device).name}; {args.grasps:,} grasps ({args.order}) of an unsettled s1 scene (seed {args.seed}, "
+          f"{len(view.points_world()[view.mask]):,} pixels); layout {args.layout or 'default'}; {what}, medians of {args.repeats}; baselines {', '.join(args.baseline)}")
     for mode, axes in modes.items():
         run = {name: (lambda m=m: m.evaluate_grasps(field, points, axes, spec, args.device, args.layout)) for name, m in versions.items()}
         results = {name: fn() for name, fn in run.items()}  # compile, load, warm up
@@ -91,10 +99,12 @@ def main() -> None:
         for _ in range(args.repeats):
             for name, fn in run.items():
                 seconds[name].append(timer(fn))
-        base_s, this_s = (statistics.median(seconds[name]) for name in ("baseline", "this"))
-        same = all(np.array_equal(v, getattr(results["this"], k)) for k, v in vars(results["baseline"]).items())
-        print(f"{mode:>8}: baseline {args.grasps / base_s:,.0f} grasps/s, this {args.grasps / this_s:,.0f} grasps/s, "
-              f"this/baseline {base_s / this_s:.3f}x, same bit for bit: {'yes' if same else 'NO'}")
+        this_s = statistics.median(seconds["this"])
+        print(f"{mode:>8}: this {args.grasps / this_s:,.0f} grasps/s")
+        for name in names:
+            base_s = statistics.median(seconds[name])
+            same = all(np.array_equal(v, getattr(results["this"], k)) for k, v in vars(results[name]).items())
+            print(f"{'':>10}{name} {args.grasps / base_s:,.0f} grasps/s, this/{name} {base_s / this_s:.3f}x, same bit for bit: {'yes' if same else 'NO'}")
         if cuda:
             for name, fn in run.items():
                 per = _per_kernel_s(fn)
