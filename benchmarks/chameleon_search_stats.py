@@ -4,7 +4,7 @@
 
 For each settled s1 scene it labels every foreground pixel along the smoothed normal and straight down with a
 counting copy of the split layout's `_sample_kernel` (the same searches; the samples it keeps are checked bit
-for bit against the kernel's own), and prints per search the distribution of look-ups, the share of samples
+for bit against the kernel's own, or with --kernel another version's, whose sampling kernel must store the same fields), and prints per search the distribution of look-ups, the share of samples
 whose drop is bisected (each bisection is JUMP_BISECTIONS look-ups and two more searches), the look-ups per
 (grasp, ray) and, for the 32 threads of a CUDA warp (32 consecutive grasps of one ray, in the labels' pixel
 order and for randomly drawn pixels as `bench_chameleon_versions.py` draws them), how many look-ups the warp
@@ -28,14 +28,37 @@ from biggrasp.render.heightfield import FieldArrays, sample_field_slope
 wp.set_module_options({"fuse_fp": False, "enable_backward": False, "max_unroll": 1})
 
 # stats[i, field, col]: sample i's search look-ups, whether its drop was bisected, the two drop searches' look-ups
-_ST_SEARCH, _ST_BISECT, _ST_A, _ST_B, _ST_LOST = 0, 1, 2, 3, 4
-_ST_FIELDS = 5
+_ST_SEARCH, _ST_BISECT, _ST_A, _ST_B, _ST_LOST, _ST_WALL = 0, 1, 2, 3, 4, 5
+_ST_FIELDS = 6
 ROOT = K.ROOT_STEPS  # a search makes at most ROOT + 1 look-ups
 
 
 @wp.func
+def _wall_quad(f: FieldArrays, x: float, y: float) -> int:
+    """1 where `sample_field_slope` at (x, y) takes its wall branch (the quad's heights span more than wall_rise)."""
+    ny = f.height.shape[0]
+    nx = f.height.shape[1]
+    fx = (x - f.ox) * f.inv_cell
+    fy = (y - f.oy) * f.inv_cell
+    if fx < 0.0 or fy < 0.0 or fx > float(nx - 1) or fy > float(ny - 1):
+        return 0
+    ix0 = wp.clamp(int(wp.floor(fx)), 0, wp.max(nx - 2, 0))
+    iy0 = wp.clamp(int(wp.floor(fy)), 0, wp.max(ny - 2, 0))
+    ix1 = wp.min(ix0 + 1, nx - 1)
+    iy1 = wp.min(iy0 + 1, ny - 1)
+    h00 = f.height[iy0, ix0]
+    h10 = f.height[iy0, ix1]
+    h01 = f.height[iy1, ix0]
+    h11 = f.height[iy1, ix1]
+    hi = wp.max(wp.max(h00, h10), wp.max(h01, h11))
+    lo = wp.min(wp.min(h00, h10), wp.min(h01, h11))
+    return int(hi - lo > f.wall_rise)
+
+
+@wp.func
 def _search_counted(f: FieldArrays, q: wp.vec3, a: wp.vec3, guess: float, r_step: float):
-    """`kernel._search` with the number of look-ups it made and whether the line lost the surface."""
+    """`kernel._search` with the number of look-ups it made plus 100 times those in a wall quad, and whether
+    the line lost the surface."""
     vertical = a[0] == 0.0 and a[1] == 0.0
     t = guess
     t_lo = float(0.0)
@@ -46,6 +69,7 @@ def _search_counted(f: FieldArrays, q: wp.vec3, a: wp.vec3, guess: float, r_step
     reach = K._NEWTON_REACH * r_step
     o = int(0)
     n = int(0)
+    w = int(0)
     for k in range(K._ROOT_STEPS + 1):
         x = q[0]
         y = q[1]
@@ -54,24 +78,25 @@ def _search_counted(f: FieldArrays, q: wp.vec3, a: wp.vec3, guess: float, r_step
             y = q[1] + t * a[1]
         h, o, gx, gy = sample_field_slope(f, x, y)
         n += 1
+        w += _wall_quad(f, x, y)
         if vertical:
-            return h - q[2], o, n, 0
+            return h - q[2], o, n + 100 * w, 0
         d = a[2] - (gx * a[0] + gy * a[1])
         if not (d >= K._NEWTON_MIN * a[2]):
             d = a[2]
         ft = q[2] + t * a[2] - h
         t_lo, t_hi, o_lo, has_lo, has_hi = K._bracket(t, ft, o, t_lo, t_hi, o_lo, has_lo, has_hi)
         if wp.abs(ft) <= K._TOL:
-            return t, o, n, 0
+            return t, o, n + 100 * w, 0
         if k == K._ROOT_STEPS:
             break
         bracket = has_lo * has_hi
         if bracket == 1 and wp.abs(t_hi - t_lo) <= K._BRACKET_TOL:
-            return t_lo, o_lo, n, 0
+            return t_lo, o_lo, n + 100 * w, 0
         t, reach = K._newton_next(t, ft, d, t_lo, t_hi, bracket, reach)
     if has_lo * has_hi == 0:
-        return t, -1, n, 1
-    return t, o, n, 0
+        return t, -1, n + 100 * w, 1
+    return t, o, n + 100 * w, 0
 
 
 @wp.kernel
@@ -92,24 +117,20 @@ def _counted_sample_kernel(
         r = float(i) * pad.r_step
         gq = z1 + wp.clamp(z1 - z2, -pad.jump, pad.jump)
         zi, oi, ni, li = _search_counted(f, o + r * u, a, gq, pad.r_step)
-        stats[i, _ST_SEARCH, col] = ni
+        stats[i, _ST_SEARCH, col] = ni % 100
+        stats[i, _ST_WALL, col] = ni // 100
         stats[i, _ST_LOST, col] = li
-        prs = wp.vec3(0.0, 0.0, r)
-        pzs = wp.vec3(0.0, 0.0, zi)
-        pos = wp.vec3i(0, 0, oi)
-        n = int(1)
         if z1 - zi > pad.jump:
             ra, za0, rb = K._halve_drop(f, pad, o, a, u, i, z1, z2, zi)
             za, oa, na, la = _search_counted(f, o + ra * u, a, za0, pad.r_step)
             zb, ob, nb, lb = _search_counted(f, o + rb * u, a, zi, pad.r_step)
             stats[i, _ST_BISECT, col] = 1
-            stats[i, _ST_A, col] = na
-            stats[i, _ST_B, col] = nb
-            prs = wp.vec3(ra, rb, r)
-            pzs = wp.vec3(za, zb, zi)
-            pos = wp.vec3i(oa, ob, oi)
-            n = 3
-        K._keep_sample(rays.samples, rays.sampled, col, i, 1, n, prs, pzs, pos)
+            stats[i, _ST_A, col] = na % 100
+            stats[i, _ST_B, col] = nb % 100
+            stats[i, _ST_WALL, col] += na // 100 + nb // 100
+            K._keep_three(rays.samples, col, i, ra, za, oa, rb, zb, ob, zi, oi)
+        else:
+            K._keep_one(rays.samples, col, i, zi, oi)
         z2 = z1
         z1 = zi
 
@@ -206,7 +227,9 @@ def main() -> None:
                   f"{100 * bis.any(axis=0).mean():.1f} % of rays have one)")
             per = (s[:, _ST_SEARCH] + bis * (JUMP_BISECTIONS + s[:, _ST_A] + s[:, _ST_B])).astype(np.int64)
             share = (bis * (JUMP_BISECTIONS + s[:, _ST_A] + s[:, _ST_B])).sum() / per.sum()
-            print(f"   look-ups per (grasp, ray): {per.sum(axis=0).mean():.2f}, {100 * share:.1f} % of them for drops")
+            searched = s[:, _ST_SEARCH].sum() + (bis * (s[:, _ST_A] + s[:, _ST_B])).sum()
+            print(f"   look-ups per (grasp, ray): {per.sum(axis=0).mean():.2f}, {100 * share:.1f} % of them for drops; "
+                  f"{100 * s[:, _ST_WALL].sum() / searched:.1f} % of the searches' look-ups fall in a wall quad (the sampler's long branch)")
             for order, cols in (("pixel order", None), ("drawn pixels", drawn)):
                 parts = [s[:, _ST_SEARCH], bis * JUMP_BISECTIONS, bis * s[:, _ST_A], bis * s[:, _ST_B]]
                 if cols is not None:
