@@ -22,7 +22,15 @@ Loss = Literal["masked_mse", "masked_bce", "masked_cosine"]
 
 
 class HeadOutput(Config):
-    """One predicted map: ``activation(x) * scale`` over its channels, trained with `loss` on the mask."""
+    """One predicted map: ``activation(x) * scale`` over its channels, trained with `loss` on the mask.
+
+    `loss_where` names the pixels the loss is taken over: None, every pixel of the label mask (the
+    foreground); a map name, only the mask pixels where that map's *label* is above 0. The map must be a
+    one-channel output of the same head (`NetworkHeadSpec` checks). An output that is meaningful only where
+    a grasp exists (the jaw's angle and width, which are labelled with defaults where no yaw has quality)
+    names the quality map, as GG-CNN trains them; its loss is then the mean over those pixels (0 for a
+    batch that has none).
+    """
 
     map: str = Field(description="the label map this output predicts")
     channels: int = Field(ge=1, le=64, description="must equal the map's channels")
@@ -30,6 +38,9 @@ class HeadOutput(Config):
     scale: float = Field(1.0, gt=0.0, le=1.0e4, description="factor after the activation (a sigmoid step scaled to metres, say)")
     loss: Loss = Field("masked_mse", description="masked over the label mask (BIG-Net eqs. 21-24: masked MSE)")
     loss_weight: float = Field(1.0, ge=0.0, le=1.0e3)
+    loss_where: str | None = Field(None, min_length=1, max_length=64,
+                                   description="the loss only over mask pixels whose label of this map (a one-channel output of the head) is > 0; "
+                                               "None: every mask pixel")
 
 
 class HeadBranch(Config):
@@ -69,6 +80,18 @@ class NetworkHeadSpec(Config):
 
     branches: list[HeadBranch] = Field(min_length=1, max_length=16)
     decoding: GraspDecoding
+
+    @model_validator(mode="after")
+    def _loss_where(self) -> "NetworkHeadSpec":
+        channels = {o.map: o.channels for o in self.outputs}
+        for o in self.outputs:
+            if o.loss_where is None:
+                continue
+            if o.loss_where not in channels:
+                raise ValueError(f"output {o.map!r}: loss_where {o.loss_where!r} is not an output of this head (its outputs: {', '.join(channels)})")
+            if channels[o.loss_where] != 1:
+                raise ValueError(f"output {o.map!r}: loss_where {o.loss_where!r} has {channels[o.loss_where]} channels; it must be a one-channel map")
+        return self
 
     @property
     def outputs(self) -> list[HeadOutput]:

@@ -410,7 +410,7 @@ import sys, torch
 import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
 from biggrasp.network import BigNetConfig, bignet
-from biggrasp.network.distributed import distribute_batchnorm, global_count
+from biggrasp.network.distributed import distribute_batchnorm, global_counts
 from biggrasp.network.losses import head_loss
 torch.set_num_threads(1)
 dist.init_process_group("gloo")
@@ -421,7 +421,7 @@ share = {k: v[rows] for k, v in batch.items()}
 model = distribute_batchnorm(bignet("chameleon_dhef", config=BigNetConfig(encoder_channels=(16, 8, 8)), seed=0).double()).train()
 ddp = DistributedDataParallel(model)
 outputs, raw = ddp(share["depth"], with_raw=True)
-loss, _ = head_loss(model.head, outputs, raw, share, count=global_count(share["mask"]))
+loss, _ = head_loss(model.head, outputs, raw, share, counts=global_counts)
 (loss * world).backward()
 if rank == 0:
     grads = {n: p.grad for n, p in model.named_parameters()}

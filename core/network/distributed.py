@@ -5,7 +5,8 @@ Two things differ otherwise: BatchNorm would normalise each process's share by t
 and averaging the processes' masked-mean losses weighs every share alike although the shares hold different
 numbers of foreground pixels. `DistributedBatchNorm2d` computes the batch statistics over every process (one
 two all-reduces of per-channel sums per layer, differentiable), and
-`global_count` gives the loss the foreground pixels of the whole global batch, so that with each process's
+`global_counts` gives each loss the pixels of its mask (the foreground, or the part of it an output's loss is
+restricted to) in the whole global batch, so that with each process's
 loss multiplied by the world size (DDP averages the gradients) the step is the one-process step up to the
 order of floating-point sums. torch's own ``SyncBatchNorm`` runs on GPUs only; this one runs on the CPU
 (gloo) as on CUDA (NCCL), so the same code is tested on the CPU.
@@ -13,8 +14,12 @@ order of floating-point sums. torch's own ``SyncBatchNorm`` runs on GPUs only; t
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 from torch import nn
+
+from biggrasp.network.losses import local_counts
 
 
 def _world() -> int:
@@ -68,14 +73,15 @@ def distribute_batchnorm(module: nn.Module) -> nn.Module:
     return module
 
 
-def global_count(mask: torch.Tensor) -> torch.Tensor:
-    """The number of True pixels of `mask` summed over every process (a float32 scalar on mask's device)."""
+def global_counts(masks: Sequence[torch.Tensor]) -> torch.Tensor:
+    """(K,) float32: the True pixels of each of `masks` summed over every process, in one all-reduce (the
+    divisors of a head's losses, `biggrasp.network.losses.head_loss`'s ``counts``)."""
     import torch.distributed as dist
 
-    count = mask.sum().to(torch.float32)
+    counts = local_counts(masks)
     if _world() > 1:
-        dist.all_reduce(count)
-    return count
+        dist.all_reduce(counts)
+    return counts
 
 
 def global_mean(value: torch.Tensor) -> torch.Tensor:
@@ -89,4 +95,4 @@ def global_mean(value: torch.Tensor) -> torch.Tensor:
     return value
 
 
-__all__ = ["DistributedBatchNorm2d", "distribute_batchnorm", "global_count", "global_mean"]
+__all__ = ["DistributedBatchNorm2d", "distribute_batchnorm", "global_counts", "global_mean"]

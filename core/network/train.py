@@ -24,7 +24,7 @@ only when asked (on an H100 with torch 2.11 the compiled step's loss was NaN fro
 same step uncompiled trained normally, so compiling is opt-in);
 under ``torchrun`` (WORLD_SIZE > 1) each process trains on its share of every batch with
 DistributedDataParallel and only rank 0 validates, writes checkpoints and the record. BatchNorm statistics are
-taken over every process and the loss is divided by the global batch's foreground pixels
+taken over every process and each output's loss is divided by the global batch's pixels of its mask
 (`biggrasp.network.distributed`), so that N processes take the step one process takes on the same global batch.
 """
 
@@ -47,11 +47,12 @@ from pydantic import Field
 
 from biggrasp.config import Config
 from biggrasp.errors import ConfigError, NetworkError
+from biggrasp.heads import NetworkHeadSpec
 from biggrasp.network.bignet import BigNet, BigNetConfig, bignet, count_parameters
 from biggrasp.network.checkpoint import checkpoint_name, latest_checkpoint, load_training_state, read_description, save_checkpoint
 from biggrasp.network.data import constant_prediction, dataset_head, epoch_batches, make_loader, to_device, training_means
-from biggrasp.network.distributed import global_count, global_mean
-from biggrasp.network.losses import head_loss
+from biggrasp.network.distributed import global_counts, global_mean
+from biggrasp.network.losses import head_loss, loss_masks
 from biggrasp.network.metrics import ErrorMeter, FlagMeter
 from biggrasp.network.preload import PRELOAD_MODES, add_noise, step_noise
 from biggrasp.seeds import MAX_SEED
@@ -162,7 +163,7 @@ def validate(model: BigNet, loader, *, device: torch.device, amp: bool, channels
     forward = forward or model
     meter = ErrorMeter(model.head, units)
     flags = FlagMeter(model.head)
-    loss_sum, parts_sum, pixels = 0.0, {o.map: 0.0 for o in model.head.outputs}, 0
+    parts_sum, part_pixels, pixels = {o.map: 0.0 for o in model.head.outputs}, {o.map: 0 for o in model.head.outputs}, 0
     kept: list[dict[str, np.ndarray]] = []
     was_training = model.training
     model.eval()
@@ -172,12 +173,12 @@ def validate(model: BigNet, loader, *, device: torch.device, amp: bool, channels
             with _autocast(device, amp):
                 outputs, raw = forward(batch["depth"], with_raw=True)
             outputs = {k: v.float() for k, v in outputs.items()}
-            total, parts = head_loss(model.head, outputs, {k: v.float() for k, v in raw.items()}, batch)
-            n = int(batch["mask"].sum())
-            loss_sum += float(total) * n
-            for k, v in parts.items():
-                parts_sum[k] += float(v) * n
-            pixels += n
+            _, parts = head_loss(model.head, outputs, {k: v.float() for k, v in raw.items()}, batch)
+            counts = {where: int(m.sum()) for where, m in loss_masks(model.head, batch).items()}
+            for o in model.head.outputs:  # each output's mean over its own mask's pixels of every batch
+                parts_sum[o.map] += float(parts[o.map]) * counts[o.loss_where]
+                part_pixels[o.map] += counts[o.loss_where]
+            pixels += int(batch["mask"].sum())
             meter.add(outputs, batch)
             flags.add(outputs, batch)
             for i in range(min(samples - len(kept), len(batch["depth"]))):
@@ -187,7 +188,8 @@ def validate(model: BigNet, loader, *, device: torch.device, amp: bool, channels
                     entry[f"{o.map}/pred"] = outputs[o.map][i].squeeze(0).cpu().numpy() if o.channels == 1 else outputs[o.map][i].cpu().numpy()
                 kept.append(entry)
     model.train(was_training)
-    result = {"loss": loss_sum / max(pixels, 1), "losses": {k: v / max(pixels, 1) for k, v in parts_sum.items()},
+    losses = {k: v / max(part_pixels[k], 1) for k, v in parts_sum.items()}
+    result = {"loss": sum(o.loss_weight * losses[o.map] for o in model.head.outputs), "losses": losses,
               "errors": meter.means(), "flags": flags.means(), "pixels": pixels}
     return result, kept
 
@@ -229,12 +231,32 @@ def _prune(folder: Path, keep: int) -> None:
             path.unlink(missing_ok=True)
 
 
+def _head_differences(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
+    """The settings in which two head JSONs of the same branches and outputs differ, by name
+    (``angle.cos2phi.loss_where: run has None, this command 'quality'``)."""
+    out = []
+    for branch_a, branch_b in zip(a["branches"], b["branches"]):
+        name = branch_a["name"]
+        out += _differences({k: v for k, v in branch_a.items() if k != "outputs"}, {k: v for k, v in branch_b.items() if k != "outputs"}, f"{name}.")
+        for output_a, output_b in zip(branch_a["outputs"], branch_b["outputs"]):
+            out += _differences(output_a, output_b, f"{name}.{output_a['map']}.")
+    return out + _differences(a.get("decoding", {}), b.get("decoding", {}), "decoding.")
+
+
 def _check_resumed_head(checkpoint: Path, model: BigNet) -> None:
     """NetworkError unless `checkpoint` holds the head `model` has (the one the gripper's plugin now
-    declares): a run begun with another head, e.g. before the chameleon's ``holds`` output existed, cannot go
-    on with this one. (The backbone's numbers are part of the run's configuration, checked before.)"""
+    declares): a run begun with another head, e.g. before the chameleon's ``holds`` output existed, or with
+    another loss (the jaw's angle and width before their loss was taken where a grasp exists only), cannot go
+    on with this one: its remaining steps would not be those of the run its configuration describes. The
+    stored head is read as this biggrasp reads it, so a field added since with a default that keeps the old
+    behaviour does not count as a difference. (The backbone's numbers are part of the run's configuration,
+    checked before.)"""
     stored = read_description(checkpoint).get("head")
     current = model.head.model_dump(mode="json")
+    try:
+        stored = NetworkHeadSpec.parse(stored).model_dump(mode="json")
+    except (ConfigError, TypeError):
+        pass  # compared as stored: it differs
     if stored == current:
         return
 
@@ -245,7 +267,10 @@ def _check_resumed_head(checkpoint: Path, model: BigNet) -> None:
             return "unreadable"
 
     was, now = outputs(stored), outputs(current)
-    what = f"the run's head predicts ({was}), the gripper's head now ({now})" if was != now else "the gripper's head now declares other settings for the same outputs"
+    if was != now:
+        what = f"the run's head predicts ({was}), the gripper's head now ({now})"
+    else:
+        what = f"the gripper's head now declares other settings for the same outputs ({'; '.join(_head_differences(stored, current))})"
     raise NetworkError(f"{checkpoint}: {what}; the run cannot resume with this biggrasp: start a new run (another --out)")
 
 
@@ -487,7 +512,7 @@ def train(
                     with _autocast(torch_device, amp):
                         outputs, raw = forward(batch["depth"], with_raw=True)
                     if dist.world > 1:  # every share divided by the global batch's pixels; DDP averages, so times the world
-                        loss, parts = head_loss(head, outputs, raw, batch, count=global_count(batch["mask"]))
+                        loss, parts = head_loss(head, outputs, raw, batch, counts=global_counts)
                         parts = {k: global_mean(v) * dist.world for k, v in parts.items()}
                         loss = loss * dist.world
                     else:
