@@ -6,6 +6,8 @@ validation; old heads (without the field) and the shipped jaw model."""
 from __future__ import annotations
 
 import json
+import math
+from pathlib import Path
 
 import pytest
 import torch
@@ -93,8 +95,8 @@ def test_a_batch_without_a_positive_pixel_gives_a_loss_of_0_and_no_nan():
     batch = {**_batch(), "quality": torch.zeros(1, 1, 4)}
     pred = _prediction(requires_grad=True)
     total, parts = head_loss(_head(), pred, pred, batch)
-    assert float(parts["sin2phi"]) == 0.0 and float(parts["width"]) == 0.0
-    assert torch.isfinite(total) and float(total) == float(parts["quality"])
+    assert float(parts["sin2phi"].detach()) == 0.0 and float(parts["width"].detach()) == 0.0
+    assert torch.isfinite(total) and float(total.detach()) == float(parts["quality"].detach())
     total.backward()
     assert not pred["sin2phi"].grad.any() and not pred["width"].grad.any()
     empty = {k: torch.zeros_like(v) if k != "mask" else torch.zeros_like(v) for k, v in batch.items()}  # no foreground at all
@@ -207,3 +209,52 @@ def test_a_run_begun_with_another_loss_mask_does_not_resume_and_an_old_stored_he
     old_head = NetworkHeadSpec.parse(document["head"])  # a head that has not changed since: resumes
     old_model = bignet("jaw", registry=registry, head=old_head, config=slim)
     _check_resumed_head(path, old_model)
+
+
+@pytest.fixture(scope="module")
+def jaw_dataset(tmp_path_factory) -> Path:
+    """32 jaw-labelled 64 x 64 px scenes of 2-4 built-in objects on a 0.15 m table (2.3 mm pixels), not settled."""
+    from biggrasp.cli.main import run as cli_run
+
+    tmp = tmp_path_factory.mktemp("jaw-data")
+    config = tmp / "pipeline.json"
+    config.write_text(json.dumps({
+        "objects": {"kind": "builtin", "cache_dir": str(tmp / "cache")},
+        "clutter": {"table_size_m": 0.15, "min_objects": 2, "max_objects": 4},
+        "camera": {"width_px": 64, "height_px": 64, "focal_px": 140.0},
+        "settle": {"engine": "none"},
+    }))
+    assert cli_run(["generate", "--out", str(tmp / "data"), "--scenes", "32", "--grippers", "jaw", "--config", str(config),
+                    "--workers", "1", "--shard-size", "16"]) == 0
+    return tmp / "data"
+
+
+def test_a_short_cpu_run_of_the_jaw_head_learns_its_angle_and_width_where_grasps_have_quality(jaw_dataset, tmp_path, capsys):
+    """150 steps of 4 with the plugin's head (angle and width where Q > 0): on the held-out scenes, at the
+    pixels whose quality label is above 0, the angle and width errors fall below those of predicting the
+    training means, and so does the quality's over the foreground. (Measured here: cos 2φ 0.79, sin 2φ 0.94,
+    width 0.48 of the training means' errors there; the quality 0.92 of theirs over the foreground.)"""
+    from biggrasp.cli.main import run as cli_run
+    from biggrasp.network.train import TrainConfig, train
+
+    config = TrainConfig.parse({"data": str(jaw_dataset), "gripper": "jaw", "epochs": 1000, "max_steps": 150, "batch": 4, "lr": 2e-3,
+                                "test_fraction": 0.25, "checkpoint_every": 150, "sample_images": 0,
+                                "network": {"encoder_channels": [16, 8, 8], "encoder_kernels": [9, 3, 3]}})
+    summary = train(config, tmp_path / "run", progress=False, cache=True)
+    assert all(o.loss_where == "quality" for o in load_head(tmp_path / "run").outputs if o.map != "quality")
+    capsys.readouterr()
+    assert cli_run(["evaluate", "--data", str(jaw_dataset), "--checkpoint", str(tmp_path / "run"), "--json", "--workers", "0"]) == 0
+    (entry,) = json.loads(capsys.readouterr().out)["datasets"]
+    errors, baseline = entry["errors_graspable"], entry["baseline_errors_graspable"]
+    assert entry["graspable_pixels"] > 0
+    assert errors["eps_cos2phi"] < 0.9 * baseline["eps_cos2phi"], (errors, baseline)
+    assert errors["eps_sin2phi"] < baseline["eps_sin2phi"], (errors, baseline)
+    assert errors["eps_width_mm"] < 0.7 * baseline["eps_width_mm"], (errors, baseline)
+    assert entry["errors"]["eps_q"] < entry["baseline_errors"]["eps_q"], entry
+    assert math.isfinite(summary["validation"]["loss"]) and summary["validation"]["losses"]["cos2phi"] > 0.0
+
+
+def load_head(run: Path) -> NetworkHeadSpec:
+    from biggrasp.network.checkpoint import read_description
+
+    return NetworkHeadSpec.parse(read_description(run / "model.safetensors")["head"])
