@@ -99,9 +99,9 @@ def test_a_batch_without_a_positive_pixel_gives_a_loss_of_0_and_no_nan():
     assert torch.isfinite(total) and float(total.detach()) == float(parts["quality"].detach())
     total.backward()
     assert not pred["sin2phi"].grad.any() and not pred["width"].grad.any()
-    empty = {k: torch.zeros_like(v) if k != "mask" else torch.zeros_like(v) for k, v in batch.items()}  # no foreground at all
+    empty = {k: torch.zeros_like(v) for k, v in batch.items()}  # no foreground at all
     total, parts = head_loss(_head(), pred, pred, empty)
-    assert all(float(v) == 0.0 for v in parts.values()) and float(total) == 0.0
+    assert all(float(v.detach()) == 0.0 for v in parts.values()) and float(total.detach()) == 0.0
 
 
 def test_one_divisor_per_distinct_mask_and_split_shares_add_up_to_the_global_batch():
