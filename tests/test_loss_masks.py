@@ -319,3 +319,30 @@ def test_two_gloo_processes_give_the_jaw_gradient_of_one_process_on_the_global_b
     largest = max(float(p.grad.abs().max()) for p in model.parameters())
     for name, p in model.named_parameters():
         assert torch.allclose(two["grads"][name], p.grad, rtol=1e-9, atol=1e-12 * largest), (name, float((two["grads"][name] - p.grad).abs().max()), largest)
+
+
+def test_validation_averages_each_output_over_its_own_pixels_of_every_batch(jaw_dataset, registry):
+    """Two validation batches with other shares of graspable pixels: each output's validation loss is its
+    loss over both batches at once (the pixels of its own mask pooled), and the total their weighted sum."""
+    from biggrasp.data.torch_dataset import GraspDataset
+    from biggrasp.network import BigNetConfig, bignet
+    from biggrasp.network.train import validate
+
+    data = GraspDataset(jaw_dataset, "jaw", noise_sigma_m=0.0, maps=["quality", "cos2phi", "sin2phi", "width"])
+    samples = [data[k] for k in range(5)]
+    def stack(rows):
+        return {k: torch.stack([samples[r][k] for r in rows]) for k in samples[0]}
+
+    batches = [stack([0, 1, 2]), stack([3, 4])]
+    model = bignet("jaw", registry=registry, config=BigNetConfig(encoder_channels=(16, 8, 8))).eval()
+    units = {"quality": "1", "cos2phi": "1", "sin2phi": "1", "width": "m"}
+    result, _ = validate(model, batches, device=torch.device("cpu"), amp=False, channels_last=False, units=units)
+    whole = stack(range(5))
+    with torch.no_grad():
+        outputs, raw = model(whole["depth"], with_raw=True)
+        total, parts = head_loss(model.head, outputs, raw, whole)
+    shares = [float((b["mask"] & (b["quality"] > 0)).sum() / b["mask"].sum()) for b in batches]
+    assert abs(shares[0] - shares[1]) > 0.02  # a pixel-weighted mean of the batches' losses would differ
+    for k, v in parts.items():
+        assert result["losses"][k] == pytest.approx(float(v), rel=1e-5), k
+    assert result["loss"] == pytest.approx(float(total), rel=1e-5)
