@@ -330,6 +330,7 @@ def test_validation_averages_each_output_over_its_own_pixels_of_every_batch(jaw_
 
     data = GraspDataset(jaw_dataset, "jaw", noise_sigma_m=0.0, maps=["quality", "cos2phi", "sin2phi", "width"])
     samples = [data[k] for k in range(5)]
+
     def stack(rows):
         return {k: torch.stack([samples[r][k] for r in rows]) for k in samples[0]}
 
