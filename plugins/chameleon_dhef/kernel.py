@@ -11,18 +11,16 @@ results bit for bit:
   a thread per grasp finds the pad frame and O (`_centre_kernel`); a thread per (grasp, ray) takes every
   sample of that ray out to the rim, bisecting every drop (`_sample_kernel`: the samples depend neither
   on the face level nor on where the chain ends, so taking them all up front gives the values the walks
-  would take, at the cost of the samples past a chain's end and beyond the head; one look-up a loop turn,
-  whatever the thread is doing, so that a thread goes on to its next sample while the others of its warp
-  still search); a thread per (grasp, ray) walks that ray's chain from O over those samples
-  (`_first_walk_kernel`); a thread per grasp takes the first touch over its rays, so the face level and
-  the target (`_face_kernel`); a thread per (grasp, ray) walks again from that face where it does not
-  reach O (`_second_walk_kernel`); a thread per grasp joins the chains and sums the forces in the
-  reference's order (`_sum_kernel`). Chains, samples and
+  would take, at the cost of the samples past a chain's end and beyond the head); a thread per (grasp,
+  ray) walks that ray's chain from O over those samples (`_first_walk_kernel`); a thread per grasp takes
+  the first touch over its rays, so the face level and the target (`_face_kernel`); a thread per (grasp,
+  ray) walks again from that face where it does not reach O (`_second_walk_kernel`); a thread per grasp
+  joins the chains and sums the forces in the reference's order (`_sum_kernel`). Chains, samples and
   per-ray results live in scratch arrays whose last index is the column j C + g (ray j, grasp g of a
   chunk of C), so the 32 threads of a warp walk one ray of 32 neighbouring grasps and touch consecutive
   words. Only `_sample_kernel` looks the height field up, and the walks keep only the chain's scalars:
   built for sm_90 (ptxas, `benchmarks/cuda_build.py`, no GPU needed) the sampling kernel takes 120
-  registers and the two walks 64 and 80, none spilling, where the walks that also took their samples took
+  registers and the two walks 72 and 72, none spilling, where the walks that also took their samples took
   204 and 234, and the single kernel before the split layout 255 registers and 5,208 bytes of stack with
   3,100 bytes of spill stores.
 - ``fused`` (the default on the CPU, whose launches run their threads one after another), one thread per
@@ -682,11 +680,10 @@ def _write(out: _Outputs, g: int, force: _Force, acc: _Sums, low: float, a: wp.v
 # warp (consecutive g, one ray) read and write consecutive addresses and walk neighbouring pixels' rays.
 
 
-# The split layout's own search: the same operations as `_surface` (the layouts agree bit for bit) with one
-# look-up site, for `_centre_kernel`; `_sample_kernel` runs the same steps and `_halve_drop`'s as one loop with
-# one look-up site in all. Every inlined copy of the sampler costs registers (with `_surface` and `_profile_step`
-# the sampling kernel took 194 for sm_90). The fused layout keeps the others: on the CPU these run a few per
-# cent slower.
+# The split layout's own search and sample step: the same operations as `_surface` and `_profile_step`
+# (the layouts agree bit for bit), laid out with one look-up site each so that `_sample_kernel` stays at or
+# under 128 registers for sm_90 without spilling (with `_surface` and `_profile_step` it takes 194). The fused
+# layout keeps the others: on the CPU these run a few per cent slower.
 
 
 @wp.func
@@ -727,6 +724,40 @@ def _search(f: FieldArrays, q: wp.vec3, a: wp.vec3, guess: float, r_step: float)
     if has_lo * has_hi == 0:
         return t, -1
     return t, o
+
+
+@wp.func
+def _sample_step(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3, i: int, z1: float, z2: float):
+    """`_profile_step` with the drop bisected (the same operations, so the same bits), its three searches
+    (the sample, then the innermost points on the drop's two sides) made in turn by one `_search` site."""
+    r = float(i) * pad.r_step
+    rq = r
+    gq = z1 + wp.clamp(z1 - z2, -pad.jump, pad.jump)
+    ra = float(0.0)
+    rb = float(0.0)
+    zi = float(0.0)
+    oi = int(0)
+    za = float(0.0)
+    oa = int(0)
+    count = int(1)
+    for step in range(3):
+        zq, oq = _search(f, o + rq * u, a, gq, pad.r_step)
+        if step == 0:
+            zi = zq
+            oi = oq
+            if not (z1 - zi > pad.jump):
+                break
+            ra, gq, rb = _halve_drop(f, pad, o, a, u, i, z1, z2, zi)
+            rq = ra
+            count = 3
+        elif step == 1:
+            za = zq
+            oa = oq
+            rq = rb
+            gq = zi
+        else:
+            return count, wp.vec3(ra, rb, r), wp.vec3(za, zq, zi), wp.vec3i(oa, oq, oi)
+    return count, wp.vec3(0.0, 0.0, r), wp.vec3(0.0, 0.0, zi), wp.vec3i(0, 0, oi)
 
 
 @wp.struct
@@ -773,11 +804,6 @@ def _centre_kernel(f: FieldArrays, pad: _Pad, points: wp.array(dtype=wp.vec3), a
     poses.centre_owner[g] = centre_owner
 
 
-# Phases of a (grasp, ray) thread of `_sample_kernel`: the search of sample i, the halvings of its drop,
-# the searches on the drop's upper and lower sides.
-_SAMPLE, _HALVE, _SIDE_A, _SIDE_B = 0, 1, 2, 3
-
-
 @wp.func
 def _keep_one(samples: wp.array3d(dtype=wp.float32), col: int, i: int, z: float, o: int):
     """Sample i without a drop into column `col`: what `_cached_step` reads of a sample of count 1."""
@@ -804,149 +830,25 @@ def _keep_three(samples: wp.array3d(dtype=wp.float32), col: int, i: int, ra: flo
 def _sample_kernel(f: FieldArrays, pad: _Pad, approach: wp.array(dtype=wp.vec3), dirs: wp.array(dtype=wp.vec2), start: int, count: int, poses: _Poses, rays: _Rays):
     """Per (grasp, ray): every sample of the ray out to the rim, each drop bisected, into `rays.samples`.
     The samples do not depend on the face level or on where a chain ends (a walk reads no more than it
-    needs), so the walks take none themselves and keep no height-field look-up live.
-
-    The same operations as `_surface` and `_profile_step` (so the same bits), run as one loop with one
-    look-up a turn: each turn takes the next look-up of whichever phase the thread is in (a sample's search,
-    a halving of its drop, the search on either side of the drop), so a thread goes on to its next sample
-    while the others of its CUDA warp still search: the warp runs for the most look-ups any of its threads
-    makes along its ray, not for the sum over samples of the slowest thread's (see
-    `benchmarks/chameleon_search_stats.py`). Only what the walks read is stored: the two points a drop adds
-    only where it adds them, neither `sampled` nor the bisection flag (`_CACHED` reads neither)."""
+    needs), so the walks take none themselves and keep no height-field look-up live. Only what the walks
+    read is stored: the two points a drop adds only where it adds them, neither `sampled` nor the
+    bisection flag (`_CACHED` reads neither)."""
     col = wp.tid()
     j = col // count
     g = col - j * count
     a = approach[start + g]
     u = dirs[j][0] * poses.x[g] + dirs[j][1] * poses.y[g]
     o = poses.o[g]
-    vertical = a[0] == 0.0 and a[1] == 0.0
     z1 = float(0.0)
     z2 = float(0.0)
-    i = int(1)
-    phase = _SAMPLE
-    rq = float(i) * pad.r_step  # radius of the point looked up: the sample's, a halving's midpoint or a drop side's
-    t = z1 + wp.clamp(z1 - z2, -pad.jump, pad.jump)  # the search's t, or the height a halving asks about
-    k = int(0)  # the search's evaluations or the halvings so far
-    t_lo = float(0.0)
-    t_hi = float(0.0)
-    o_lo = int(0)
-    has_lo = int(0)
-    has_hi = int(0)
-    reach = _NEWTON_REACH * pad.r_step
-    zi = float(0.0)
-    oi = int(0)
-    slope = float(0.0)
-    half = float(0.0)
-    ra = float(0.0)
-    za = float(0.0)
-    rb = float(0.0)
-    oa = int(0)
-    while i <= pad.samples:
-        q = o + rq * u
-        x = q[0]
-        y = q[1]
-        if not vertical or phase == _HALVE:
-            x = q[0] + t * a[0]
-            y = q[1] + t * a[1]
-        h, oh, gx, gy = sample_field_slope(f, x, y)
-        found = int(0)
-        zq = float(0.0)
-        oq = int(0)
-        if phase == _HALVE:
-            # `_halve_drop`: does the upper surface carried on from ra still stand at the midpoint rq?
-            if q[2] + t * a[2] - h <= half:
-                ra = rq
-                za = t
-            else:
-                rb = rq
-            k += 1
-            if k < _BISECT:
-                rq = (ra + rb) * 0.5
-                t = za + (rq - ra) * slope
-            else:
-                phase = _SIDE_A
-                rq = ra
-                t = za
-                k = 0
-                t_lo = 0.0
-                t_hi = 0.0
-                o_lo = 0
-                has_lo = 0
-                has_hi = 0
-                reach = _NEWTON_REACH * pad.r_step
-        elif vertical:
-            zq = h - q[2]
-            oq = oh
-            found = 1
+    for i in range(1, pad.samples + 1):
+        n, prs, pzs, pos = _sample_step(f, pad, o, a, u, i, z1, z2)
+        if n == 3:
+            _keep_three(rays.samples, col, i, prs[0], pzs[0], pos[0], prs[1], pzs[1], pos[1], pzs[2], pos[2])
         else:
-            # one evaluation of `_search`
-            d = a[2] - (gx * a[0] + gy * a[1])
-            if not (d >= _NEWTON_MIN * a[2]):
-                d = a[2]
-            ft = q[2] + t * a[2] - h
-            t_lo, t_hi, o_lo, has_lo, has_hi = _bracket(t, ft, oh, t_lo, t_hi, o_lo, has_lo, has_hi)
-            bracket = has_lo * has_hi
-            if wp.abs(ft) <= _TOL:
-                zq = t
-                oq = oh
-                found = 1
-            elif k == _ROOT_STEPS:
-                zq = t
-                oq = oh
-                if bracket == 0:
-                    oq = -1
-                found = 1
-            elif bracket == 1 and wp.abs(t_hi - t_lo) <= _BRACKET_TOL:
-                zq = t_lo
-                oq = o_lo
-                found = 1
-            else:
-                t, reach = _newton_next(t, ft, d, t_lo, t_hi, bracket, reach)
-                k += 1
-        if found == 1:
-            r = float(i) * pad.r_step
-            done = int(0)
-            if phase == _SAMPLE:
-                zi = zq
-                oi = oq
-                if z1 - zi > pad.jump:
-                    # `_halve_drop`'s start: from sample i - 1 (height z1, z2 the one before) to i
-                    slope = wp.clamp((z1 - z2) / pad.r_step, -_JUMP_SLOPE, _JUMP_SLOPE)
-                    half = (z1 - zi) * 0.5 * a[2]
-                    ra = float(i - 1) * pad.r_step
-                    za = z1
-                    rb = r
-                    phase = _HALVE
-                    k = 0
-                    rq = (ra + rb) * 0.5
-                    t = za + (rq - ra) * slope
-                else:
-                    _keep_one(rays.samples, col, i, zi, oi)
-                    done = 1
-            elif phase == _SIDE_A:
-                za = zq
-                oa = oq
-                phase = _SIDE_B
-                rq = rb
-                t = zi
-            else:
-                _keep_three(rays.samples, col, i, ra, za, oa, rb, zq, oq, zi, oi)
-                done = 1
-            if done == 1:
-                z2 = z1
-                z1 = zi
-                i += 1
-                phase = _SAMPLE
-                rq = float(i) * pad.r_step
-                t = z1 + wp.clamp(z1 - z2, -pad.jump, pad.jump)
-            if phase != _HALVE:
-                k = 0
-                t_lo = 0.0
-                t_hi = 0.0
-                o_lo = 0
-                has_lo = 0
-                has_hi = 0
-                reach = _NEWTON_REACH * pad.r_step
+            _keep_one(rays.samples, col, i, pzs[2], pos[2])
+        z2 = z1
+        z1 = pzs[2]
 
 
 @wp.func
