@@ -260,65 +260,21 @@ def load_head(run: Path) -> NetworkHeadSpec:
     return NetworkHeadSpec.parse(read_description(run / "model.safetensors")["head"])
 
 
-_DDP_JAW_STEP = """
-import sys, torch
-import torch.distributed as dist
-from torch.nn.parallel import DistributedDataParallel
-from biggrasp.network import BigNetConfig, bignet
-from biggrasp.network.distributed import distribute_batchnorm, global_counts
-from biggrasp.network.losses import head_loss
-torch.set_num_threads(1)
-dist.init_process_group("gloo")
-rank, world = dist.get_rank(), dist.get_world_size()
-batch = {k: v.double() if v.is_floating_point() else v for k, v in torch.load(sys.argv[1]).items()}
-rows = list(range(rank, len(batch["depth"]), world))  # this rank's share, as biggrasp train takes it
-share = {k: v[rows] for k, v in batch.items()}
-model = distribute_batchnorm(bignet("jaw", config=BigNetConfig(encoder_channels=(16, 8, 8)), seed=0).double()).train()
-calls = []
-def counts(masks):
-    calls.append(len(masks))
-    return global_counts(masks)
-ddp = DistributedDataParallel(model)  # kept: its hooks average the gradients in backward
-outputs, raw = ddp(share["depth"], with_raw=True)
-loss, _ = head_loss(model.head, outputs, raw, share, counts=counts)
-(loss * world).backward()
-if rank == 0:
-    torch.save({"grads": {n: p.grad for n, p in model.named_parameters()}, "calls": calls}, sys.argv[2])
-dist.destroy_process_group()
-"""
-
-
 @pytest.mark.slow
 def test_two_gloo_processes_give_the_jaw_gradient_of_one_process_on_the_global_batch(jaw_dataset, tmp_path):
     """The jaw's two masks (the foreground for Q, where Q > 0 for the angle and width), their global counts in
     one all-reduce per step: one step split over 2 processes has the one-process gradients (float64, as the
     chameleon's test in test_train.py)."""
-    import subprocess
-    import sys
+    from ddp_step import assert_same_gradients, one_process_model, two_process_step
 
     from biggrasp.data.torch_dataset import GraspDataset
-    from biggrasp.network import BigNetConfig, bignet
 
     data = GraspDataset(jaw_dataset, "jaw", noise_sigma_m=0.0, maps=["quality", "cos2phi", "sin2phi", "width"])
     samples = [data[k] for k in range(6)]
     batch = {k: torch.stack([s[k] for s in samples]) for k in samples[0]}
-    torch.save(batch, tmp_path / "batch.pt")
-    (tmp_path / "step.py").write_text(_DDP_JAW_STEP)
-    torchrun = Path(sys.executable).with_name("torchrun")
-    result = subprocess.run([str(torchrun), "--nproc-per-node", "2", str(tmp_path / "step.py"), str(tmp_path / "batch.pt"), str(tmp_path / "two.pt")],
-                            capture_output=True, text=True, env={**__import__("os").environ, "OMP_NUM_THREADS": "1"}, timeout=600)
-    assert result.returncode == 0, result.stderr[-2000:]
-    two = torch.load(tmp_path / "two.pt")
+    two = two_process_step(batch, "jaw", tmp_path)
     assert two["calls"] == [2]  # one call, one count per distinct mask
-
-    model = bignet("jaw", config=BigNetConfig(encoder_channels=(16, 8, 8)), seed=0).double().train()
-    batch = {k: v.double() if v.is_floating_point() else v for k, v in batch.items()}
-    outputs, raw = model(batch["depth"], with_raw=True)
-    loss, _ = head_loss(model.head, outputs, raw, batch)
-    loss.backward()
-    largest = max(float(p.grad.abs().max()) for p in model.parameters())
-    for name, p in model.named_parameters():
-        assert torch.allclose(two["grads"][name], p.grad, rtol=1e-9, atol=1e-12 * largest), (name, float((two["grads"][name] - p.grad).abs().max()), largest)
+    assert_same_gradients(two, one_process_model(batch, "jaw"))
 
 
 def test_validation_averages_each_output_over_its_own_pixels_of_every_batch(jaw_dataset, registry):

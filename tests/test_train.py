@@ -405,31 +405,6 @@ def test_torchrun_trains_with_two_processes_and_one_writer(small_dataset, tmp_pa
     assert sorted(p.name for p in out.glob("train-*.mcap")) == ["train-0.mcap"] and (out / "model.safetensors").is_file()
 
 
-_DDP_STEP = """
-import sys, torch
-import torch.distributed as dist
-from torch.nn.parallel import DistributedDataParallel
-from biggrasp.network import BigNetConfig, bignet
-from biggrasp.network.distributed import distribute_batchnorm, global_counts
-from biggrasp.network.losses import head_loss
-torch.set_num_threads(1)
-dist.init_process_group("gloo")
-rank, world = dist.get_rank(), dist.get_world_size()
-batch = {k: v.double() if v.is_floating_point() else v for k, v in torch.load(sys.argv[1]).items()}
-rows = list(range(rank, len(batch["depth"]), world))  # this rank's share, as biggrasp train takes it
-share = {k: v[rows] for k, v in batch.items()}
-model = distribute_batchnorm(bignet("chameleon_dhef", config=BigNetConfig(encoder_channels=(16, 8, 8)), seed=0).double()).train()
-ddp = DistributedDataParallel(model)
-outputs, raw = ddp(share["depth"], with_raw=True)
-loss, _ = head_loss(model.head, outputs, raw, share, counts=global_counts)
-(loss * world).backward()
-if rank == 0:
-    grads = {n: p.grad for n, p in model.named_parameters()}
-    torch.save({"grads": grads, "buffers": dict(model.named_buffers())}, sys.argv[2])
-dist.destroy_process_group()
-"""
-
-
 @pytest.mark.slow
 def test_two_gloo_processes_compute_the_gradient_of_one_process_on_the_global_batch(small_dataset, tmp_path):
     """One training step split over 2 processes (DistributedBatchNorm2d, the loss over the global batch's
@@ -438,6 +413,8 @@ def test_two_gloo_processes_compute_the_gradient_of_one_process_on_the_global_ba
     In float64: in float32 the direction head's L2 normalisation of the untrained network's small raw vectors
     magnifies rounding (the summation orders of the two runs differ) to about 1 % in some gradients; in float64
     the two agree to about 1e-12, which shows the computation is the same."""
+    from ddp_step import assert_same_gradients, one_process_model, two_process_step
+
     from biggrasp.data.torch_dataset import GraspDataset
     from biggrasp.network.preload import add_noise, step_noise
 
@@ -445,22 +422,10 @@ def test_two_gloo_processes_compute_the_gradient_of_one_process_on_the_global_ba
     samples = [data[k] for k in range(8)]
     batch = {k: torch.stack([s[k] for s in samples]) for k in samples[0]}
     batch["depth"] = add_noise(batch["depth"], step_noise(batch["depth"].shape, 0.002, seed=0, epoch=0, step=0, device=torch.device("cpu")))
-    torch.save(batch, tmp_path / "batch.pt")
-    (tmp_path / "step.py").write_text(_DDP_STEP)
-    torchrun = Path(sys.executable).with_name("torchrun")
-    result = subprocess.run([str(torchrun), "--nproc-per-node", "2", str(tmp_path / "step.py"), str(tmp_path / "batch.pt"), str(tmp_path / "two.pt")],
-                            capture_output=True, text=True, env=ONE_THREAD_ENV, timeout=600)
-    assert result.returncode == 0, result.stderr[-2000:]
-    two = torch.load(tmp_path / "two.pt")
-
-    model = bignet(GRIPPER, config=BigNetConfig(encoder_channels=(16, 8, 8)), seed=0).double().train()
-    batch = {k: v.double() if v.is_floating_point() else v for k, v in batch.items()}
-    outputs, raw = model(batch["depth"], with_raw=True)
-    loss, _ = head_loss(model.head, outputs, raw, batch)
-    loss.backward()
-    largest = max(float(p.grad.abs().max()) for p in model.parameters())
-    for name, p in model.named_parameters():
-        assert torch.allclose(two["grads"][name], p.grad, rtol=1e-9, atol=1e-12 * largest), (name, float((two["grads"][name] - p.grad).abs().max()), largest)
+    two = two_process_step(batch, GRIPPER, tmp_path)
+    assert two["calls"] == [1]  # the chameleon's outputs share the foreground: one count a step
+    model = one_process_model(batch, GRIPPER)
+    assert_same_gradients(two, model)
     for name, buffer in model.named_buffers():  # running statistics from the global batch
         assert torch.allclose(two["buffers"][name].to(buffer.dtype), buffer, rtol=1e-9, atol=1e-12), name
 
