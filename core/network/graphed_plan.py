@@ -137,7 +137,6 @@ class GraphedPlanner:
         if branch_streams and self.device.type != "cuda":
             raise NetworkError(f"branch_streams needs a network on CUDA, not on {self.device}")
         self._streams = [torch.cuda.Stream(self.device) for _ in network.branches] if branch_streams else None
-        self.branch_streams = bool(branch_streams)
         if self.device.type == "cuda":
             with torch.cuda.device(self.device):
                 self._capture()
@@ -148,6 +147,11 @@ class GraphedPlanner:
     def captured(self) -> bool:
         """Whether the steps replay CUDA graphs (on CUDA) or run as plain calls (on the CPU)."""
         return self._graphs is not None
+
+    @property
+    def branch_streams(self) -> bool:
+        """Whether the network's graph runs each head branch on its own CUDA stream."""
+        return self._streams is not None
 
     def _network_step(self) -> None:
         with torch.no_grad():
