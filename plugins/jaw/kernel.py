@@ -95,6 +95,31 @@ class _Jaw:
     bisections: int
 
 
+@wp.struct
+class _JawOut:
+    """The grasp kernel's outputs for G poses (`JawGrasps` less its quality), on one device."""
+
+    target: wp.array(dtype=wp.int32)
+    failure: wp.array(dtype=wp.int32)
+    width: wp.array(dtype=float)
+    depth: wp.array(dtype=float)
+    centre: wp.array(dtype=wp.vec3)
+    antipodal: wp.array(dtype=float)
+    offset: wp.array(dtype=float)
+
+
+def _jaw_out(n: int, device: str) -> _JawOut:
+    out = _JawOut()
+    out.target = wp.empty(n, dtype=wp.int32, device=device)
+    out.failure = wp.empty(n, dtype=wp.int32, device=device)
+    out.width = wp.empty(n, dtype=float, device=device)
+    out.depth = wp.empty(n, dtype=float, device=device)
+    out.centre = wp.empty(n, dtype=wp.vec3, device=device)
+    out.antipodal = wp.empty(n, dtype=float, device=device)
+    out.offset = wp.empty(n, dtype=float, device=device)
+    return out
+
+
 @wp.func
 def _height(f: FieldArrays, jaw: _Jaw, o: wp.vec3, x: wp.vec3, y: wp.vec3, a: wp.vec3, u: float, w: float):
     """Height along a above the grasp plane of the surface at (u, w) of the grasp frame, and its owner."""
@@ -140,13 +165,7 @@ def _jaw_kernel(
     width_w: wp.array(dtype=float),
     foot_u: wp.array(dtype=float),
     palm_u: wp.array(dtype=float),
-    out_target: wp.array(dtype=wp.int32),
-    out_failure: wp.array(dtype=wp.int32),
-    out_width: wp.array(dtype=float),
-    out_depth: wp.array(dtype=float),
-    out_centre: wp.array(dtype=wp.vec3),
-    out_antipodal: wp.array(dtype=float),
-    out_offset: wp.array(dtype=float),
+    out: _JawOut,
 ):
     g = wp.tid()
     # the poses as given (yawed 0), or every yaw of every point (yawed 1; `poses` then holds none)
@@ -254,13 +273,13 @@ def _jaw_kernel(
             width = du
             offset = dw
             centre = o + ((u_plus - u_minus) * 0.5) * x + ((w_plus + w_minus) * 0.5) * y + tip * a
-    out_target[g] = target
-    out_failure[g] = failure
-    out_width[g] = width
-    out_depth[g] = -tip
-    out_centre[g] = centre
-    out_antipodal[g] = antipodal
-    out_offset[g] = offset
+    out.target[g] = target
+    out.failure[g] = failure
+    out.width[g] = width
+    out.depth[g] = -tip
+    out.centre[g] = centre
+    out.antipodal[g] = antipodal
+    out.offset[g] = offset
 
 
 def jaw_struct(spec: JawSpec) -> _Jaw:
@@ -339,22 +358,10 @@ def evaluate_jaw_yaws(heightfield: HeightField, points: np.ndarray, frames: np.n
 def _best_yaw_kernel(
     yaws: int,
     quality: wp.array(dtype=float),
-    target: wp.array(dtype=wp.int32),
-    failure: wp.array(dtype=wp.int32),
-    width: wp.array(dtype=float),
-    depth: wp.array(dtype=float),
-    centre: wp.array(dtype=wp.vec3),
-    antipodal: wp.array(dtype=float),
-    offset: wp.array(dtype=float),
+    grasps: _JawOut,
     out_angle: wp.array(dtype=wp.int32),
     out_quality: wp.array(dtype=float),
-    out_target: wp.array(dtype=wp.int32),
-    out_failure: wp.array(dtype=wp.int32),
-    out_width: wp.array(dtype=float),
-    out_depth: wp.array(dtype=float),
-    out_centre: wp.array(dtype=wp.vec3),
-    out_antipodal: wp.array(dtype=float),
-    out_offset: wp.array(dtype=float),
+    out: _JawOut,
 ):
     p = wp.tid()
     best = p * yaws
@@ -363,13 +370,13 @@ def _best_yaw_kernel(
             best = p * yaws + j
     out_angle[p] = best - p * yaws
     out_quality[p] = quality[best]
-    out_target[p] = target[best]
-    out_failure[p] = failure[best]
-    out_width[p] = width[best]
-    out_depth[p] = depth[best]
-    out_centre[p] = centre[best]
-    out_antipodal[p] = antipodal[best]
-    out_offset[p] = offset[best]
+    out.target[p] = grasps.target[best]
+    out.failure[p] = grasps.failure[best]
+    out.width[p] = grasps.width[best]
+    out.depth[p] = grasps.depth[best]
+    out.centre[p] = grasps.centre[best]
+    out.antipodal[p] = grasps.antipodal[best]
+    out.offset[p] = grasps.offset[best]
 
 
 def best_jaw_yaws(heightfield: HeightField, points: np.ndarray, frames: np.ndarray, yaw_rad: np.ndarray, spec: JawSpec,
@@ -389,9 +396,7 @@ def _launch(poses: DevicePoses, heightfield: HeightField, spec: JawSpec, device:
     """The grasp kernel on `poses` (then the quality kernel given `loads`, then with `best_of` K each point's
     best of its K yaws): (the grasps copied back, the best yaws' indices or None)."""
     n = poses.count
-    ints = {k: wp.empty(n, dtype=wp.int32, device=device) for k in ("target", "failure")}
-    floats = {k: wp.empty(n, dtype=float, device=device) for k in ("width", "depth", "antipodal", "offset")}
-    centre = wp.empty(n, dtype=wp.vec3, device=device)
+    out = _jaw_out(n, device)
     lap(stages, "outputs")
     if n:
         tables = [wp.array(t, dtype=float, device=device) for t in sample_tables(spec)]
@@ -399,34 +404,28 @@ def _launch(poses: DevicePoses, heightfield: HeightField, spec: JawSpec, device:
         given, each_yaw = (no_poses(device), poses.arrays) if yawed else (poses.arrays, no_yaw_poses(device))
         inputs = [heightfield.kernel_arrays(device), jaw_struct(spec), given, each_yaw, int(yawed), *tables]
         lap(stages, "field in")
-        wp.launch(
-            _jaw_kernel,
-            dim=n,
-            inputs=inputs,
-            outputs=[ints["target"], ints["failure"], floats["width"], floats["depth"], centre, floats["antipodal"], floats["offset"]],
-            device=device,
-        )
+        wp.launch(_jaw_kernel, dim=n, inputs=inputs, outputs=[out], device=device)
         lap(stages, "kernel")
     quality = None
     if loads is not None:
-        quality = launch_jaw_quality(poses.arrays, ints["target"], ints["failure"], floats["width"], floats["offset"], centre, spec, loads, device)
+        quality = launch_jaw_quality(poses.arrays, out.target, out.failure, out.width, out.offset, out.centre, spec, loads, device)
         lap(stages, "quality")
-    outputs = [ints["target"], ints["failure"], floats["width"], floats["depth"], centre, floats["antipodal"], floats["offset"], quality]
     angle = None
     if best_of:
         if quality is None or n % best_of:
             raise ValueError(f"the best of {best_of} yaws needs object loads and a multiple of {best_of} poses, got {n}")
         points = n // best_of
         angle = wp.empty(points, dtype=wp.int32, device=device)
-        picked = [wp.empty(points, dtype=a.dtype, device=device) for a in [quality, *outputs[:-1]]]
+        best_quality = wp.empty(points, dtype=float, device=device)
+        best = _jaw_out(points, device)
         if points:
-            wp.launch(_best_yaw_kernel, dim=points, inputs=[best_of, quality, *outputs[:-1]], outputs=[angle, *picked], device=device)
-        outputs = [*picked[1:], picked[0]]
+            wp.launch(_best_yaw_kernel, dim=points, inputs=[best_of, quality, out], outputs=[angle, best_quality, best], device=device)
+        out, quality = best, best_quality
         lap(stages, "best")
     poses.check()
-    target, failure, width, depth, centre_m, antipodal, offset, quality_out = (None if a is None else a.numpy() for a in outputs)
-    grasps = JawGrasps(target=target, failure=failure, width_m=width, depth_m=depth, centre=centre_m, antipodal=antipodal, offset_m=offset,
-                       quality=quality_out)
+    grasps = JawGrasps(target=out.target.numpy(), failure=out.failure.numpy(), width_m=out.width.numpy(), depth_m=out.depth.numpy(),
+                       centre=out.centre.numpy(), antipodal=out.antipodal.numpy(), offset_m=out.offset.numpy(),
+                       quality=None if quality is None else quality.numpy())
     angle_out = None if angle is None else angle.numpy()
     lap(stages, "results out")
     return grasps, angle_out
