@@ -182,8 +182,8 @@ def _force_ratio_kernel(force: wp.array(dtype=float), max_force: float, out: wp.
 def force_ratio(results: GraspResults, context: QualityContext | None = None) -> np.ndarray:
     """Eq. (17): exp(-(1 - F / max F)) per grasp, (G,) float32 in (0, 1] for 0 <= F <= max F.
 
-    Evaluated by a Warp kernel in float32 (no fused multiply-add), so it is bit for bit what a contact
-    model kernel computing eq. (17) itself finds.
+    Evaluated by a Warp kernel on the CPU in float32 (no fused multiply-add), so it is bit for bit what a
+    contact model kernel computing eq. (17) itself finds on the CPU; a CUDA kernel's exp may round one ulp apart.
     """
     wp.init()
     g = len(results)

@@ -91,7 +91,10 @@ def test_quality_is_the_default_metric_of_the_results(registry, small_scene, gri
     definition = registry.gripper(gripper)
     assert labels.metric == definition.default_metric
     again = apply_metric(gripper, labels.replace({}, metric="unknown"), registry.quality_metric(definition.default_metric), view, scene)
-    np.testing.assert_array_equal(again.maps["quality"], labels.maps["quality"])
+    if device == "cpu":
+        np.testing.assert_array_equal(again.maps["quality"], labels.maps["quality"])
+    else:  # the metric runs on the CPU, whose exp may round eq. 17 an ulp apart from the CUDA kernel's (2 ulp seen after the weighting)
+        np.testing.assert_array_max_ulp(again.maps["quality"], labels.maps["quality"], maxulp=4)
     for metric in registry.metrics_for(gripper).values():  # every applicable metric gives a quality in [0, 1] from the same results
         other = apply_metric(gripper, labels, metric, view, scene).maps["quality"]
         assert other.dtype == np.float32 and other.min() >= 0.0 and other.max() <= 1.0 and not np.any(other[~labels.mask])
