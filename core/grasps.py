@@ -33,11 +33,19 @@ def approach_frames(approach: np.ndarray, yaw_rad: np.ndarray | float | None = N
     e = np.where((np.abs(a[:, 0]) >= FRAME_SWITCH)[:, None], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0])
     x = e - np.sum(e * a, axis=1)[:, None] * a
     x /= np.linalg.norm(x, axis=1)[:, None]
-    y = np.cross(a, x)
+    y = _cross(a, x)
     if yaw_rad is not None:
         yaw = np.broadcast_to(np.asarray(yaw_rad, dtype=np.float64), (len(a),))
         x, y = _turned(x, y, np.cos(yaw)[:, None], np.sin(yaw)[:, None])
     return np.stack([x, y, a], axis=-1)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise a x b of (G, 3) arrays: `np.cross`'s products and differences (the same values bit for bit)
+    without its axis handling, which costs more than the arithmetic for the few grasps a planner poses."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def _turned(x: np.ndarray, y: np.ndarray, c: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -64,12 +72,18 @@ def yawed_frames(approach: np.ndarray, yaw_rad: np.ndarray) -> np.ndarray:
     return np.stack([x, y, np.broadcast_to(base[:, None, :, 2], x.shape)], axis=-1)
 
 
+_SMALL_BATCH = 256
+
+
 def orthonormality_error(rotation: np.ndarray) -> float:
     """The largest |R^T R - I| entry over rotations (G, 3, 3) float64.
 
     The six distinct entries of each symmetric R^T R as dot products of column pairs: the same sums as the
     whole batched product, without its nine-entry (G, 3, 3) temporaries (4-5 times faster for 1 M frames).
     """
+    if len(rotation) <= _SMALL_BATCH:  # one product: fewer calls where calls, not arithmetic, take the time
+        gram = np.einsum("gji,gjk->gik", rotation, rotation)
+        return float(np.abs(gram - np.eye(3)).max()) if len(rotation) else 0.0
     worst = 0.0
     for i in range(3):
         for k in range(i, 3):

@@ -98,11 +98,19 @@ def test_every_yaw_of_every_axis_is_the_approach_frame_of_the_repeated_axes():
     assert np.array_equal(poses.position, old.position) and np.array_equal(poses.rotation, old.rotation)
 
 
+def test_frames_y_axis_is_numpys_cross_product_bit_for_bit():
+    rng = np.random.default_rng(2)
+    a = rng.normal(size=(500, 3))
+    a /= np.linalg.norm(a, axis=1)[:, None]
+    R = approach_frames(a)
+    assert np.array_equal(R[:, :, 1], np.cross(R[:, :, 2], R[:, :, 0]))
+
+
 def test_the_orthonormality_check_is_the_largest_entry_of_rt_r_minus_i():
     rng = np.random.default_rng(1)
-    R = approach_frames(np.tile([0.0, 0.0, 1.0], (200, 1)), rng.uniform(0, np.pi, 200))
-    R = R + rng.normal(scale=10.0 ** rng.uniform(-7, -3, (200, 1, 1)), size=R.shape)  # frames off by 1e-7..1e-3
-    for chunk in np.array_split(np.arange(200), 10):
+    R = approach_frames(np.tile([0.0, 0.0, 1.0], (2000, 1)), rng.uniform(0, np.pi, 2000))
+    R = R + rng.normal(scale=10.0 ** rng.uniform(-7, -3, (2000, 1, 1)), size=R.shape)  # frames off by 1e-7..1e-3
+    for chunk in [*np.array_split(np.arange(200), 10), np.arange(2000)]:  # small batches (one product) and a large one
         full = np.abs(np.einsum("gji,gjk->gik", R[chunk], R[chunk]) - np.eye(3)).max()
         assert orthonormality_error(R[chunk]) == pytest.approx(full, rel=1e-12, abs=1e-15)
     sheared = np.broadcast_to(np.eye(3), (4, 3, 3)).copy()

@@ -13,14 +13,14 @@ are `biggrasp.layers.top_layer_mask(view, scene)`, `plan_network`'s mask, found 
   the mask (`biggrasp.layers_torch.top_layer_mask_of_ids`, the host's bit for bit); nothing waits for the host
   between the network and the decoding:
 
-      copy depth, mask, ids, view depth, camera -> replay network graph -> replay top-layer graph
-      -> replay decoding graph [-> replay approach graph] -> copy the K rows [and axes] back (the one sync)
+      copy depth -> replay network graph -> copy mask, ids, view depth, camera (prepared by the host while the
+      network runs) -> replay top-layer graph -> replay decoding graph [-> replay approach graph] -> copy the K rows [and axes] back (the one sync)
       -> pose them on the host (`biggrasp.grasp_picking.poses_at`)
 
 - on the host otherwise (a scene's geometry; a bare depth image, segmented by depth on the host; ids the
   device's flags do not hold), computed while the GPU runs the network and copied in before the decoding:
 
-      copy depth, mask -> replay network graph -> (host: top-layer mask) -> copy it -> replay decoding graph
+      copy depth -> replay network graph -> copy mask -> (host: top-layer mask) -> copy it -> replay decoding graph
       [-> replay approach graph] -> copy the K rows [and axes] back -> pose them on the host
 
 The choice costs a pass or two over the ids on the host (any id inside the mask, their maximum);
@@ -260,6 +260,7 @@ class GraphedPlanner:
         """The ranked rows of one image on the host and, with `approach` (the depth normal's), the (K, 4) axes
         and overflow flags at them (views of the staging buffers on CUDA: read before the next call)."""
         self._load("depth", self._depth, self._image("depth", view.depth if depth is None else depth, np.float32))
+        self._step("network")  # it reads the depth alone: the host prepares the other inputs while the device runs it
         self._load("mask", self._mask, self._image("view.mask", view.mask, bool))
         self.top_layer_path = None if self._preferred is None else self._top_layer_path(view, scene)
         if approach is not None or self.top_layer_path == DEVICE_MASK:
@@ -273,7 +274,6 @@ class GraphedPlanner:
                 self._view_depth.copy_(self._depth)
             else:
                 self._load("view depth", self._view_depth, self._image("view.depth", view.depth, np.float32))
-        self._step("network")
         if self.top_layer_path == DEVICE_MASK:
             self._step("top layer")
         elif self._preferred is not None:

@@ -100,13 +100,15 @@ def _frames(view: RenderedView, T_world_robot: np.ndarray, points: np.ndarray, d
 
 
 def _planned(view: RenderedView, T_world_robot: np.ndarray, pixels: np.ndarray, points: np.ndarray, directions: np.ndarray,
-             quality: np.ndarray, score: np.ndarray, step: np.ndarray, holds: np.ndarray | None = None) -> list[PlannedGrasp]:
+             quality: np.ndarray, score: np.ndarray, step: np.ndarray, holds: np.ndarray | None = None,
+             network_directions: np.ndarray | None = None) -> list[PlannedGrasp]:
     (pc, dc), (pr, dr) = _frames(view, T_world_robot, points, directions)
     return [
         PlannedGrasp(rank=k, pixel=(int(pixels[k, 0]), int(pixels[k, 1])), depth_m=float(view.depth[pixels[k, 1], pixels[k, 0]]),
                      quality=float(quality[k]), score=float(score[k]), step_m=float(step[k]), point_world=points[k], direction_world=directions[k],
                      point_camera=pc[k], direction_camera=dc[k], point_robot=pr[k], direction_robot=dr[k],
-                     holds=None if holds is None else float(holds[k]))
+                     holds=None if holds is None else float(holds[k]),
+                     network_direction_world=None if network_directions is None else network_directions[k])
         for k in range(len(pixels))
     ]
 
@@ -120,15 +122,18 @@ def _holds_at(maps, decoding, vs: np.ndarray, us: np.ndarray) -> np.ndarray | No
     return np.asarray(maps[name], dtype=np.float64)[vs, us]
 
 
-def planned_grasps(ranked, view: RenderedView, decoding, T_world_robot: np.ndarray) -> list[PlannedGrasp]:
+def planned_grasps(ranked, view: RenderedView, decoding, T_world_robot: np.ndarray,
+                   network_directions: np.ndarray | None = None) -> list[PlannedGrasp]:
     """`PlannedGrasp`s of a decoding's `RankedGrasps` (`biggrasp.grasp_picking.pick_grasps` with the
-    ``step`` map among its extra maps): the step there (0 where the maps have none) and the holds map there."""
+    ``step`` map among its extra maps): the step there (0 where the maps have none), the holds map there and,
+    where given, the network's own approach axes ((N, 3) world, `PlannedGrasp.network_direction_world`)."""
     if len(ranked.pixels) == 0:
         return []
     values = ranked.values
     step = values[STEP_MAP] if STEP_MAP in values else np.zeros(len(ranked.pixels))
     holds = values.get(decoding.holds_map) if decoding.holds_map is not None else None
-    return _planned(view, T_world_robot, ranked.pixels, ranked.poses.position, ranked.poses.approach, ranked.quality, ranked.scores, step, holds)
+    return _planned(view, T_world_robot, ranked.pixels, ranked.poses.position, ranked.poses.approach, ranked.quality, ranked.scores, step, holds,
+                    network_directions)
 
 
 def decode(maps: dict[str, Any], mask: np.ndarray, view: RenderedView, decoding, T_world_robot: np.ndarray, top: int,
@@ -185,12 +190,9 @@ def depth_approached_grasps(ranked, axes: np.ndarray, view: RenderedView, decodi
     """`approached_grasps`' grasps for the depth-normal approach, its axes given ((N, 3) float32, `depth_approach`'s
     at the grasps' pixels, e.g. computed on a GPU): posed along them, each also carrying the network's direction
     (`PlannedGrasp.network_direction_world`)."""
-    import dataclasses
-
     if len(ranked.pixels) == 0:
         return []
-    grasps = planned_grasps(reposed(ranked, axes), view, decoding, T_world_robot)
-    return [dataclasses.replace(g, network_direction_world=np.asarray(ranked.poses.approach[g.rank], dtype=np.float64)) for g in grasps]
+    return planned_grasps(reposed(ranked, axes), view, decoding, T_world_robot, np.asarray(ranked.poses.approach, dtype=np.float64))
 
 
 def network_outputs(model, depth: np.ndarray) -> dict[str, Any]:
