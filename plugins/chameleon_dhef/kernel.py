@@ -217,17 +217,23 @@ def _bisect_drop(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3, 
 
 
 @wp.func
-def _profile_step(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3, i: int, z1: float, z2: float, o1: int, bisect: int):
+def _profile_step(
+    f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3, i: int, z1: float, z2: float, o1: int, bisect: int, kept: int, zk: float, ok: int
+):
     """Sample i of a ray (z1, z2, o1: the two samples before it and the owner at the last), and the points
     a steep step adds before it (when `bisect` is 1: once the chain has ended only the samples matter).
+    Where `kept` is 1 the sample's height and owner are zk, ok (`_head_scan` took them) and not searched.
 
     Returns (count, r, z, owner): up to three polyline points in order, the two innermost points of the
     bisected step when the height drops by more than the jump slope, then the sample itself; count is
     1 or 3 and the points used are the last `count` ones.
     """
     r = float(i) * pad.r_step
-    guess = z1 + wp.clamp(z1 - z2, -pad.jump, pad.jump)
-    zi, oi = _surface(f, o + r * u, a, guess, pad.r_step)
+    zi = zk
+    oi = ok
+    if kept == 0:
+        guess = z1 + wp.clamp(z1 - z2, -pad.jump, pad.jump)
+        zi, oi = _surface(f, o + r * u, a, guess, pad.r_step)
     rs = wp.vec3(0.0, 0.0, r)
     zs = wp.vec3(0.0, 0.0, zi)
     os = wp.vec3i(0, 0, oi)
@@ -245,7 +251,7 @@ def _profile_step(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3,
 # pass 2 (the samples along a ray do not depend on the face level, only the chain built from them does).
 _S_COUNT, _S_RA, _S_ZA, _S_OA, _S_RB, _S_ZB, _S_OB, _S_Z, _S_O, _S_BISECT = 0, 1, 2, 3, 4, 5, 6, 7, 8, 9
 _SAMPLE_FIELDS = 10
-_NO_CACHE, _WRITE, _READ, _CACHED = 0, 1, 2, 3
+_NO_CACHE, _WRITE, _READ, _CACHED, _HEAD = 0, 1, 2, 3, 4
 
 
 @wp.func
@@ -283,7 +289,8 @@ def _cached_step(
 ):
     """`_profile_step`, kept in column `scol` of `samples` (mode _WRITE) or read back from it (mode _READ)
     where pass 1 took that sample with at least the bisection asked for now; `sampled[scol]` is the last
-    sample pass 1 took; mode _CACHED reads every sample back (`_sample_kernel` took them all)."""
+    sample pass 1 took; mode _CACHED reads every sample back (`_sample_kernel` took them all); mode _HEAD reads
+    back the heights and owners `_head_scan` kept (samples 1 to `sampled[scol]`) and bisects their drops."""
     if mode == _CACHED or mode == _READ:
         if mode == _CACHED or (i <= sampled[scol] and samples[i, _S_BISECT, scol] >= float(bisect)):
             n = int(samples[i, _S_COUNT, scol])
@@ -295,19 +302,31 @@ def _cached_step(
                 pzs = wp.vec3(samples[i, _S_ZA, scol], samples[i, _S_ZB, scol], pzs[2])
                 pos = wp.vec3i(int(samples[i, _S_OA, scol]), int(samples[i, _S_OB, scol]), pos[2])
             return n, prs, pzs, pos
-    count, prs, pzs, pos = _profile_step(f, pad, o, a, u, i, z1, z2, o1, bisect)
+    kept = int(0)
+    zk = float(0.0)
+    ok = int(0)
+    if mode == _HEAD and i <= sampled[scol]:
+        kept = 1
+        zk = samples[i, _S_Z, scol]
+        ok = int(samples[i, _S_O, scol])
+    count, prs, pzs, pos = _profile_step(f, pad, o, a, u, i, z1, z2, o1, bisect, kept, zk, ok)
     if mode == _WRITE:
         _keep_sample(samples, sampled, scol, i, bisect, count, prs, pzs, pos)
     return count, prs, pzs, pos
 
 
 @wp.func
-def _head_scan(f: FieldArrays, pad: _Pad, o: wp.vec3, u: wp.vec3, centre_owner: int):
+def _head_scan(
+    f: FieldArrays, pad: _Pad, o: wp.vec3, u: wp.vec3, centre_owner: int, samples: wp.array3d(dtype=wp.float32), sampled: wp.array(dtype=wp.int32), scol: int, keep: int
+):
     """For a vertical approach: the samples of one ray under the head, read straight off the height field
-    (the values `_walk_ray` finds): the highest and its owner, and whether the seal lip holds on this ray."""
+    (the values `_walk_ray` finds): the highest and its owner, and whether the seal lip holds on this ray.
+    Where `keep` is 1 their heights and owners go to column `scol` of `samples` for the walk (mode _HEAD)."""
     head_max = float(0.0)
     head_owner = centre_owner
     lip_ok = int(1)
+    if keep == 1:
+        sampled[scol] = 0
     for i in range(1, pad.samples + 1):
         r = float(i) * pad.r_step
         if r > pad.head_limit:
@@ -315,6 +334,10 @@ def _head_scan(f: FieldArrays, pad: _Pad, o: wp.vec3, u: wp.vec3, centre_owner: 
         q = o + r * u
         h, oi = sample_field(f, q[0], q[1])
         zi = h - q[2]
+        if keep == 1:
+            samples[i, _S_Z, scol] = zi
+            samples[i, _S_O, scol] = float(oi)
+            sampled[scol] = i
         if zi > head_max:
             head_max = zi
             head_owner = oi
@@ -1075,12 +1098,12 @@ def _grasp_kernel(
         o = points[g] + t0 * a
         if a[0] == 0.0 and a[1] == 0.0:
             # Vertical: the first touch costs a look-up per sample under the head, so find it first and walk
-            # the chains once, from the right face level.
+            # the chains once, from the right face level, reading those samples back (where `keep`).
             head_max = float(0.0)
             head_owner = centre_owner
             lip_ok = int(1)
             for j in range(dirs.shape[0]):
-                hm, ho, lip = _head_scan(f, pad, o, dirs[j][0] * x + dirs[j][1] * y, centre_owner)
+                hm, ho, lip = _head_scan(f, pad, o, dirs[j][0] * x + dirs[j][1] * y, centre_owner, samples, sampled, j * threads + th, keep)
                 if hm > head_max:
                     head_max = hm
                     head_owner = ho
@@ -1091,7 +1114,7 @@ def _grasp_kernel(
             if reached == 0:
                 lift = head_max
                 target = head_owner
-            acc, low, hm2, ho2, lip2 = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, lift, target, reached, chains, th, threads, samples, sampled, _NO_CACHE)
+            acc, low, hm2, ho2, lip2 = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, lift, target, reached, chains, th, threads, samples, sampled, _HEAD * keep)
         else:
             # Pass 1: the face at O, the target the owner there; it also finds the first touch, the highest
             # sample under the head, and the face reaches O if that is within δ_c of it.
