@@ -247,27 +247,11 @@ def _profile_step(
     return count, rs, zs, os
 
 
-# samples[i, field, column]: sample i of a ray as `_profile_step` returned it, kept from pass 1 for
-# pass 2 (the samples along a ray do not depend on the face level, only the chain built from them does).
-_S_COUNT, _S_RA, _S_ZA, _S_OA, _S_RB, _S_ZB, _S_OB, _S_Z, _S_O, _S_BISECT = 0, 1, 2, 3, 4, 5, 6, 7, 8, 9
-_SAMPLE_FIELDS = 10
-_NO_CACHE, _WRITE, _READ, _CACHED, _HEAD = 0, 1, 2, 3, 4
-
-
-@wp.func
-def _keep_sample(samples: wp.array3d(dtype=wp.float32), sampled: wp.array(dtype=wp.int32), scol: int, i: int, bisect: int, count: int, prs: wp.vec3, pzs: wp.vec3, pos: wp.vec3i):
-    """Sample i as `_profile_step` returned it, into column `scol` of `samples`."""
-    samples[i, _S_COUNT, scol] = float(count)
-    samples[i, _S_RA, scol] = prs[0]
-    samples[i, _S_RB, scol] = prs[1]
-    samples[i, _S_ZA, scol] = pzs[0]
-    samples[i, _S_ZB, scol] = pzs[1]
-    samples[i, _S_Z, scol] = pzs[2]
-    samples[i, _S_OA, scol] = float(pos[0])
-    samples[i, _S_OB, scol] = float(pos[1])
-    samples[i, _S_O, scol] = float(pos[2])
-    samples[i, _S_BISECT, scol] = float(bisect)
-    sampled[scol] = i
+# samples[i, field, column]: sample i of a ray, kept for the walk to read back (the samples along a ray do not
+# depend on the face level, only the chain built from them does).
+_S_COUNT, _S_RA, _S_ZA, _S_OA, _S_RB, _S_ZB, _S_OB, _S_Z, _S_O = 0, 1, 2, 3, 4, 5, 6, 7, 8
+_SAMPLE_FIELDS = 9
+_NO_CACHE, _CACHED, _HEAD = 0, 1, 2
 
 
 @wp.func
@@ -287,21 +271,19 @@ def _cached_step(
     scol: int,
     mode: int,
 ):
-    """`_profile_step`, kept in column `scol` of `samples` (mode _WRITE) or read back from it (mode _READ)
-    where pass 1 took that sample with at least the bisection asked for now; `sampled[scol]` is the last
-    sample pass 1 took; mode _CACHED reads every sample back (`_sample_kernel` took them all); mode _HEAD reads
-    back the heights and owners `_head_scan` kept (samples 1 to `sampled[scol]`) and bisects their drops."""
-    if mode == _CACHED or mode == _READ:
-        if mode == _CACHED or (i <= sampled[scol] and samples[i, _S_BISECT, scol] >= float(bisect)):
-            n = int(samples[i, _S_COUNT, scol])
-            prs = wp.vec3(0.0, 0.0, float(i) * pad.r_step)
-            pzs = wp.vec3(0.0, 0.0, samples[i, _S_Z, scol])
-            pos = wp.vec3i(0, 0, int(samples[i, _S_O, scol]))
-            if n == 3:  # the points a drop adds (`_sample_kernel` writes them only then)
-                prs = wp.vec3(samples[i, _S_RA, scol], samples[i, _S_RB, scol], prs[2])
-                pzs = wp.vec3(samples[i, _S_ZA, scol], samples[i, _S_ZB, scol], pzs[2])
-                pos = wp.vec3i(int(samples[i, _S_OA, scol]), int(samples[i, _S_OB, scol]), pos[2])
-            return n, prs, pzs, pos
+    """`_profile_step` (mode _NO_CACHE), or read back from column `scol` of `samples`: every sample with the
+    points its drop adds (mode _CACHED: `_sample_kernel` took them all), or the heights and owners of samples 1
+    to `sampled[scol]` that `_head_scan` took (mode _HEAD: their drops are bisected here)."""
+    if mode == _CACHED:
+        n = int(samples[i, _S_COUNT, scol])
+        prs = wp.vec3(0.0, 0.0, float(i) * pad.r_step)
+        pzs = wp.vec3(0.0, 0.0, samples[i, _S_Z, scol])
+        pos = wp.vec3i(0, 0, int(samples[i, _S_O, scol]))
+        if n == 3:  # the points a drop adds (`_sample_kernel` writes them only then)
+            prs = wp.vec3(samples[i, _S_RA, scol], samples[i, _S_RB, scol], prs[2])
+            pzs = wp.vec3(samples[i, _S_ZA, scol], samples[i, _S_ZB, scol], pzs[2])
+            pos = wp.vec3i(int(samples[i, _S_OA, scol]), int(samples[i, _S_OB, scol]), pos[2])
+        return n, prs, pzs, pos
     kept = int(0)
     zk = float(0.0)
     ok = int(0)
@@ -309,31 +291,40 @@ def _cached_step(
         kept = 1
         zk = samples[i, _S_Z, scol]
         ok = int(samples[i, _S_O, scol])
-    count, prs, pzs, pos = _profile_step(f, pad, o, a, u, i, z1, z2, o1, bisect, kept, zk, ok)
-    if mode == _WRITE:
-        _keep_sample(samples, sampled, scol, i, bisect, count, prs, pzs, pos)
-    return count, prs, pzs, pos
+    return _profile_step(f, pad, o, a, u, i, z1, z2, o1, bisect, kept, zk, ok)
 
 
 @wp.func
 def _head_scan(
-    f: FieldArrays, pad: _Pad, o: wp.vec3, u: wp.vec3, centre_owner: int, samples: wp.array3d(dtype=wp.float32), sampled: wp.array(dtype=wp.int32), scol: int, keep: int
+    f: FieldArrays,
+    pad: _Pad,
+    o: wp.vec3,
+    a: wp.vec3,
+    u: wp.vec3,
+    centre_owner: int,
+    samples: wp.array3d(dtype=wp.float32),
+    sampled: wp.array(dtype=wp.int32),
+    scol: int,
+    keep: int,
 ):
-    """For a vertical approach: the samples of one ray under the head, read straight off the height field
-    (the values `_walk_ray` finds): the highest and its owner, and whether the seal lip holds on this ray.
+    """The samples of one ray under the head, searched as `_walk_ray` searches them (they depend neither on
+    the face level nor on the chain): the highest and its owner, and whether the seal lip holds on this ray.
     Where `keep` is 1 their heights and owners go to column `scol` of `samples` for the walk (mode _HEAD)."""
     head_max = float(0.0)
     head_owner = centre_owner
     lip_ok = int(1)
+    z1 = float(0.0)
+    z2 = float(0.0)
     if keep == 1:
         sampled[scol] = 0
     for i in range(1, pad.samples + 1):
         r = float(i) * pad.r_step
         if r > pad.head_limit:
             break
-        q = o + r * u
-        h, oi = sample_field(f, q[0], q[1])
-        zi = h - q[2]
+        guess = z1 + wp.clamp(z1 - z2, -pad.jump, pad.jump)
+        zi, oi = _surface(f, o + r * u, a, guess, pad.r_step)
+        z2 = z1
+        z1 = zi
         if keep == 1:
             samples[i, _S_Z, scol] = zi
             samples[i, _S_O, scol] = float(oi)
@@ -371,8 +362,6 @@ def _walk_ray(
     samples under the head (taken on past the chain's end): the highest one (height above O, owner; 0 and
     the centre's owner if none is higher) and whether the face touches the centre's owner within δ_c of O
     out to the seal lip. `samples`, `sampled`, `scol`, `mode`: see `_cached_step`."""
-    if mode == _WRITE:
-        sampled[scol] = 0
     chains[_R, 0, ccol] = 0.0  # vertex 0 is the face centre (r = 0, z = 0)
     chains[_Z, 0, ccol] = 0.0
     n = int(1)
@@ -1096,37 +1085,25 @@ def _grasp_kernel(
         y = wp.vec3(a[1] * x[2] - a[2] * x[1], a[2] * x[0] - a[0] * x[2], a[0] * x[1] - a[1] * x[0])
         t0, centre_owner = _surface(f, points[g], a, 0.0, pad.r_step)
         o = points[g] + t0 * a
-        if a[0] == 0.0 and a[1] == 0.0:
-            # Vertical: the first touch costs a look-up per sample under the head, so find it first and walk
-            # the chains once, from the right face level, reading those samples back (where `keep`).
-            head_max = float(0.0)
-            head_owner = centre_owner
-            lip_ok = int(1)
-            for j in range(dirs.shape[0]):
-                hm, ho, lip = _head_scan(f, pad, o, dirs[j][0] * x + dirs[j][1] * y, centre_owner, samples, sampled, j * threads + th, keep)
-                if hm > head_max:
-                    head_max = hm
-                    head_owner = ho
-                lip_ok = lip_ok * lip
-            reached = int(head_max <= pad.conform)
-            lift = float(0.0)
-            target = centre_owner
-            if reached == 0:
-                lift = head_max
-                target = head_owner
-            acc, low, hm2, ho2, lip2 = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, lift, target, reached, chains, th, threads, samples, sampled, _HEAD * keep)
-        else:
-            # Pass 1: the face at O, the target the owner there; it also finds the first touch, the highest
-            # sample under the head, and the face reaches O if that is within δ_c of it.
-            acc, low, head_max, head_owner, lip_ok = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, 0.0, centre_owner, 1, chains, th, threads, samples, sampled, _WRITE * keep)
-            reached = int(head_max <= pad.conform)
-            lift = float(0.0)
-            target = centre_owner
-            if reached == 0:
-                # Pass 2: the face rests on the first touch; its owner is the target.
-                lift = head_max
-                target = head_owner
-                acc, low, hm, ho, lip = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, lift, target, 0, chains, th, threads, samples, sampled, _READ * keep)
+        # The first touch (the highest sample under the head over all rays, the first in ray order) gives the
+        # face level and the target, so the chains are walked once, from that face, reading those samples back.
+        head_max = float(0.0)
+        head_owner = centre_owner
+        lip_ok = int(1)
+        for j in range(dirs.shape[0]):
+            hm, ho, lip = _head_scan(f, pad, o, a, dirs[j][0] * x + dirs[j][1] * y, centre_owner, samples, sampled, j * threads + th, keep)
+            if hm > head_max:
+                head_max = hm
+                head_owner = ho
+            lip_ok = lip_ok * lip
+        # the face reaches O if the first touch is within δ_c of it, else it rests on the first touch
+        reached = int(head_max <= pad.conform)
+        lift = float(0.0)
+        target = centre_owner
+        if reached == 0:
+            lift = head_max
+            target = head_owner
+        acc, low, hm2, ho2, lip2 = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, lift, target, reached, chains, th, threads, samples, sampled, _HEAD * keep)
         _write(out, g, force, acc, low, a, x, y, o, target, reached, lip_ok, lift)
 
 
