@@ -67,7 +67,11 @@ DEFAULT_LAYOUT: dict[str, Layout] = {"cpu": "fused", "cuda": "split"}
 # No loop is unrolled: Warp copies the body of every loop over a constant range of up to 16, and the root
 # search's 16 steps and a drop's 6 halvings each inline the height-field sampler (unrolled, the walk kernels
 # that took their own samples took 255 registers for sm_90 and about 2 KB of stack with spills).
-wp.set_module_options({"fuse_fp": False, "enable_backward": False, "max_unroll": 1})
+# On the CPU no SLP vectorization (Warp's flags, read at import, plus -fno-slp-vectorize): it packs scalar and
+# vec3 float operations into SIMD registers, and the walks are chains of dependent scalar operations where the
+# shuffles in and out only add latency; without it a whole scene labels 6-7 % faster, with the same bits.
+_CPU_FLAGS = ("-march=native" if wp.config.cpu_compiler_flags is None else wp.config.cpu_compiler_flags) + " -fno-slp-vectorize"
+wp.set_module_options({"fuse_fp": False, "enable_backward": False, "max_unroll": 1, "cpu_compiler_flags": _CPU_FLAGS})
 
 _CHAIN_SLOTS = 3  # the first ray's chain, the previous ray's, the current ray's
 _R, _Z = 0, 1  # chains[_R or _Z, vertex, column]: radii and heights of a chain, relative to the face centre
