@@ -317,7 +317,9 @@ def _lerp2(h00: float, h10: float, h01: float, h11: float, tx: float, ty: float)
 @wp.func
 def _crossing(cast: float, ha: float, hb: float, mid: float):
     c = cast
-    if wp.isnan(cast):
+    # NaN (no wall found on this edge), tested as x != x: the CPU build of wp.isnan calls a library function
+    # through a pointer, and around each call every float register is saved and reloaded
+    if cast != cast:
         c = (mid - ha) / (hb - ha)
     return wp.clamp(c, CROSSING_LO, CROSSING_HI)
 
