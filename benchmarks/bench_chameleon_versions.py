@@ -2,9 +2,12 @@
 
     git show REV:plugins/chameleon_dhef/kernel.py > /tmp/old_kernel.py
     python benchmarks/bench_chameleon_versions.py --baseline /tmp/old_kernel.py [OTHER_kernel.py ...] --device cuda [--grasps 1000000] [--layout split]
+        [--baseline-heightfield /tmp/old_heightfield.py]
 
 Each baseline module is built from its file (as `cuda_build.py --source` does), beside this checkout's
-`biggrasp.plugins.chameleon_dhef.kernel`. All label the same batch: `--grasps` foreground pixels of one unsettled
+`biggrasp.plugins.chameleon_dhef.kernel`. A baseline compiles this checkout's height-field sampler, unless
+`--baseline-heightfield` names another version of `core/render/heightfield.py` (`git show
+REV:core/render/heightfield.py > /tmp/old_heightfield.py`): each baseline then uses its sampling functions. All label the same batch: `--grasps` foreground pixels of one unsettled
 s1 scene drawn with replacement (or in image order, repeated, with `--order pixels`, as labels take them), along the
 smoothed normal and straight down, in `--layout` (each device's default if omitted). They are timed alternately, so
 that all see the same clocks: on CUDA the kernels alone (CUDA events), on the CPU the whole call. It prints grasps/s
@@ -19,6 +22,7 @@ import importlib.util
 import re
 import statistics
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +37,27 @@ def _load(path: str, index: int):
     sys.modules[spec.name] = module
     spec.loader.exec_module(module)
     return module
+
+
+_SAMPLER_IMPORT = "from biggrasp.render.heightfield import FieldArrays, HeightField, sample_field, sample_field_slope"
+
+
+def _with_sampler(path: str, heightfield_path: str, folder: Path) -> str:
+    """A copy of the kernel file `path` in `folder` whose height-field sampler is the one in `heightfield_path`
+    (its Warp functions, pasted in over this checkout's `FieldArrays`, which the kernels are given); a file,
+    because Warp reads every function's source back from its file."""
+    kernel = Path(path).read_text()
+    source = Path(heightfield_path).read_text()
+    if _SAMPLER_IMPORT not in kernel:
+        raise SystemExit(f"{path} does not import the sampler as `{_SAMPLER_IMPORT}`")
+    sampler = source[source.index("@wp.func") : source.index("\ndef ", source.rindex("def sample_field_slope("))]
+    imports = "from biggrasp.render.heightfield import CROSSING_HI, CROSSING_LO, FieldArrays, HeightField"
+    at = kernel.index("\n\n", kernel.index(_SAMPLER_IMPORT)) + 2
+    copied = kernel[:at].replace(_SAMPLER_IMPORT, imports) + f"# The sampler of {heightfield_path}.\n" + sampler + "\n\n" + kernel[at:]
+    folder.mkdir(parents=True, exist_ok=True)
+    out = folder / Path(path).name
+    out.write_text(copied)
+    return str(out)
 
 
 def _per_kernel_s(fn) -> dict[str, float]:
@@ -52,6 +77,7 @@ def _per_kernel_s(fn) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--baseline", required=True, nargs="+", help="the other versions' kernel.py files")
+    parser.add_argument("--baseline-heightfield", default=None, help="an older core/render/heightfield.py whose sampler the baselines use")
     parser.add_argument("--device", default="cuda")
     parser.add_argument("--grasps", type=int, default=1_000_000)
     parser.add_argument("--layout", choices=("split", "fused"), default=None)
@@ -73,7 +99,9 @@ def main() -> None:
     cuda = not wp.get_device(args.device).is_cpu
     names = [Path(path).stem for path in args.baseline]
     names = [f"{name}#{k}" if names.count(name) > 1 else name for k, name in enumerate(names)]
-    versions = {name: _load(path, k) for k, (name, path) in enumerate(zip(names, args.baseline))}
+    folder = Path(tempfile.mkdtemp(prefix="bench_chameleon_versions_"))
+    paths = [_with_sampler(path, args.baseline_heightfield, folder / str(k)) if args.baseline_heightfield else path for k, path in enumerate(args.baseline)]
+    versions = {name: _load(path, k) for k, (name, path) in enumerate(zip(names, paths))}
     versions["this"] = this
     spec = ChameleonSpec()
     pipeline = ScenePipeline(PipelineConfig.for_scenario("s1", settle={"engine": "none"}), load_registry())
@@ -91,7 +119,8 @@ def main() -> None:
     timer = kernel_s if cuda else wall_s
     what = "kernels alone (CUDA events)" if cuda else "whole call (wall clock)"
     print(f"# warp {wp.__version__}, {wp.get_device(args.device).name}; {args.grasps:,} grasps ({args.order}) of an unsettled s1 scene (seed {args.seed}, "
-          f"{len(view.points_world()[view.mask]):,} pixels); layout {args.layout or 'default'}; {what}, medians of {args.repeats}; baselines {', '.join(args.baseline)}")
+          f"{len(view.points_world()[view.mask]):,} pixels); layout {args.layout or 'default'}; {what}, medians of {args.repeats}; baselines {', '.join(args.baseline)}"
+          + (f" with the sampler of {args.baseline_heightfield}" if args.baseline_heightfield else ""))
     for mode, axes in modes.items():
         run = {name: (lambda m=m: m.evaluate_grasps(field, points, axes, spec, args.device, args.layout)) for name, m in versions.items()}
         results = {name: fn() for name, fn in run.items()}  # compile, load, warm up

@@ -1,11 +1,11 @@
 """The chameleon pad contact model as Warp kernels (docs/grippers/chameleon_dhef.md).
 
 A grasp follows the surface under each of the N rays in the pad's frame, walks the pad's vertex chain
-along it, joins neighbouring chains into contact triangles and sums the force terms. A first walk assumes
-the face reaches the grasp point O; when the first touch shows a rise of more than δ_c under the head, the
-chains are walked again from the raised face, reading back the surface samples of the first walk (they do
-not depend on the face level). Two launch layouts do this with the same functions and give the same
-results bit for bit:
+along it from the face, joins neighbouring chains into contact triangles and sums the force terms. The face
+reaches the grasp point O unless the first touch (the highest surface sample under the head) rises more than
+δ_c above it; then it rests on the first touch. The surface samples along a ray depend neither on the face
+level nor on where a chain ends, so they can be taken before the walks that read them. Two launch layouts do
+this with the same functions and give the same results bit for bit:
 
 - ``split`` (the default on CUDA), six launches over chunks of grasps, none keeping an array per thread:
   a thread per grasp finds the pad frame and O (`_centre_kernel`); a thread per (grasp, ray) takes every
@@ -24,8 +24,10 @@ results bit for bit:
   204 and 234, and the single kernel before the split layout 255 registers and 5,208 bytes of stack with
   3,100 bytes of spill stores.
 - ``fused`` (the default on the CPU, whose launches run their threads one after another), one thread per
-  grasp walking its rays in turn and joining each pair of chains as soon as the second exists; it keeps
-  three chains (the first, the previous and the current ray's), so they stay in cache.
+  grasp: it takes every ray's samples under the head first (`_head_scan`), so the first touch, the face level
+  and the target, then walks its rays in turn once, from that face, and joins each pair of chains as soon as
+  the second exists; it keeps three chains (the first, the previous and the current ray's), so they stay in
+  cache, and on the CPU the samples under the head, which the walks read back instead of searching again.
 
 `reference.py` is the NumPy version the tests compare with.
 """
