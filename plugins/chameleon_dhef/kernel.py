@@ -1,11 +1,11 @@
 """The chameleon pad contact model as Warp kernels (docs/grippers/chameleon_dhef.md).
 
 A grasp follows the surface under each of the N rays in the pad's frame, walks the pad's vertex chain
-along it, joins neighbouring chains into contact triangles and sums the force terms. A first walk assumes
-the face reaches the grasp point O; when the first touch shows a rise of more than δ_c under the head, the
-chains are walked again from the raised face, reading back the surface samples of the first walk (they do
-not depend on the face level). Two launch layouts do this with the same functions and give the same
-results bit for bit:
+along it from the face, joins neighbouring chains into contact triangles and sums the force terms. The face
+reaches the grasp point O unless the first touch (the highest surface sample under the head) rises more than
+δ_c above it; then it rests on the first touch. The surface samples along a ray depend neither on the face
+level nor on where a chain ends, so they can be taken before the walks that read them. Two launch layouts do
+this with the same functions and give the same results bit for bit:
 
 - ``split`` (the default on CUDA), six launches over chunks of grasps, none keeping an array per thread:
   a thread per grasp finds the pad frame and O (`_centre_kernel`); a thread per (grasp, ray) takes every
@@ -24,8 +24,10 @@ results bit for bit:
   204 and 234, and the single kernel before the split layout 255 registers and 5,208 bytes of stack with
   3,100 bytes of spill stores.
 - ``fused`` (the default on the CPU, whose launches run their threads one after another), one thread per
-  grasp walking its rays in turn and joining each pair of chains as soon as the second exists; it keeps
-  three chains (the first, the previous and the current ray's), so they stay in cache.
+  grasp: it takes every ray's samples under the head first (`_head_scan`), so the first touch, the face level
+  and the target, then walks its rays in turn once, from that face, and joins each pair of chains as soon as
+  the second exists; it keeps three chains (the first, the previous and the current ray's), so they stay in
+  cache, and on the CPU the samples under the head, which the walks read back instead of searching again.
 
 `reference.py` is the NumPy version the tests compare with.
 """
@@ -67,7 +69,11 @@ DEFAULT_LAYOUT: dict[str, Layout] = {"cpu": "fused", "cuda": "split"}
 # No loop is unrolled: Warp copies the body of every loop over a constant range of up to 16, and the root
 # search's 16 steps and a drop's 6 halvings each inline the height-field sampler (unrolled, the walk kernels
 # that took their own samples took 255 registers for sm_90 and about 2 KB of stack with spills).
-wp.set_module_options({"fuse_fp": False, "enable_backward": False, "max_unroll": 1})
+# On the CPU no SLP vectorization (Warp's flags, read at import, plus -fno-slp-vectorize): it packs scalar and
+# vec3 float operations into SIMD registers, and the walks are chains of dependent scalar operations where the
+# shuffles in and out only add latency; without it a whole scene labels 6-7 % faster, with the same bits.
+_CPU_FLAGS = ("-march=native" if wp.config.cpu_compiler_flags is None else wp.config.cpu_compiler_flags) + " -fno-slp-vectorize"
+wp.set_module_options({"fuse_fp": False, "enable_backward": False, "max_unroll": 1, "cpu_compiler_flags": _CPU_FLAGS})
 
 _CHAIN_SLOTS = 3  # the first ray's chain, the previous ray's, the current ray's
 _R, _Z = 0, 1  # chains[_R or _Z, vertex, column]: radii and heights of a chain, relative to the face centre
@@ -217,17 +223,23 @@ def _bisect_drop(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3, 
 
 
 @wp.func
-def _profile_step(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3, i: int, z1: float, z2: float, o1: int, bisect: int):
+def _profile_step(
+    f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3, i: int, z1: float, z2: float, o1: int, bisect: int, kept: int, zk: float, ok: int
+):
     """Sample i of a ray (z1, z2, o1: the two samples before it and the owner at the last), and the points
     a steep step adds before it (when `bisect` is 1: once the chain has ended only the samples matter).
+    Where `kept` is 1 the sample's height and owner are zk, ok (`_head_scan` took them) and not searched.
 
     Returns (count, r, z, owner): up to three polyline points in order, the two innermost points of the
     bisected step when the height drops by more than the jump slope, then the sample itself; count is
     1 or 3 and the points used are the last `count` ones.
     """
     r = float(i) * pad.r_step
-    guess = z1 + wp.clamp(z1 - z2, -pad.jump, pad.jump)
-    zi, oi = _surface(f, o + r * u, a, guess, pad.r_step)
+    zi = zk
+    oi = ok
+    if kept == 0:
+        guess = z1 + wp.clamp(z1 - z2, -pad.jump, pad.jump)
+        zi, oi = _surface(f, o + r * u, a, guess, pad.r_step)
     rs = wp.vec3(0.0, 0.0, r)
     zs = wp.vec3(0.0, 0.0, zi)
     os = wp.vec3i(0, 0, oi)
@@ -241,27 +253,11 @@ def _profile_step(f: FieldArrays, pad: _Pad, o: wp.vec3, a: wp.vec3, u: wp.vec3,
     return count, rs, zs, os
 
 
-# samples[i, field, column]: sample i of a ray as `_profile_step` returned it, kept from pass 1 for
-# pass 2 (the samples along a ray do not depend on the face level, only the chain built from them does).
-_S_COUNT, _S_RA, _S_ZA, _S_OA, _S_RB, _S_ZB, _S_OB, _S_Z, _S_O, _S_BISECT = 0, 1, 2, 3, 4, 5, 6, 7, 8, 9
-_SAMPLE_FIELDS = 10
-_NO_CACHE, _WRITE, _READ, _CACHED = 0, 1, 2, 3
-
-
-@wp.func
-def _keep_sample(samples: wp.array3d(dtype=wp.float32), sampled: wp.array(dtype=wp.int32), scol: int, i: int, bisect: int, count: int, prs: wp.vec3, pzs: wp.vec3, pos: wp.vec3i):
-    """Sample i as `_profile_step` returned it, into column `scol` of `samples`."""
-    samples[i, _S_COUNT, scol] = float(count)
-    samples[i, _S_RA, scol] = prs[0]
-    samples[i, _S_RB, scol] = prs[1]
-    samples[i, _S_ZA, scol] = pzs[0]
-    samples[i, _S_ZB, scol] = pzs[1]
-    samples[i, _S_Z, scol] = pzs[2]
-    samples[i, _S_OA, scol] = float(pos[0])
-    samples[i, _S_OB, scol] = float(pos[1])
-    samples[i, _S_O, scol] = float(pos[2])
-    samples[i, _S_BISECT, scol] = float(bisect)
-    sampled[scol] = i
+# samples[i, field, column]: sample i of a ray, kept for the walk to read back (the samples along a ray do not
+# depend on the face level, only the chain built from them does).
+_S_COUNT, _S_RA, _S_ZA, _S_OA, _S_RB, _S_ZB, _S_OB, _S_Z, _S_O = 0, 1, 2, 3, 4, 5, 6, 7, 8
+_SAMPLE_FIELDS = 9
+_NO_CACHE, _CACHED, _HEAD = 0, 1, 2
 
 
 @wp.func
@@ -281,40 +277,64 @@ def _cached_step(
     scol: int,
     mode: int,
 ):
-    """`_profile_step`, kept in column `scol` of `samples` (mode _WRITE) or read back from it (mode _READ)
-    where pass 1 took that sample with at least the bisection asked for now; `sampled[scol]` is the last
-    sample pass 1 took; mode _CACHED reads every sample back (`_sample_kernel` took them all)."""
-    if mode == _CACHED or mode == _READ:
-        if mode == _CACHED or (i <= sampled[scol] and samples[i, _S_BISECT, scol] >= float(bisect)):
-            n = int(samples[i, _S_COUNT, scol])
-            prs = wp.vec3(0.0, 0.0, float(i) * pad.r_step)
-            pzs = wp.vec3(0.0, 0.0, samples[i, _S_Z, scol])
-            pos = wp.vec3i(0, 0, int(samples[i, _S_O, scol]))
-            if n == 3:  # the points a drop adds (`_sample_kernel` writes them only then)
-                prs = wp.vec3(samples[i, _S_RA, scol], samples[i, _S_RB, scol], prs[2])
-                pzs = wp.vec3(samples[i, _S_ZA, scol], samples[i, _S_ZB, scol], pzs[2])
-                pos = wp.vec3i(int(samples[i, _S_OA, scol]), int(samples[i, _S_OB, scol]), pos[2])
-            return n, prs, pzs, pos
-    count, prs, pzs, pos = _profile_step(f, pad, o, a, u, i, z1, z2, o1, bisect)
-    if mode == _WRITE:
-        _keep_sample(samples, sampled, scol, i, bisect, count, prs, pzs, pos)
-    return count, prs, pzs, pos
+    """`_profile_step` (mode _NO_CACHE), or read back from column `scol` of `samples`: every sample with the
+    points its drop adds (mode _CACHED: `_sample_kernel` took them all), or the heights and owners of samples 1
+    to `sampled[scol]` that `_head_scan` took (mode _HEAD: their drops are bisected here)."""
+    if mode == _CACHED:
+        n = int(samples[i, _S_COUNT, scol])
+        prs = wp.vec3(0.0, 0.0, float(i) * pad.r_step)
+        pzs = wp.vec3(0.0, 0.0, samples[i, _S_Z, scol])
+        pos = wp.vec3i(0, 0, int(samples[i, _S_O, scol]))
+        if n == 3:  # the points a drop adds (`_sample_kernel` writes them only then)
+            prs = wp.vec3(samples[i, _S_RA, scol], samples[i, _S_RB, scol], prs[2])
+            pzs = wp.vec3(samples[i, _S_ZA, scol], samples[i, _S_ZB, scol], pzs[2])
+            pos = wp.vec3i(int(samples[i, _S_OA, scol]), int(samples[i, _S_OB, scol]), pos[2])
+        return n, prs, pzs, pos
+    kept = int(0)
+    zk = float(0.0)
+    ok = int(0)
+    if mode == _HEAD and i <= sampled[scol]:
+        kept = 1
+        zk = samples[i, _S_Z, scol]
+        ok = int(samples[i, _S_O, scol])
+    return _profile_step(f, pad, o, a, u, i, z1, z2, o1, bisect, kept, zk, ok)
 
 
 @wp.func
-def _head_scan(f: FieldArrays, pad: _Pad, o: wp.vec3, u: wp.vec3, centre_owner: int):
-    """For a vertical approach: the samples of one ray under the head, read straight off the height field
-    (the values `_walk_ray` finds): the highest and its owner, and whether the seal lip holds on this ray."""
+def _head_scan(
+    f: FieldArrays,
+    pad: _Pad,
+    o: wp.vec3,
+    a: wp.vec3,
+    u: wp.vec3,
+    centre_owner: int,
+    samples: wp.array3d(dtype=wp.float32),
+    sampled: wp.array(dtype=wp.int32),
+    scol: int,
+    keep: int,
+):
+    """The samples of one ray under the head, searched as `_walk_ray` searches them (they depend neither on
+    the face level nor on the chain): the highest and its owner, and whether the seal lip holds on this ray.
+    Where `keep` is 1 their heights and owners go to column `scol` of `samples` for the walk (mode _HEAD)."""
     head_max = float(0.0)
     head_owner = centre_owner
     lip_ok = int(1)
+    z1 = float(0.0)
+    z2 = float(0.0)
+    if keep == 1:
+        sampled[scol] = 0
     for i in range(1, pad.samples + 1):
         r = float(i) * pad.r_step
         if r > pad.head_limit:
             break
-        q = o + r * u
-        h, oi = sample_field(f, q[0], q[1])
-        zi = h - q[2]
+        guess = z1 + wp.clamp(z1 - z2, -pad.jump, pad.jump)
+        zi, oi = _surface(f, o + r * u, a, guess, pad.r_step)
+        z2 = z1
+        z1 = zi
+        if keep == 1:
+            samples[i, _S_Z, scol] = zi
+            samples[i, _S_O, scol] = float(oi)
+            sampled[scol] = i
         if zi > head_max:
             head_max = zi
             head_owner = oi
@@ -348,8 +368,6 @@ def _walk_ray(
     samples under the head (taken on past the chain's end): the highest one (height above O, owner; 0 and
     the centre's owner if none is higher) and whether the face touches the centre's owner within δ_c of O
     out to the seal lip. `samples`, `sampled`, `scol`, `mode`: see `_cached_step`."""
-    if mode == _WRITE:
-        sampled[scol] = 0
     chains[_R, 0, ccol] = 0.0  # vertex 0 is the face centre (r = 0, z = 0)
     chains[_Z, 0, ccol] = 0.0
     n = int(1)
@@ -1073,37 +1091,25 @@ def _grasp_kernel(
         y = wp.vec3(a[1] * x[2] - a[2] * x[1], a[2] * x[0] - a[0] * x[2], a[0] * x[1] - a[1] * x[0])
         t0, centre_owner = _surface(f, points[g], a, 0.0, pad.r_step)
         o = points[g] + t0 * a
-        if a[0] == 0.0 and a[1] == 0.0:
-            # Vertical: the first touch costs a look-up per sample under the head, so find it first and walk
-            # the chains once, from the right face level.
-            head_max = float(0.0)
-            head_owner = centre_owner
-            lip_ok = int(1)
-            for j in range(dirs.shape[0]):
-                hm, ho, lip = _head_scan(f, pad, o, dirs[j][0] * x + dirs[j][1] * y, centre_owner)
-                if hm > head_max:
-                    head_max = hm
-                    head_owner = ho
-                lip_ok = lip_ok * lip
-            reached = int(head_max <= pad.conform)
-            lift = float(0.0)
-            target = centre_owner
-            if reached == 0:
-                lift = head_max
-                target = head_owner
-            acc, low, hm2, ho2, lip2 = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, lift, target, reached, chains, th, threads, samples, sampled, _NO_CACHE)
-        else:
-            # Pass 1: the face at O, the target the owner there; it also finds the first touch, the highest
-            # sample under the head, and the face reaches O if that is within δ_c of it.
-            acc, low, head_max, head_owner, lip_ok = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, 0.0, centre_owner, 1, chains, th, threads, samples, sampled, _WRITE * keep)
-            reached = int(head_max <= pad.conform)
-            lift = float(0.0)
-            target = centre_owner
-            if reached == 0:
-                # Pass 2: the face rests on the first touch; its owner is the target.
-                lift = head_max
-                target = head_owner
-                acc, low, hm, ho, lip = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, lift, target, 0, chains, th, threads, samples, sampled, _READ * keep)
+        # The first touch (the highest sample under the head over all rays, the first in ray order) gives the
+        # face level and the target, so the chains are walked once, from that face, reading those samples back.
+        head_max = float(0.0)
+        head_owner = centre_owner
+        lip_ok = int(1)
+        for j in range(dirs.shape[0]):
+            hm, ho, lip = _head_scan(f, pad, o, a, dirs[j][0] * x + dirs[j][1] * y, centre_owner, samples, sampled, j * threads + th, keep)
+            if hm > head_max:
+                head_max = hm
+                head_owner = ho
+            lip_ok = lip_ok * lip
+        # the face reaches O if the first touch is within δ_c of it, else it rests on the first touch
+        reached = int(head_max <= pad.conform)
+        lift = float(0.0)
+        target = centre_owner
+        if reached == 0:
+            lift = head_max
+            target = head_owner
+        acc, low, hm2, ho2, lip2 = _grasp_pass(f, pad, o, a, x, y, dirs, centre_owner, lift, target, reached, chains, th, threads, samples, sampled, _HEAD * keep)
         _write(out, g, force, acc, low, a, x, y, o, target, reached, lip_ok, lift)
 
 
