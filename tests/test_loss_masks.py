@@ -173,17 +173,31 @@ def test_the_jaw_trains_angle_and_width_where_a_grasp_has_quality_and_the_suctio
     assert set(head("suction").values()) == {None}  # its approach axis and seal flag mean something at every foreground pixel
 
 
-def test_the_shipped_jaw_model_loads_with_its_foreground_loss_and_the_current_decoding(registry, monkeypatch):
+def test_the_shipped_jaw_model_trains_its_head_as_declared_and_a_copy_without_loss_where_still_loads(registry, monkeypatch, tmp_path):
+    import shutil
+
     from biggrasp.models import shipped_models
-    from biggrasp.network.checkpoint import load_model
+    from biggrasp.network.checkpoint import load_model, pair
 
     monkeypatch.delenv("BIGGRASP_MODELS_DIR", raising=False)
-    model = load_model(shipped_models()["jaw"])
-    assert all(o.loss_where is None for o in model.head.outputs)
+    weights = shipped_models()["jaw"]
+    model = load_model(weights)
     definition = registry.gripper("jaw")
     plugin = definition.network_head(definition.spec_model.parse(model.spec))
-    assert model.head.decoding == plugin.decoding
-    assert [o.model_copy(update={"loss_where": None}) for o in plugin.outputs] == model.head.outputs  # only loss_where differs
+    assert model.head.decoding == plugin.decoding and model.head.outputs == plugin.outputs
+    assert {o.loss_where for o in model.head.outputs} == {None, "quality"}
+
+    old = tmp_path / weights.name  # the same model as checkpoints from before loss_where store it
+    shutil.copy(weights, old)
+    document = json.loads(pair(weights)[1].read_text())
+    for branch in document["head"]["branches"]:
+        for o in branch["outputs"]:
+            del o["loss_where"]
+    pair(old)[1].write_text(json.dumps(document))
+    stored = load_model(old)
+    assert all(o.loss_where is None for o in stored.head.outputs)
+    assert [o.model_copy(update={"loss_where": None}) for o in plugin.outputs] == stored.head.outputs  # only loss_where differs
+    assert stored.head.decoding == plugin.decoding
 
 
 def test_a_run_begun_with_another_loss_mask_does_not_resume_and_an_old_stored_head_does(tmp_path, registry):
