@@ -13,9 +13,9 @@ are `biggrasp.layers.top_layer_mask(view, scene)`, `plan_network`'s mask, found 
   the mask (`biggrasp.layers_torch.top_layer_mask_of_ids`, the host's bit for bit); nothing waits for the host
   between the network and the decoding:
 
-      copy depth -> replay network graph -> copy mask, ids, view depth, camera (prepared by the host while the
-      network runs) -> replay top-layer graph -> replay decoding graph [-> replay approach graph] -> copy the K rows [and axes] back (the one sync)
-      -> pose them on the host (`biggrasp.grasp_picking.poses_at`)
+      copy depth -> replay network graph -> copy mask, ids, view depth, camera (prepared by the host while
+      the network runs) -> replay top-layer graph -> replay decoding graph [-> replay approach graph]
+      -> copy the K rows [and axes] back (the one sync) -> pose them on the host (`biggrasp.grasp_picking.poses_at`)
 
 - on the host otherwise (a scene's geometry; a bare depth image, segmented by depth on the host; ids the
   device's flags do not hold), computed while the GPU runs the network and copied in before the decoding:
