@@ -26,6 +26,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from chameleon_scene import chameleon_scene, s1_pipeline
 from timing import kernel_s, wall_s
 
 _KERNEL_NAME = re.compile(r"^forward kernel (\w+)_[0-9a-f]{8}$")
@@ -89,10 +90,7 @@ def main() -> None:
 
     import warp as wp
 
-    from biggrasp.pipeline import PipelineConfig, ScenePipeline
-    from biggrasp.plugin_manager import load_registry
     from biggrasp.plugins.chameleon_dhef import kernel as this
-    from biggrasp.plugins.chameleon_dhef.model import ChameleonContactModel, scene_heightfield
     from biggrasp.plugins.chameleon_dhef.spec import ChameleonSpec
 
     wp.init()
@@ -104,12 +102,8 @@ def main() -> None:
     versions = {name: _load(path, k) for k, (name, path) in enumerate(zip(names, paths))}
     versions["this"] = this
     spec = ChameleonSpec()
-    pipeline = ScenePipeline(PipelineConfig.for_scenario("s1", settle={"engine": "none"}), load_registry())
-    scene = pipeline.scene(args.seed)
-    view = pipeline.render(scene)
-    field = scene_heightfield(scene.geometry(pipeline.bank), scene.table_size_m, spec)
-    points = view.points_world()[view.mask]
-    normal = ChameleonContactModel(spec).approach(view, points, view.object_ids[view.mask])
+    inputs = chameleon_scene(s1_pipeline("none"), args.seed, spec)
+    field, points, normal = inputs.field, inputs.points, inputs.normal
     if args.order == "drawn":
         batch = np.random.default_rng(0).integers(len(points), size=args.grasps)
     else:
@@ -119,7 +113,7 @@ def main() -> None:
     timer = kernel_s if cuda else wall_s
     what = "kernels alone (CUDA events)" if cuda else "whole call (wall clock)"
     print(f"# warp {wp.__version__}, {wp.get_device(args.device).name}; {args.grasps:,} grasps ({args.order}) of an unsettled s1 scene (seed {args.seed}, "
-          f"{len(view.points_world()[view.mask]):,} pixels); layout {args.layout or 'default'}; {what}, medians of {args.repeats}; baselines {', '.join(args.baseline)}"
+          f"{len(inputs.points):,} pixels); layout {args.layout or 'default'}; {what}, medians of {args.repeats}; baselines {', '.join(args.baseline)}"
           + (f" with the sampler of {args.baseline_heightfield}" if args.baseline_heightfield else ""))
     for mode, axes in modes.items():
         run = {name: (lambda m=m: m.evaluate_grasps(field, points, axes, spec, args.device, args.layout)) for name, m in versions.items()}

@@ -33,24 +33,18 @@ _PY_LINE = re.compile(r"//\s*(.*?)\s*<L (\d+)>")
 
 
 def _run(args: argparse.Namespace) -> None:
-    import numpy as np
     import warp as wp
+    from chameleon_scene import chameleon_scene, s1_pipeline
 
-    from biggrasp.pipeline import PipelineConfig, ScenePipeline
-    from biggrasp.plugin_manager import load_registry
     from biggrasp.plugins.chameleon_dhef import kernel
-    from biggrasp.plugins.chameleon_dhef.model import ChameleonContactModel, scene_heightfield
     from biggrasp.plugins.chameleon_dhef.spec import ChameleonSpec
 
     wp.set_module_options({"cpu_compiler_flags": kernel._CPU_FLAGS + _LINE_TABLES}, module=kernel)
     wp.init()
     spec = ChameleonSpec()
-    pipeline = ScenePipeline(PipelineConfig.for_scenario("s1", settle={"engine": "none"}), load_registry())
-    scene = pipeline.scene(args.seed)
-    view = pipeline.render(scene)
-    field = scene_heightfield(scene.geometry(pipeline.bank), scene.table_size_m, spec)
-    points = view.points_world()[view.mask]
-    axes = ChameleonContactModel(spec).approach(view, points, view.object_ids[view.mask]) if args.mode == "normal" else np.tile(np.float32([0, 0, 1]), (len(points), 1))
+    inputs = chameleon_scene(s1_pipeline("none"), args.seed, spec)
+    field, points = inputs.field, inputs.points
+    axes = inputs.normal if args.mode == "normal" else inputs.vertical
     kernel.evaluate_grasps(field, points, axes, spec, "cpu")  # build and load
     module = kernel._grasp_kernel.module
     (_, block_dim), loaded = next(iter(module.execs.items()))

@@ -188,28 +188,23 @@ def main() -> None:
     parser.add_argument("--kernel", default=None, help="check the counted samples against this kernel.py instead of this checkout's")
     args = parser.parse_args()
 
-    from biggrasp.pipeline import PipelineConfig, ScenePipeline
-    from biggrasp.plugin_manager import load_registry
-    from biggrasp.plugins.chameleon_dhef.model import ChameleonContactModel, scene_heightfield
+    from chameleon_scene import chameleon_scene, s1_pipeline
+
     from biggrasp.plugins.chameleon_dhef.rules import JUMP_BISECTIONS
     from biggrasp.plugins.chameleon_dhef.spec import ChameleonSpec
 
     wp.init()
     mod = _load(args.kernel) if args.kernel else K
     spec = ChameleonSpec()
-    model = ChameleonContactModel(spec)
-    pipeline = ScenePipeline(PipelineConfig.for_scenario("s1", settle={"engine": args.settle}), load_registry())
+    pipeline = s1_pipeline(args.settle)
     print(f"# s1 scenes settled by {args.settle}, {spec.rays} rays x {spec.profile_samples} samples per grasp; a bisected drop adds "
           f"{JUMP_BISECTIONS} look-ups and two searches")
     for seed in range(args.scenes):
-        scene = pipeline.scene(seed)
-        view = pipeline.render(scene)
-        field = scene_heightfield(scene.geometry(pipeline.bank), scene.table_size_m, spec)
-        points = view.points_world()[view.mask]
-        normal = model.approach(view, points, view.object_ids[view.mask])
+        inputs = chameleon_scene(pipeline, seed, spec)
+        field, points = inputs.field, inputs.points
         g = len(points)
         drawn = np.random.default_rng(0).integers(g, size=g)
-        for mode, axes in (("normal", normal), ("vertical", np.tile(np.float32([0.0, 0.0, 1.0]), (g, 1)))):
+        for mode, axes in (("normal", inputs.normal), ("vertical", inputs.vertical)):
             samples, stats = _samples(K, field, points, axes, spec, counted=True)
             same = np.array_equal(samples, _samples(mod, field, points, axes, spec, counted=False)[0])
             s = stats[1:]
