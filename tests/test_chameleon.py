@@ -165,6 +165,40 @@ def test_split_and_fused_layouts_give_the_same_labels_bit_for_bit(scene_field) -
             np.testing.assert_array_equal(getattr(other, name), value, err_msg=name)
 
 
+def test_cuda_chunk_fits_a_quarter_of_the_free_memory(scene_field, monkeypatch) -> None:
+    """The split layout's scratch per grasp is what `_launch_split` allocates (counted on the CPU), and the CUDA
+    chunk shrinks to fit a quarter of the free memory, within its bounds."""
+    from biggrasp.plugins.chameleon_dhef import kernel
+
+    spec, _, view, field = scene_field
+    points = view.points_world()[view.mask][:40]
+    axes = np.tile([0.0, 0.0, 1.0], (len(points), 1))
+    allocated = []
+    empty = kernel.wp.empty
+
+    def counting_empty(shape, dtype=float, device=None, **kwargs):
+        array = empty(shape, dtype=dtype, device=device, **kwargs)
+        allocated.append(array.capacity)
+        return array
+
+    monkeypatch.setattr(kernel, "_launch_fused", None)  # the split layout only
+    monkeypatch.setattr(kernel.wp, "empty", counting_empty)
+    kernel.evaluate_grasps(field, points, axes, spec, layout="split", chunk=len(points))
+    outputs = (11 * 4 + 2 * 12) * len(points)  # _Outputs: 11 scalars and 2 vec3 a grasp
+    per_grasp = (sum(allocated) - outputs) / len(points)
+    assert per_grasp == kernel.split_scratch_bytes(spec)
+    monkeypatch.undo()
+
+    class Device:
+        def __init__(self, free):
+            self.free_memory = free
+
+    for free, chunk in ((10**12, kernel.CUDA_CHUNK), (10**9, 10**9 // 4 // kernel.split_scratch_bytes(spec)), (10**6, kernel.CUDA_MIN_CHUNK)):
+        monkeypatch.setattr(kernel.wp, "get_device", lambda device, free=free: Device(free))
+        assert kernel.cuda_chunk(spec, "cuda:0") == chunk
+    assert kernel.CUDA_MIN_CHUNK < 10**9 // 4 // kernel.split_scratch_bytes(spec) < kernel.CUDA_CHUNK
+
+
 def test_unknown_layout_and_empty_chunks_are_refused() -> None:
     from biggrasp.render.heightfield import HeightField
 

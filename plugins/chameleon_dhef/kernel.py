@@ -76,6 +76,15 @@ _CPU_FLAGS = ("-march=native" if wp.config.cpu_compiler_flags is None else wp.co
 wp.set_module_options({"fuse_fp": False, "enable_backward": False, "max_unroll": 1, "cpu_compiler_flags": _CPU_FLAGS})
 
 _CHAIN_SLOTS = 3  # the first ray's chain, the previous ray's, the current ray's
+# The split layout's per-ray kernels and its sum on CUDA: at most 64 registers a thread and blocks of 64
+# threads. The sampling kernel needs 120 registers uncapped, so only two blocks of 256 threads (16 warps) fit
+# on an SM; its look-ups are latency-bound and a warp's lanes wait on the slowest thread's searches, so
+# twice the resident warps hide more of that latency than the spills (about 280 B a thread, ptxas) cost.
+# On one H100, kernels alone, 1 M drawn grasps along the normal: 5.63 -> 6.69 M grasps/s for the cap alone,
+# 7.02 M with blocks of 64 (more blocks to schedule as warps finish unevenly); the results the same bit for
+# bit. Tighter caps (48, 56) gained nothing straight down; shared-memory spilling was slower.
+SPLIT_MAX_REGISTERS = 64
+SPLIT_BLOCK_DIM = 64
 _R, _Z = 0, 1  # chains[_R or _Z, vertex, column]: radii and heights of a chain, relative to the face centre
 _NONE = wp.constant(MAX_VERTICES_PER_RAY)  # no vertex of the chain touches the surface
 _TOL = wp.constant(ROOT_TOL_M)
@@ -844,7 +853,7 @@ def _keep_three(samples: wp.array3d(dtype=wp.float32), col: int, i: int, ra: flo
     samples[i, _S_O, col] = float(o)
 
 
-@wp.kernel
+@wp.kernel(cuda_max_registers=SPLIT_MAX_REGISTERS)
 def _sample_kernel(f: FieldArrays, pad: _Pad, approach: wp.array(dtype=wp.vec3), dirs: wp.array(dtype=wp.vec2), start: int, count: int, poses: _Poses, rays: _Rays):
     """Per (grasp, ray): every sample of the ray out to the rim, each drop bisected, into `rays.samples`.
     The samples do not depend on the face level or on where a chain ends (a walk reads no more than it
@@ -884,7 +893,7 @@ def _walk_cached(pad: _Pad, col: int, centre_owner: int, lift: float, target: in
     return hm, ho, lip
 
 
-@wp.kernel
+@wp.kernel(cuda_max_registers=SPLIT_MAX_REGISTERS)
 def _first_walk_kernel(count: int, pad: _Pad, poses: _Poses, rays: _Rays):
     """Per (grasp, ray): the chain with the face at O and the target the owner there, which is final where
     the face reaches O, and the samples under the head that decide that."""
@@ -924,7 +933,7 @@ def _face_kernel(pad: _Pad, count: int, n_rays: int, poses: _Poses, rays: _Rays)
     poses.lip[g] = lip_ok
 
 
-@wp.kernel
+@wp.kernel(cuda_max_registers=SPLIT_MAX_REGISTERS)
 def _second_walk_kernel(count: int, pad: _Pad, poses: _Poses, rays: _Rays):
     """Per (grasp, ray) of the grasps whose face does not reach O: the chain from the face found."""
     col = wp.tid()
@@ -934,7 +943,7 @@ def _second_walk_kernel(count: int, pad: _Pad, poses: _Poses, rays: _Rays):
     _walk_cached(pad, col, poses.centre_owner[g], poses.lift[g], poses.target[g], 0, rays)
 
 
-@wp.kernel
+@wp.kernel(cuda_max_registers=SPLIT_MAX_REGISTERS)
 def _sum_kernel(pad: _Pad, approach: wp.array(dtype=wp.vec3), dirs: wp.array(dtype=wp.vec2), start: int, count: int, force: _Force, poses: _Poses, rays: _Rays, out: _Outputs):
     """Per grasp: the triangles between neighbouring chains in the reference's order, and the forces."""
     g = wp.tid()
@@ -956,10 +965,27 @@ def _sum_kernel(pad: _Pad, approach: wp.array(dtype=wp.vec3), dirs: wp.array(dty
 
 
 # Grasps per chunk of the split launches. The CPU runs a launch's threads one after another, so a chunk whose
-# chains and samples (1.1 KB a ray) stay in its caches is best there. On CUDA a chunk is 1.3 M threads per
-# (grasp, ray) launch, many waves of an H100's 132 SMs, and its scratch takes 1.5 GB.
+# chains and samples (1.1 KB a ray) stay in its caches is best there. On CUDA a chunk of 262,144 grasps is
+# 5.2 M threads per (grasp, ray) launch, many waves of an H100's 132 SMs, whose slowest warps then hold up a
+# smaller share of it than with 65,536 (7.63 against 7.02 M grasps/s along the normal, same bits); its scratch
+# takes about 5.8 GB, so `cuda_chunk` takes fewer where a quarter of the free memory does not hold it.
 CPU_CHUNK = 64
-CUDA_CHUNK = 65_536
+CUDA_CHUNK = 262_144
+CUDA_MIN_CHUNK = 4_096
+
+
+def split_scratch_bytes(spec: ChameleonSpec) -> int:
+    """Bytes of device scratch one grasp of a split-layout chunk takes: its rays' chains and samples, and the
+    per-ray and per-grasp words."""
+    per_ray = 4 * (2 * MAX_VERTICES_PER_RAY + (spec.profile_samples + 1) * _SAMPLE_FIELDS + 8)
+    return spec.rays * per_ray + 4 * 14  # _Poses: x, y, o and five words
+
+
+def cuda_chunk(spec: ChameleonSpec, device: str) -> int:
+    """Grasps per split-layout chunk on a CUDA `device`: `CUDA_CHUNK`, or fewer (at least `CUDA_MIN_CHUNK`)
+    where its scratch would take more than a quarter of the device's free memory."""
+    fits = wp.get_device(device).free_memory // 4 // split_scratch_bytes(spec)
+    return int(max(CUDA_MIN_CHUNK, min(CUDA_CHUNK, fits)))
 
 
 def _launch_split(
@@ -992,7 +1018,7 @@ def _launch_split(
     recorded = []
     for per, kernel, args in launches:
         names = {arg.label for arg in kernel.adj.args}
-        recorded.append((per, "start" in names, "count" in names, wp.launch(kernel, dim=chunk * per, inputs=args, device=device, record_cmd=True)))
+        recorded.append((per, "start" in names, "count" in names, wp.launch(kernel, dim=chunk * per, inputs=args, device=device, record_cmd=True, block_dim=SPLIT_BLOCK_DIM)))
     for start in range(0, n, chunk):
         count = min(chunk, n - start)
         for per, has_start, has_count, cmd in recorded:
@@ -1204,7 +1230,7 @@ def evaluate_grasps(
         ``"fused"`` (a thread per grasp does all); None picks the device's `DEFAULT_LAYOUT`. Both give
         the same results bit for bit.
     chunk : grasps per launch: of a chunk of the split layout, or threads of the fused one; None picks
-        the device's (CPU_CHUNK / CUDA_CHUNK, CPU_THREADS / CUDA_THREADS). The results do not depend on it.
+        the device's (CPU_CHUNK / `cuda_chunk`, CPU_THREADS / CUDA_THREADS). The results do not depend on it.
     """
     points, approach = _check_poses(points, approach)
     wp.init()
@@ -1230,7 +1256,7 @@ def evaluate_grasps(
         if layout == "fused":
             _launch_fused(field, pad, wp_points, wp_approach, dirs, force, out, spec, device, chunk or (CPU_THREADS if cpu else CUDA_THREADS))
         else:
-            _launch_split(field, pad, wp_points, wp_approach, dirs, force, out, spec, device, chunk or (CPU_CHUNK if cpu else CUDA_CHUNK))
+            _launch_split(field, pad, wp_points, wp_approach, dirs, force, out, spec, device, chunk or (CPU_CHUNK if cpu else cuda_chunk(spec, device)))
     return GraspForces(
         force_vac_n=out.vac.numpy(),
         force_wrap_n=out.wrap.numpy(),
