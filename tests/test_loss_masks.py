@@ -164,6 +164,28 @@ def test_a_head_stored_without_the_field_reads_as_the_foreground_loss():
     assert all(o.loss_where is None for o in NetworkHeadSpec.parse(data).outputs)
 
 
+def test_the_evaluation_figure_shows_each_error_where_its_loss_is_taken(tmp_path):
+    """Fig. 8's error panels: the foreground for Q, the foreground pixels whose Q label is above 0 for sin 2φ
+    and the width (elsewhere they were never trained); the figure is drawn with them."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from biggrasp.network.evaluate import error_region, save_figure
+
+    head, batch = _head(), _batch()
+    entry = {"scene": 0, "depth": np.full((1, 4), 0.5, np.float32), "mask": batch["mask"][0].numpy()}
+    for o in head.outputs:
+        entry[f"{o.map}/label"] = batch[o.map][0].numpy()
+        entry[f"{o.map}/pred"] = _prediction()[o.map][0, 0].numpy()
+        entry[f"{o.map}/error"] = np.abs(entry[f"{o.map}/pred"] - entry[f"{o.map}/label"])
+    regions = {o.map: error_region(o, entry).tolist() for o in head.outputs}
+    assert regions == {"quality": [[True, True, True, False]], "sin2phi": [[False, True, True, False]], "width": [[False, True, True, False]]}
+    result = {"scenario": "s1", "data": str(tmp_path), "error_keys": {o.map: f"eps_{o.map}" for o in head.outputs}}
+    path = save_figure(tmp_path / "fig8.png", [(result, [entry])], SimpleNamespace(head=head))
+    assert path.stat().st_size > 1000
+
+
 def test_the_jaw_trains_angle_and_width_where_a_grasp_has_quality_and_the_suction_cup_everywhere(registry):
     def head(gripper):
         definition = registry.gripper(gripper)

@@ -217,9 +217,20 @@ def table_rows(result: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
     return header, rows
 
 
+def error_region(output, entry: dict[str, np.ndarray]) -> np.ndarray:
+    """(H, W) bool: the pixels of a figure `entry` whose error the figure shows for `output` (a `HeadOutput`):
+    where its loss is taken, the foreground or, with a ``loss_where`` map, the foreground pixels whose label of
+    that map is above 0 (elsewhere such an output was never trained, and its labels are defaults)."""
+    mask = np.asarray(entry["mask"], dtype=bool)
+    if output.loss_where is None:
+        return mask
+    label = np.asarray(entry[f"{output.loss_where}/label"], dtype=np.float32).reshape(mask.shape)
+    return mask & (label > 0)
+
+
 def save_figure(path: Path, figures: list[tuple[dict[str, Any], list[dict[str, np.ndarray]]]], model) -> Path:
     """Like the paper's Fig. 8: per scene a row of depth, then for each output its label, prediction and
-    per-pixel error (eq. 25) over the foreground."""
+    per-pixel error (eq. 25) where its loss is taken (`error_region`)."""
     from biggrasp.pictures import _pyplot
 
     plt = _pyplot()
@@ -239,8 +250,10 @@ def save_figure(path: Path, figures: list[tuple[dict[str, Any], list[dict[str, n
                 ax = axes[row, 1 + 3 * k + j]
                 data = np.asarray(entry[f"{o.map}/{kind}"], dtype=np.float32)
                 if kind == "error":
-                    ax.imshow(np.where(mask, data, np.nan), cmap="viridis")
-                    ax.set_title(f"{key} mean {float(data[mask].mean()) if mask.any() else float('nan'):.3g}", fontsize=7)
+                    where = error_region(o, entry)
+                    ax.imshow(np.where(where, data, np.nan), cmap="viridis")
+                    region = "" if o.loss_where is None else f", {o.loss_where} > 0"
+                    ax.set_title(f"{key} mean {float(data[where].mean()) if where.any() else float('nan'):.3g}{region}", fontsize=7)
                 elif data.ndim == 3 and data.shape[0] == 3:
                     rgb = np.clip((np.moveaxis(data, 0, -1) / o.scale + 1.0) / 2.0, 0.0, 1.0)
                     ax.imshow(np.where(mask[..., None], rgb, 1.0))
