@@ -365,6 +365,23 @@ def test_cli_errors_are_one_line(small_dataset, tmp_path, capsys):
     assert "no such checkpoint" in capsys.readouterr().err
 
 
+def test_evaluate_without_a_checkpoint_takes_the_shipped_model_of_the_datasets_gripper(small_dataset, tmp_path, capsys):
+    """No --checkpoint: the shipped model of the one gripper the dataset labels, on every scene (it was never
+    trained on them); --gripper for another gripper is refused naming the labelled ones."""
+    from biggrasp.models import default_checkpoint
+
+    code = cli_run(["evaluate", "--data", str(small_dataset), "--scenes", "2", "--workers", "0", "--json", "--record", str(tmp_path / "e.mcap")])
+    assert code == 0
+    result = json.loads(capsys.readouterr().out)
+    assert Path(result["checkpoint"]).resolve() == default_checkpoint(GRIPPER).resolve()
+    (entry,) = result["datasets"]
+    assert entry["split"] == "all" and entry["scenes"] == 2 and math.isfinite(entry["eps_q"])
+    assert cli_run(["evaluate", "--data", str(small_dataset), "--gripper", "jaw"]) == 2
+    assert f"--gripper 'jaw': the datasets label {GRIPPER}" in capsys.readouterr().err
+    assert cli_run(["evaluate", "--data", str(small_dataset), "--gripper", GRIPPER, "--checkpoint", str(tmp_path / "x.safetensors")]) == 2
+    assert "--gripper chooses a shipped model" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_a_few_hundred_cpu_steps_learn_well_below_predicting_the_training_mean(tmp_path_factory, capsys):
     """160 scenes of 2-4 objects on a 0.15 m table (2.3 mm pixels), 300 steps of 8: validation errors of every

@@ -104,10 +104,31 @@ def _noise_draw(value: str) -> str:
     return choices[value]
 
 
+def shipped_checkpoint(data: list[Path], gripper: str | None) -> Path:
+    """The shipped model `evaluate` uses without ``--checkpoint``: that of `gripper`, or of the one gripper every
+    dataset of `data` labels; ConfigError naming the choices otherwise."""
+    from biggrasp.data.layout import read_layout
+    from biggrasp.models import require_default_checkpoint
+
+    labelled = [set(read_layout(root).grippers) for root in data]
+    common = sorted(set.intersection(*labelled)) if labelled else []
+    if gripper is None:
+        if len(common) != 1:
+            raise ConfigError("evaluate needs --checkpoint, or --gripper to take that gripper's shipped model; "
+                              f"the datasets label {', '.join(common) if common else 'no gripper in common'}")
+        gripper = common[0]
+    elif gripper not in common:
+        raise ConfigError(f"--gripper {gripper!r}: the datasets label {', '.join(common) if common else 'no gripper in common'}")
+    return require_default_checkpoint(gripper, "evaluate needs --checkpoint")
+
+
 def evaluate(
     data: Annotated[list[Path], typer.Option("--data", help="dataset folder(s); repeat for several scenarios (s1, s2, s3)")],
-    checkpoint: Annotated[Path, typer.Option("--checkpoint", help="NAME.safetensors (with NAME.json beside it) or a training run's folder")],
-    split: Annotated[str, typer.Option("--split", help="test: the held-out scenes of the checkpoint's split; all: every scene (a dataset never trained on)")] = "test",
+    checkpoint: Annotated[Optional[Path], typer.Option("--checkpoint", help="NAME.safetensors (with NAME.json beside it) or a training run's folder "
+                                                        "(default: the shipped model of the datasets' gripper, every scene evaluated)")] = None,
+    gripper: Annotated[Optional[str], typer.Option("--gripper", help="without --checkpoint: whose shipped model, where the datasets label several grippers")] = None,
+    split: Annotated[Optional[str], typer.Option("--split", help="test: the held-out scenes of the checkpoint's split (default with --checkpoint); "
+                                                 "all: every scene (a dataset never trained on; the default for a shipped model)")] = None,
     scenes: Annotated[Optional[int], typer.Option("--scenes", help="evaluate at most this many scenes per dataset", min=1)] = None,
     batch: Annotated[int, typer.Option("--batch", help="scenes per forward pass", min=1, max=4096)] = 8,
     device: Annotated[str, typer.Option("--device", help="cpu, cuda, cuda:N or auto")] = "cpu",
@@ -121,6 +142,12 @@ def evaluate(
 
     check_output_file(png, "--png")
     check_output_file(record, "--record")
+    if checkpoint is None:
+        checkpoint = shipped_checkpoint(data, gripper)
+        split = "all" if split is None else split
+    elif gripper is not None:
+        raise ConfigError("--gripper chooses a shipped model; with --checkpoint the checkpoint says its gripper")
+    split = "test" if split is None else split
     if split not in ("test", "all"):
         raise ConfigError(f"--split {split!r}: expected test or all")
     result = evaluate_datasets(data, checkpoint, split=split, max_scenes=scenes, batch=batch, device=device, workers=workers,
