@@ -112,13 +112,13 @@ def shipped_checkpoint(data: list[Path], gripper: str | None) -> Path:
 
     labelled = [set(read_layout(root).grippers) for root in data]
     common = sorted(set.intersection(*labelled)) if labelled else []
+    label = f"the datasets label {', '.join(common) if common else 'no gripper in common'}"
     if gripper is None:
         if len(common) != 1:
-            raise ConfigError("evaluate needs --checkpoint, or --gripper to take that gripper's shipped model; "
-                              f"the datasets label {', '.join(common) if common else 'no gripper in common'}")
+            raise ConfigError(f"evaluate needs --checkpoint, or --gripper to take that gripper's shipped model; {label}")
         gripper = common[0]
     elif gripper not in common:
-        raise ConfigError(f"--gripper {gripper!r}: the datasets label {', '.join(common) if common else 'no gripper in common'}")
+        raise ConfigError(f"--gripper {gripper!r}: {label}")
     return require_default_checkpoint(gripper, "evaluate needs --checkpoint")
 
 
