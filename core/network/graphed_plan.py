@@ -9,19 +9,21 @@ are `biggrasp.layers.top_layer_mask(view, scene)`, `plan_network`'s mask, found 
 
 - on the device, when the view has instance ids (all below `id_slots`) and no scene is given: its ids, its
   depth and its camera's numbers (`biggrasp.render.camera.device_camera_values`, one buffer that the approach
-  reads too) go in with the depth and the mask, and a graph between the network's and the decoding's computes
-  the mask (`biggrasp.layers_torch.top_layer_mask_of_ids`, the host's bit for bit); nothing waits for the host
-  between the network and the decoding:
+  reads too) go in with the depth and the mask, and a graph on a second CUDA stream computes the mask
+  (`biggrasp.layers_torch.top_layer_mask_of_ids`, the host's bit for bit) while the network's graph runs (it
+  reads the view, not the network's maps); nothing waits for the host between the network and the decoding:
 
-      copy depth -> replay network graph -> copy mask, ids, view depth, camera (prepared by the host while
-      the network runs) -> replay top-layer graph -> replay decoding graph [-> replay approach graph]
-      -> copy the K rows [and axes] back (the one sync) -> pose them on the host (`biggrasp.grasp_picking.poses_at`)
+      stream 1: copy depth -> network graph ---------------------------> decoding graph -> copy the K rows back
+                                                                       ^          [-> approach graph -> copy the axes back]
+      stream 2:   copy mask, ids, view depth, camera -> top-layer graph
+      host:     prepares stream 2's inputs while the network runs; waits for the rows and poses them
+                (`biggrasp.grasp_picking.poses_at`) [while the approach runs; waits for the axes]
 
 - on the host otherwise (a scene's geometry; a bare depth image, segmented by depth on the host; ids the
   device's flags do not hold), computed while the GPU runs the network and copied in before the decoding:
 
-      copy depth -> replay network graph -> copy mask -> (host: top-layer mask) -> copy it -> replay decoding graph
-      [-> replay approach graph] -> copy the K rows [and axes] back -> pose them on the host
+      stream 1: copy depth -> network graph -> decoding graph -> copy the K rows back [-> approach as above]
+      stream 2:   copy mask -> (host: top-layer mask) -> copy it ^
 
 The choice costs a pass or two over the ids on the host (any id inside the mask, their maximum);
 `top_layer_path` tells which way the last call took.
@@ -35,7 +37,8 @@ to ``depth`` (the view's camera, the config's radius and tilt limit: one graph s
 window is `approach_half_px` pixels each side, fixed when the planner is built (from `camera`,
 `approach_radius_m` and `nearest_depth_m`). Where a candidate's own window (`window_radii`) is wider, the
 device flags it in the axes' buffer; that call then poses the grasps with the host's `depth_approach` after
-the copy back, so that no result differs from `plan_network`'s silently. `approach_path` tells which way the
+the copy back, so that no result differs from `plan_network`'s silently. The rows come back before the approach
+graph is done, so the host poses the candidates (points and frames) while the device computes their axes. `approach_path` tells which way the
 last call took: ``device``, ``network`` (the predicted directions), or ``host (window beyond N px)``.
 
 On a CPU the same steps run without graphs on the same buffers (what the tests check against the reference
@@ -137,6 +140,7 @@ class GraphedPlanner:
         if branch_streams and self.device.type != "cuda":
             raise NetworkError(f"branch_streams needs a network on CUDA, not on {self.device}")
         self._streams = [torch.cuda.Stream(self.device) for _ in network.branches] if branch_streams else None
+        self._side = torch.cuda.Stream(self.device) if self.device.type == "cuda" else None  # the top-layer mask's, beside the network
         if self.device.type == "cuda":
             with torch.cuda.device(self.device):
                 self._capture()
@@ -245,53 +249,91 @@ class GraphedPlanner:
         approach = ApproachConfig() if approach is None else approach
         along_depth = approach.resolve(self.decoding) == "depth"  # ConfigError for a head that cannot
         with torch.cuda.device(self.device) if self.captured else contextlib.nullcontext():  # the graphs replay on that device's current stream
-            rows, axes = self._rows_of(view, depth, scene, approach if along_depth else None)
-        valid = rows[:, 1] > 0
-        picked, scores, values = unpack_rows(rows, self.shape[1], self.channels)  # copies the peaks' rows out of the buffer
-        vs, us = picked[:, 0], picked[:, 1]
-        ranked = RankedGrasps.of(poses_at(view, self.decoding, vs, us, values), vs, us, scores, values, self.decoding)
+            wait_rows, wait_axes = self._rows_of(view, depth, scene, approach if along_depth else None)
+            rows = wait_rows()
+            valid = rows[:, 1] > 0
+            picked, scores, values = unpack_rows(rows, self.shape[1], self.channels)  # copies the peaks' rows out of the buffer
+            vs, us = picked[:, 0], picked[:, 1]
+            ranked = RankedGrasps.of(poses_at(view, self.decoding, vs, us, values), vs, us, scores, values, self.decoding)
+            axes = wait_axes()  # the device computed them while the host posed the candidates
         if along_depth and not axes[valid, 3].any():
             self.approach_path = DEVICE_APPROACH
             return depth_approached_grasps(ranked, axes[valid, :3].astype(np.float32), view, self.decoding, T_world_robot)
         self.approach_path = f"host (window beyond {self.approach_half_px} px)" if along_depth else "network"
         return approached_grasps(ranked, view, view.depth if depth is None else depth, self.decoding, T_world_robot, approach)
 
-    def _rows_of(self, view: RenderedView, depth: np.ndarray | None, scene, approach: ApproachConfig | None) -> tuple[np.ndarray, np.ndarray | None]:
-        """The ranked rows of one image on the host and, with `approach` (the depth normal's), the (K, 4) axes
-        and overflow flags at them (views of the staging buffers on CUDA: read before the next call)."""
+    def _rows_of(self, view: RenderedView, depth: np.ndarray | None, scene, approach: ApproachConfig | None):
+        """Enqueue one image's steps; returns a function that waits for the ranked rows and gives them as on the
+        host ((K, ...) float64), and one that waits for the rest and gives, with `approach` (the depth normal's),
+        the (K, 4) axes and overflow flags at them (None without it). On CUDA they are views of the staging
+        buffers (read before the next call), and the rows come back before the approach step is done, so the
+        host poses the candidates while the device computes their axes."""
         self._load("depth", self._depth, self._image("depth", view.depth if depth is None else depth, np.float32))
+        depth_in = self._mark()
         self._step("network")  # it reads the depth alone: the host prepares the other inputs while the device runs it
-        self._load("mask", self._mask, self._image("view.mask", view.mask, bool))
-        self.top_layer_path = None if self._preferred is None else self._top_layer_path(view, scene)
-        if approach is not None or self.top_layer_path == DEVICE_MASK:
-            self._load("camera", self._camera, device_camera_values(view.camera))
-        if approach is not None:
-            self._load("z row", self._z_row, inverse_z_row(view.camera))
-            self._load("approach values", self._approach_values, approach_values(approach.radius_m, approach.max_tilt_rad, view.camera))
-        if self.top_layer_path == DEVICE_MASK:
-            self._load("ids", self._ids, np.asarray(view.object_ids).astype(np.int32, copy=False))  # ids_fit: no wrap-around
-            if depth is None:
-                self._view_depth.copy_(self._depth)
-            else:
-                self._load("view depth", self._view_depth, self._image("view.depth", view.depth, np.float32))
-        if self.top_layer_path == DEVICE_MASK:
-            self._step("top layer")
-        elif self._preferred is not None:
-            self._load("preferred", self._preferred, self._image("top-layer mask", top_layer_mask(view, scene), bool))  # while the GPU runs the network
+        with self._beside_network(depth_in):  # the mask's and approach's inputs and the top-layer mask, on a second stream
+            self._load("mask", self._mask, self._image("view.mask", view.mask, bool))
+            self.top_layer_path = None if self._preferred is None else self._top_layer_path(view, scene)
+            if approach is not None or self.top_layer_path == DEVICE_MASK:
+                self._load("camera", self._camera, device_camera_values(view.camera))
+            if approach is not None:
+                self._load("z row", self._z_row, inverse_z_row(view.camera))
+                self._load("approach values", self._approach_values, approach_values(approach.radius_m, approach.max_tilt_rad, view.camera))
+            if self.top_layer_path == DEVICE_MASK:
+                self._load("ids", self._ids, np.asarray(view.object_ids).astype(np.int32, copy=False))  # ids_fit: no wrap-around
+                if depth is None:
+                    self._view_depth.copy_(self._depth)
+                else:
+                    self._load("view depth", self._view_depth, self._image("view.depth", view.depth, np.float32))
+                self._step("top layer")
+            elif self._preferred is not None:
+                self._load("preferred", self._preferred, self._image("top-layer mask", top_layer_mask(view, scene), bool))  # while the GPU runs the network
         self._step("decoding")
         self._approach_on_device = approach is not None
+        if not self.captured:
+            if approach is not None:
+                self._step("approach")
+            return (lambda: self._rows.numpy()), (lambda: None if approach is None else self._approach.numpy())
+        rows = self._staging["rows"]
+        rows.copy_(self._rows, non_blocking=True)
+        rows_back = self._mark()
+        axes = None
         if approach is not None:
             self._step("approach")
-        if self.captured:
-            rows = self._staging["rows"]
-            rows.copy_(self._rows, non_blocking=True)
-            axes = None
-            if approach is not None:
-                axes = self._staging["approach"]
-                axes.copy_(self._approach, non_blocking=True)
-            torch.cuda.current_stream(self.device).synchronize()
-            return rows.numpy(), None if axes is None else axes.numpy()
-        return self._rows.numpy(), None if approach is None else self._approach.numpy()
+            axes = self._staging["approach"]
+            axes.copy_(self._approach, non_blocking=True)
+        stream = torch.cuda.current_stream(self.device)
+
+        def wait_rows() -> np.ndarray:
+            rows_back.synchronize()
+            return rows.numpy()
+
+        def wait_axes() -> np.ndarray | None:
+            stream.synchronize()
+            return None if axes is None else axes.numpy()
+
+        return wait_rows, wait_axes
+
+    def _mark(self) -> torch.cuda.Event | None:
+        """On CUDA, an event recorded on the current stream at this point of its work (None on the CPU)."""
+        if not self.captured:
+            return None
+        event = torch.cuda.Event()
+        event.record()
+        return event
+
+    @contextlib.contextmanager
+    def _beside_network(self, after: torch.cuda.Event | None):
+        """On CUDA, work enqueued inside runs on the planner's second stream once the current stream has reached
+        `after` (the depth's copy, before the network's graph), so beside the network, and the current stream
+        waits for all of it afterwards (the decoding reads what it made); on the CPU, in line."""
+        if not self.captured:
+            yield
+            return
+        self._side.wait_event(after)
+        with torch.cuda.stream(self._side):
+            yield
+        torch.cuda.current_stream(self.device).wait_stream(self._side)
 
     def _top_layer_path(self, view: RenderedView, scene) -> str:
         """`DEVICE_MASK` where the device's mask (`biggrasp.layers_torch.top_layer_mask_of_ids`) is the host's
@@ -315,13 +357,15 @@ class GraphedPlanner:
             self._steps()[name]()
 
     def replay(self) -> None:
-        """The steps of the last `plan` call again (the network, the top-layer mask where it was the device's,
-        the decoding, the depth-normal approach where it ran) on its static inputs, without its copies, its host work or a wait for the device: the
-        device's share of a call, for benchmarks to time."""
+        """The steps of the last `plan` call again (the network, beside it the top-layer mask where it was the
+        device's, then the decoding and the depth-normal approach where it ran) on its static inputs, without its
+        copies, its host work or a wait for the device: the device's share of a call, for benchmarks to time."""
         with torch.cuda.device(self.device) if self.captured else contextlib.nullcontext():
+            start = self._mark()
             self._step("network")
-            if self.top_layer_path == DEVICE_MASK:
-                self._step("top layer")
+            with self._beside_network(start):
+                if self.top_layer_path == DEVICE_MASK:
+                    self._step("top layer")
             self._step("decoding")
             if self._approach_on_device:
                 self._step("approach")
