@@ -213,9 +213,15 @@ def test_poses_must_be_g_by_3_unit_and_pointing_up() -> None:
     from biggrasp.render.heightfield import HeightField
 
     field = HeightField(np.zeros((8, 8), np.float32), np.ones((8, 8), np.int32), np.zeros(2), 0.01)
-    for points, axes in ((np.zeros((1, 2)), np.zeros((1, 2))), (np.zeros((1, 3)), np.array([[0.0, 0.0, -1.0]])), (np.zeros((1, 3)), np.array([[0.0, 0.0, 2.0]]))):
-        with pytest.raises(ValueError):
+    up = np.array([[0.0, 0.0, 1.0]] * 3)
+    for points, axes, message in ((np.zeros((1, 2)), np.zeros((1, 2)), "must both be"), (np.zeros((1, 3)), np.array([[0.0, 0.0, -1.0]]), "pointing up"),
+                                  (np.zeros((1, 3)), np.array([[0.0, 0.0, 2.0]]), "unit vectors"), (np.zeros((3, 3)), up + [[0, 0, 0], [0, 0, 1e-3], [0, 0, 0]], "unit vectors"),
+                                  (np.zeros((3, 3)), up + [[0, 0, 0], [0.1, 0, -0.01], [0, 0, 0]], "unit vectors"), (np.zeros((3, 3)), up * [[1], [np.nan], [1]], "finite"),
+                                  (np.array([[0.0, 0.0, 0.0], [0.0, np.inf, 0.0], [0.0, 0.0, 0.0]]), up, "finite")):
+        with pytest.raises(ValueError, match=message):
             evaluate_grasps(field, points, axes, ChameleonSpec())
+    # lengths within 1e-4 of 1 are unit
+    assert len(evaluate_grasps(field, np.zeros((3, 3)), up + [[0, 0, 0], [0, 0, 5e-5], [0, 0, -5e-5]], ChameleonSpec()).force_z_n) == 3
 
 
 def _biggrasp(*args):
