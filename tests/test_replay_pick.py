@@ -216,7 +216,7 @@ def test_resimulate_reports_a_tampered_record_as_different(server, picked, tmp_p
     attempt0 = by_what["chameleon_dhef / centroid round 0 (seed 3) attempt 0"]
     assert [c.name for c in attempt0.comparisons if not c.identical] == ["planner's grasp", "attempt"]
     assert "cannot be attempted" in attempt0.comparisons[-1].detail
-    later = [c for c in checks if c.what.endswith(("attempt 1", "attempt 2"))]
+    later = [c for c in checks if c.what.startswith("chameleon_dhef / centroid round 0 (seed 3) attempt ") and not c.what.endswith(" attempt 0")]
     assert len(later) == len(pile.attempts) - 1 and all(c.comparisons[0].detail.startswith("not re-run") for c in later)
 
     def pile_moved(topic, data):  # the recorded pile's first object moved 5 mm along x

@@ -201,3 +201,71 @@ def test_the_depth_approach_is_refused_where_it_does_not_apply(checkpoints):
         make_planner(f"bignet:{checkpoints / 'jaw.safetensors'}", "jaw", approach="depth")
     with pytest.raises(ConfigError, match="source"):
         make_planner(f"bignet:{checkpoints / 'chameleon.safetensors'}", "chameleon_dhef", approach="labels")
+
+
+def test_a_pile_is_unchanged_while_no_object_moves_2_mm_or_turns_2_degrees():
+    from biggrasp.sim.rounds import pile_unchanged
+
+    def turned(degrees: float, shift=(0.0, 0.0, 0.0)) -> np.ndarray:
+        c, s = np.cos(np.radians(degrees)), np.sin(np.radians(degrees))
+        T = np.eye(4)
+        T[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+        T[:3, 3] = np.add([0.1, 0.0, 0.05], shift)
+        return T
+
+    before = {1: turned(30.0), 2: turned(0.0, (0.2, 0.0, 0.0))}
+    assert pile_unchanged(before, {1: turned(31.9), 2: turned(0.0, (0.2, 0.0019, 0.0))})
+    assert not pile_unchanged(before, {1: turned(32.1), 2: before[2]})
+    assert not pile_unchanged(before, {1: before[1], 2: turned(0.0, (0.2, 0.0, 0.0021))})
+    assert not pile_unchanged(before, {1: before[1]})  # an object gone (picked or fallen off)
+
+
+def test_planners_keep_off_the_spot_of_a_grasp_that_failed_on_the_same_pile(labelled):
+    from biggrasp.sim.rounds import RETRY_DISTANCE_M, retry_exclusion, still_failed
+
+    scene, view, executor, labels = labelled
+    rng = np.random.default_rng(0)
+    assert retry_exclusion(view, []) is None
+    for planner in (OraclePlanner(), CentroidPlanner()):
+        first = planner.choose(view, scene, executor.model, executor, rng).grasp
+        # a failure that moved nothing is remembered; after a success or where the pile moved, none is
+        poses = {1: np.eye(4), 2: np.eye(4)}
+        moved = {1: np.eye(4), 2: np.eye(4) + np.pad(np.full((3, 1), 0.01), ((0, 1), (3, 0)))}
+        failed = still_failed([], first, False, poses, poses)
+        assert failed == [first] and still_failed(failed, first, True, poses, poses) == [] and still_failed(failed, first, False, poses, moved) == []
+        exclude = retry_exclusion(view, failed)
+        points = view.points_world()
+        near = np.linalg.norm(points - first.point, axis=-1) <= RETRY_DISTANCE_M
+        np.testing.assert_array_equal(exclude, near & (view.object_ids == first.object_id))
+        assert exclude[first.pixel[1], first.pixel[0]] and exclude.sum() > 20  # the pixel and the disc around it on its object
+        again = planner.choose(view, scene, executor.model, executor, rng, exclude=exclude).grasp
+        u, v = again.pixel
+        assert not exclude[v, u] and np.linalg.norm(again.point - first.point) > RETRY_DISTANCE_M - 1e-3
+    # the random planner draws from the pixels left
+    exclude = view.mask.copy()
+    v, u = np.nonzero(view.mask)
+    exclude[v[7], u[7]] = False
+    assert RandomPlanner().choose(view, scene, executor.model, executor, rng, exclude=exclude).grasp.pixel == (int(u[7]), int(v[7]))
+    assert OraclePlanner().choose(view, scene, executor.model, executor, rng, exclude=view.mask).grasp is None
+    with pytest.raises(ValueError, match="exclude must be"):
+        RandomPlanner().choose(view, scene, executor.model, executor, rng, exclude=np.zeros((3, 3), bool))
+
+
+def test_a_round_does_not_try_a_grasp_again_on_the_pile_it_failed_on(registry, pose_cache):
+    """The demo's pile for the suction cup: the oracle's second grasp is out of reach (nothing moves); the
+    attempt after it is another grasp, away from that one."""
+    from biggrasp.pipeline import ScenePipeline
+    from biggrasp.plugins.suction.executor import SuctionExecutor
+    from biggrasp.plugins.suction.spec import SuctionSpec
+    from biggrasp.sim.benchmark import pile_pipeline_config
+    from biggrasp.sim.rounds import RETRY_DISTANCE_M, declutter_round
+
+    pipeline = ScenePipeline(pile_pipeline_config({"kind": "builtin", "cache_dir": str(pose_cache)}, "stacked", 4, "cpu"), registry)
+    executor = SuctionExecutor(SuctionSpec())
+    result = declutter_round(pipeline, pipeline.scene(0), executor.model, executor, OraclePlanner(), seed=0)
+    reasons = [a.result.reason for a in result.attempts]
+    assert "unreachable" in reasons, reasons
+    for before, after in zip(result.attempts, result.attempts[1:]):
+        if before.result.reason == "unreachable":
+            a, b = before.result.grasp, after.result.grasp
+            assert np.linalg.norm(np.asarray(a.point) - np.asarray(b.point)) > RETRY_DISTANCE_M - 1e-3 or a.object_id != b.object_id

@@ -125,6 +125,7 @@ def _rerun_round(pile: PickRound, cell: _Cell, checks: list[StepCheck]) -> None:
     from biggrasp.sim.benchmark import make_executor
     from biggrasp.sim.pick import PickConfig, PickSimulation, _json_ready
     from biggrasp.sim.planners import make_planner
+    from biggrasp.sim.rounds import retry_exclusion, still_failed
 
     config = cell.config
     label = f"{pile.gripper} / {pile.planner} round {pile.round} (seed {pile.seed})"
@@ -157,6 +158,7 @@ def _rerun_round(pile: PickRound, cell: _Cell, checks: list[StepCheck]) -> None:
     sim = PickSimulation(scene, cell.pipeline.collision_parts, executor, PickConfig(sample_s=config.sample_s))
     pile_check = check
     successes: list[bool] = []
+    failed: list = []  # as `declutter_round` keeps them: the grasps that failed on the pile as it still is
     for k, attempt in enumerate(pile.attempts):
         outcome = attempt.outcome or {}
         check = StepCheck(len(checks), f"{label} attempt {attempt.attempt}")
@@ -165,7 +167,7 @@ def _rerun_round(pile: PickRound, cell: _Cell, checks: list[StepCheck]) -> None:
         view = cell.pipeline.render(now)
         if attempt.depth is not None:
             check.comparisons.append(compare_arrays("planner's view (depth)", attempt.depth, view.depth))
-        choice = planner.choose(view, now, model, executor, rng)
+        choice = planner.choose(view, now, model, executor, rng, exclude=retry_exclusion(view, failed))
         chosen = None if choice.grasp is None else choice.grasp.summary()
         check.comparisons.append(compare_json("planner's grasp", outcome.get("grasp"), chosen))
         check.comparisons.append(compare_json("labelled pixels", outcome.get("labelled"), choice.labelled))
@@ -174,7 +176,9 @@ def _rerun_round(pile: PickRound, cell: _Cell, checks: list[StepCheck]) -> None:
         except (KeyError, TypeError, ValueError, IndexError) as err:
             check.comparisons.append(Comparison("attempt", False, f"the recorded grasp cannot be attempted ({type(err).__name__}: {err})"))
             return skip(f"attempt {attempt.attempt} before it could not be re-run", pile.attempts[k + 1 :])
+        before = sim.object_poses()
         result = sim.pick(grasp)
+        failed = still_failed(failed, grasp, result.success, before, sim.object_poses())
         successes.append(result.success)
         computed = _json_ready(result.summary())
         check.comparisons.append(compare_json("outcome (success)", outcome.get("success"), computed["success"]))
@@ -185,14 +189,14 @@ def _rerun_round(pile: PickRound, cell: _Cell, checks: list[StepCheck]) -> None:
         if attempt.samples:
             check.comparisons.append(_samples(attempt, result.samples))
     limit = 2 * len(document.objects) if config.max_attempts is None else config.max_attempts
-    end = _round_end(successes, limit, sim, cell.pipeline, planner, model, executor, rng)
+    end = _round_end(successes, limit, sim, cell.pipeline, planner, model, executor, rng, failed)
     pile_check.comparisons.append(compare_json("how the round ended", pile.data.get("end"), end))
 
 
-def _round_end(successes: list[bool], limit: int, sim, pipeline, planner, model, executor, rng) -> str:
+def _round_end(successes: list[bool], limit: int, sim, pipeline, planner, model, executor, rng, failed: list) -> str:
     """Why `declutter_round` would end the round after these attempts (its rules, in its order); "another
     attempt" when it would go on."""
-    from biggrasp.sim.rounds import ATTEMPT_LIMIT, CLEAR, NO_GRASP, TWO_FAILURES
+    from biggrasp.sim.rounds import ATTEMPT_LIMIT, CLEAR, NO_GRASP, TWO_FAILURES, retry_exclusion
 
     if len(successes) >= 2 and not successes[-1] and not successes[-2]:
         return TWO_FAILURES
@@ -201,7 +205,8 @@ def _round_end(successes: list[bool], limit: int, sim, pipeline, planner, model,
     if len(successes) >= limit:
         return ATTEMPT_LIMIT
     now = sim.scene()
-    choice = planner.choose(pipeline.render(now), now, model, executor, rng)
+    view = pipeline.render(now)
+    choice = planner.choose(view, now, model, executor, rng, exclude=retry_exclusion(view, failed))
     return NO_GRASP if choice.grasp is None else "another attempt"
 
 

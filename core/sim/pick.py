@@ -169,6 +169,10 @@ class PickSimulation:
     def remaining(self) -> list[int]:
         return sorted(self.world.bodies)
 
+    def object_poses(self) -> dict[int, np.ndarray]:
+        """Object id -> (4, 4) world pose of every object still in the pile."""
+        return {int(oid): np.asarray(b.T(), dtype=np.float64) for oid, b in self.world.bodies.items()}
+
     def _state(self, stage: str, start_sim: float) -> dict:
         world = self.world
         return {"stage": stage, "time_s": world.time_s - start_sim, "q": [float(v) for v in world.q()],

@@ -22,6 +22,9 @@ mask cut down to them), and turns the one it prefers into a `Grasp` through the 
   from the depth alone); ``approach="network"`` keeps the predicted direction. The contact model evaluates
   that pose for the executor (as it does wherever the arm ends up), and a predicted gripping step (a
   ``step`` map) sets how deep the gripper goes. One pixel's pose evaluated.
+
+Every planner takes an ``exclude`` mask, the pixels it must not choose (`biggrasp.sim.rounds.retry_exclusion`:
+around grasps that failed on the pile as it still is); without one (None) each chooses exactly as above.
 """
 
 from __future__ import annotations
@@ -54,9 +57,20 @@ class Planner(Protocol):
 
     name: str
 
-    def choose(self, view: RenderedView, scene: Scene, model, executor: Executor, rng: np.random.Generator) -> Choice:
-        """The grasp to attempt on `scene` as `view` shows it, from `model`'s labels of some pixels."""
+    def choose(self, view: RenderedView, scene: Scene, model, executor: Executor, rng: np.random.Generator,
+               exclude: np.ndarray | None = None) -> Choice:
+        """The grasp to attempt on `scene` as `view` shows it, from `model`'s labels of some pixels, at none of
+        the pixels where `exclude` ((H, W) bool, or None) is True."""
         ...
+
+
+def allowed(view: RenderedView, exclude: np.ndarray | None) -> np.ndarray:
+    """(H, W) bool: the view's foreground less the `exclude`d pixels."""
+    if exclude is None:
+        return view.mask
+    if exclude.shape != view.mask.shape:
+        raise ValueError(f"exclude must be {view.mask.shape}, got {exclude.shape}")
+    return view.mask & ~exclude
 
 
 def label_pixels(model, view: RenderedView, scene: Scene, pixels: np.ndarray) -> LabelMaps:
@@ -75,9 +89,10 @@ def grasp_of(labels: LabelMaps, view: RenderedView, executor: Executor, v: int, 
     return dataclasses.replace(grasp, object_id=int(view.object_ids[v, u]), pixel=(int(u), int(v)), quality=float(labels.maps["quality"][v, u]))
 
 
-def top_object(view: RenderedView, scene: Scene, min_pixels: int = 20) -> int:
-    """The visible object (at least `min_pixels` in view) whose mass centre is highest; 0 when none."""
-    ids, counts = np.unique(view.object_ids[view.mask], return_counts=True)
+def top_object(view: RenderedView, scene: Scene, min_pixels: int = 20, mask: np.ndarray | None = None) -> int:
+    """The visible object (at least `min_pixels` in view, or in `mask` where given) whose mass centre is
+    highest; 0 when none."""
+    ids, counts = np.unique(view.object_ids[view.mask if mask is None else mask], return_counts=True)
     visible = {int(i) for i, c in zip(ids, counts) if c >= min_pixels}
     centres = {oid: c for oid, c in scene.centres_of_mass().items() if oid in visible}
     if not centres:
@@ -90,8 +105,8 @@ class RandomPlanner:
 
     name = "random"
 
-    def choose(self, view, scene, model, executor, rng) -> Choice:
-        v, u = np.nonzero(view.mask)
+    def choose(self, view, scene, model, executor, rng, exclude=None) -> Choice:
+        v, u = np.nonzero(allowed(view, exclude))
         if len(v) == 0:
             return Choice(None, 0)
         k = int(rng.integers(len(v)))
@@ -109,8 +124,8 @@ class CentroidPlanner:
     def __init__(self, radius_px: float = 10.0) -> None:
         self.radius_px = float(radius_px)
 
-    def choose(self, view, scene, model, executor, rng) -> Choice:
-        candidates = centroid_candidates(view, scene, self.radius_px)
+    def choose(self, view, scene, model, executor, rng, exclude=None) -> Choice:
+        candidates = centroid_candidates(view, scene, self.radius_px, exclude)
         if candidates is None:
             return Choice(None, 0)
         v, u = candidates
@@ -121,15 +136,16 @@ class CentroidPlanner:
         return Choice(grasp_of(labels, view, executor, int(v[k]), int(u[k])), len(v))
 
 
-def centroid_candidates(view: RenderedView, scene: Scene, radius_px: float = 10.0) -> tuple[np.ndarray, np.ndarray] | None:
+def centroid_candidates(view: RenderedView, scene: Scene, radius_px: float = 10.0, exclude: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """The pixels (v, u) the centroid planner chooses among: the top object's pixels within `radius_px` of
     its mass centre's image, or its one pixel nearest that image when none is that close; None when no
-    object is in view."""
-    oid = top_object(view, scene)
+    object is in view. Pixels where `exclude` is True count as not in view."""
+    mask = allowed(view, exclude)
+    oid = top_object(view, scene, mask=mask)
     if oid == 0:
         return None
     centre = view.camera.project(np.asarray(scene.centres_of_mass()[oid])[None])[0]
-    v, u = np.nonzero(view.object_ids == oid)
+    v, u = np.nonzero((view.object_ids == oid) & mask)
     distance = np.hypot(u - centre[0], v - centre[1])
     near = distance <= radius_px
     if not near.any():
@@ -148,11 +164,11 @@ class OraclePlanner:
     def __init__(self, prefer_top_layer: bool = False) -> None:
         self.prefer_top_layer = bool(prefer_top_layer)
 
-    def choose(self, view, scene, model, executor, rng) -> Choice:
-        if not view.mask.any():
+    def choose(self, view, scene, model, executor, rng, exclude=None) -> Choice:
+        if not allowed(view, exclude).any():
             return Choice(None, 0)
         labels = model.label(view, scene)
-        v, u = np.nonzero(labels.mask)
+        v, u = np.nonzero(labels.mask if exclude is None else labels.mask & ~exclude)
         quality = np.asarray(labels.maps["quality"][v, u], dtype=np.float64)
         holds = np.asarray(labels.maps["holds"][v, u]) > 0.5 if "holds" in labels.maps else np.zeros(len(v), bool)
         top = np.zeros(len(v), bool)
@@ -189,11 +205,11 @@ class BigNetPlanner:
             raise ConfigError(f"planner 'bignet': {self.checkpoint} was trained for gripper {self.network.gripper!r}, not {gripper!r}")
         self.approach.resolve(self.network.head.decoding)  # 'depth' for a head it does not apply to is refused here
 
-    def choose(self, view, scene, model, executor, rng) -> Choice:
+    def choose(self, view, scene, model, executor, rng, exclude=None) -> Choice:
         from biggrasp.grasp_picking import pick_grasps
         from biggrasp.network.plan import STEP_MAP, network_outputs, with_approach
 
-        if not view.mask.any():
+        if not allowed(view, exclude).any():
             return Choice(None, 0)
         maps = network_outputs(self.network, view.depth)
         decoding = self.network.head.decoding
@@ -202,7 +218,8 @@ class BigNetPlanner:
             from biggrasp.layers import top_layer_mask
 
             preferred = top_layer_mask(view, scene)
-        ranked = pick_grasps(maps, view.mask, view, decoding.with_updates(max_grasps=1), preferred, extra_maps=(STEP_MAP,))
+        # the decoding's best peak among the allowed pixels (its quality smoothed over them, as over the foreground)
+        ranked = pick_grasps(maps, allowed(view, exclude), view, decoding.with_updates(max_grasps=1), preferred, extra_maps=(STEP_MAP,))
         if len(ranked.pixels) == 0:
             return Choice(None, 0)
         ranked = with_approach(ranked, view.depth, view.camera, decoding, self.approach)
