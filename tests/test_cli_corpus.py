@@ -145,6 +145,7 @@ CASES: list[Case] = [
     c("scene", "--out", "{d}/a_file/s.json"),
     c("scene", "--out", "/proc/biggrasp/s.json"),
     c("scene", "--out", "{o}/s.json", "--record", "{d}/a_folder"),
+    c("scene", "--out", "{o}/s.mcap", contains="the same file as --out"),
     # --- render
     c("render"),
     c("render", "{d}/scene.json"),
@@ -166,6 +167,9 @@ CASES: list[Case] = [
     c("render", "{d}/scene.json", "--out", "/proc/biggrasp/v.npz"),
     c("render", "{d}/scene.json", "--out", "{o}/v.npz", "--record", "{d}/a_folder"),
     c("render", "{d}/scene.json", "--out", "{d}/a_file/v.npz"),
+    c("render", "{d}/scene.json", "--out", "{o}/v.json", contains="name a .npz file"),
+    c("render", "{d}/scene.json", "--out", "{o}/v.npz", "--png", "{o}/v.txt", contains="'.txt' is no picture format"),
+    c("render", "{d}/scene.json", "--out", "{o}/v.npz", "--record", "{d}/scene.json", contains="the same file as the scene document"),
     # --- label
     c("label"),
     c("label", "{d}/scene.json"),
@@ -194,6 +198,7 @@ CASES: list[Case] = [
     c("label", "{d}/scene.json", "--out", "{o}/l.npz", "--gripper", "jaw", "--set", "grasp_depth_m=0.5", contains="grasp_depth_m"),
     c("label", "{d}/scene.json", "--out", "{o}/l.npz", "--gripper", "jaw", "--approach", "sideways", contains="approach"),
     c("label", "{d}/scene.json", "--out", "{d}/a_folder", contains="is a folder"),
+    c("label", "{d}/scene.json", "--out", "{o}/l.npz", "--png", "{o}/l", contains="no file suffix"),
     # --- grasp
     c("grasp"),
     c("grasp", "--mesh", "{d}/cylinder.stl"),
@@ -303,6 +308,7 @@ CASES: list[Case] = [
     c("dataset", "info", "{d}/ds", "--seed", BIG),
     c("dataset", "info", "{d}/ds", "--png", "{d}/a_folder"),
     c("dataset", "info", "{d}/ds", "--png", "/proc/biggrasp/p.png"),
+    c("dataset", "info", "{d}/ds", "--png", "{o}/p.txt", contains="'.txt' is no picture format"),
     c("dataset", "verify"),
     c("dataset", "verify", "{d}/no_such_dataset", expect=1),
     c("dataset", "verify", "{d}/a_folder", expect=1),
@@ -391,6 +397,7 @@ CASES: list[Case] = [
     c("evaluate", "--data", "{d}/ds", "--checkpoint", "{d}/a_folder", "--batch", "0"),
     c("evaluate", "--data", "{d}/ds", "--checkpoint", "{d}/a_folder", "--png", "{d}/a_folder"),
     c("evaluate", "--data", "{d}/ds", "--checkpoint", "{d}/a_folder", "--device", "bogus"),
+    c("evaluate", "--data", "{d}/ds", "--png", "{o}/fig8.txt", contains="'.txt' is no picture format"),
     c("plan", contains="give one input"),
     c("plan", "--scene", "{d}/scene.json", contains="--planner network needs --checkpoint"),
     c("plan", "--scene", "{d}/scene.json", "--planner", "bogus", contains="--planner 'bogus'"),

@@ -95,6 +95,50 @@ def check_output_file(path: Path | None, option: str) -> Path | None:
     return path
 
 
+def check_picture_file(path: Path | None, option: str = "--png") -> Path | None:
+    """`path` if `check_output_file` passes it and matplotlib writes pictures of its suffix there (``.png``,
+    ``.jpg``, ``.pdf``, ...): a name without a suffix would be written as NAME.png, and an unknown suffix would
+    fail only after the command's work is done."""
+    if path is None:
+        return None
+    check_output_file(path, option)
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    kinds = FigureCanvasBase.get_supported_filetypes()
+    if not path.suffix:
+        raise ConfigError(f"{option} {path}: no file suffix (the picture would be written as {path.name}.png); name a .png file")
+    if path.suffix.lower().lstrip(".") not in kinds:
+        raise ConfigError(f"{option} {path}: {path.suffix!r} is no picture format matplotlib writes; name a .png file "
+                          f"(or .{', .'.join(sorted(set(kinds) - {'png'}))})")
+    return path
+
+
+def check_npz_file(path: Path, option: str = "--out") -> Path:
+    """`path` if `check_output_file` passes it and it ends in ``.npz``: NumPy would write any other name as
+    NAME.npz, a file the command's report would not name."""
+    check_output_file(path, option)
+    if path.suffix.lower() != ".npz":
+        raise ConfigError(f"{option} {path}: NumPy archives end in .npz (this one would be written as {path.name}.npz); name a .npz file")
+    return path
+
+
+def check_distinct_files(outputs: dict[str, Path | None], inputs: dict[str, Path | None] | None = None) -> None:
+    """ConfigError when two outputs of one command are the same file (the second write would replace the first)
+    or an output is a file the command reads (it would be overwritten). Keys are what the message calls each
+    path (an option, or e.g. "the scene document"); None values are options not given."""
+    seen: dict[Path, str] = {}
+    for what, path in (inputs or {}).items():
+        if path is not None:
+            seen.setdefault(path.resolve(), f"{what}, which this command reads")
+    for what, path in outputs.items():
+        if path is None:
+            continue
+        key = path.resolve()
+        if key in seen:
+            raise ConfigError(f"{what} {path}: the same file as {seen[key]}; name another file")
+        seen[key] = what
+
+
 def check_output_dir(path: Path, option: str) -> Path:
     """`path` if it is, or can be created as, a writable folder."""
     if path.exists() and not path.is_dir():

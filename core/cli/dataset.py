@@ -9,7 +9,7 @@ from typing import Annotated, Optional
 import typer
 from rich.console import Console
 
-from biggrasp.cli.checks import check_output_file
+from biggrasp.cli.checks import check_picture_file
 from biggrasp.seeds import MAX_SEED
 
 dataset_app = typer.Typer(add_completion=False, no_args_is_help=True, help="Inspect and verify datasets made by 'biggrasp generate'.")
@@ -30,7 +30,7 @@ def info(
     """Counts (scenes, grasps per gripper), value histograms and disk size."""
     from biggrasp.data.info import dataset_info, save_samples_png
 
-    check_output_file(png, "--png")
+    check_picture_file(png, "--png")
     summary = dataset_info(directory, seed=seed)
     if png is not None and summary["finished_scenes"]:
         save_samples_png(directory, png, count=samples, seed=seed)

@@ -16,7 +16,8 @@ from typing import Annotated, Optional
 import typer
 from rich.console import Console
 
-from biggrasp.cli.checks import bound_numbers, check_device, check_output_dir, check_output_file, parse_grippers
+from biggrasp.cli.checks import (bound_numbers, check_device, check_distinct_files, check_npz_file, check_output_dir, check_output_file,
+                                 check_picture_file, parse_grippers)
 from biggrasp.cli.failures import report_failure
 from biggrasp.errors import ConfigError
 from biggrasp.seeds import MAX_SEED, check_seed
@@ -100,7 +101,9 @@ def scene(
     from biggrasp.record.topics import log_scene
 
     check_output_file(out_path, "--out")
+    record_option = _record_option(record)
     record = check_output_file(record or out_path.with_suffix(".mcap"), "--record")
+    check_distinct_files({"--out": out_path, record_option: record})
     cfg = _pipeline_config(scenario, objects, config, settle=settle)
     with Recorder(record, command="scene", config=cfg.model_dump(mode="json"), seed=seed, argv=sys.argv) as rec:
         pipeline = ScenePipeline(cfg, load_registry())
@@ -135,9 +138,11 @@ def render(
     from biggrasp.record.topics import log_scene, log_view
     from biggrasp.scene.document import SceneDocument
 
-    check_output_file(out_path, "--out")
-    check_output_file(png, "--png")
+    check_npz_file(out_path, "--out")
+    check_picture_file(png, "--png")
+    record_option = _record_option(record)
     record = check_output_file(record or out_path.with_suffix(".mcap"), "--record")
+    check_distinct_files({"--out": out_path, "--png": png, record_option: record}, {"the scene document": scene_path})
     check_device(device)
     document = SceneDocument.load(scene_path)
     camera = document.camera_config()  # the image size (and focal length, noise) the scene was made with
@@ -175,6 +180,11 @@ def render(
         if png is not None:
             save_view_png(view, png, title=f"{scene_path.name}: {len(document.objects)} objects")
     out.print(f"{out_path}: {view.shape[1]} x {view.shape[0]} px, {int(view.mask.sum())} object pixels; record {record}" + (f"; picture {png}" if png else ""))
+
+
+def _record_option(record: Path | None) -> str:
+    """What messages call the run record: the option, or the default it takes when not given."""
+    return "--record" if record is not None else "the run record (--out with the suffix .mcap)"
 
 
 GripperOpt = Annotated[str, typer.Option("--gripper", help="registered gripper (see 'biggrasp plugins')")]
@@ -254,6 +264,7 @@ def grasp(
             raise ConfigError(f"--approach {' '.join(str(v) for v in approach)}: the axis must point up (AZ > 0), away from the table")
         axis = axis / np.linalg.norm(axis)
     check_output_file(record, "--record")
+    check_distinct_files({"--record": record}, {"--mesh": mesh, "--scene": scene_path})
     registry = load_registry()
     definition, spec = _gripper_spec(registry, gripper, sets)
     if mesh is not None:
@@ -314,9 +325,11 @@ def label(
     from biggrasp.scene.document import SceneDocument
     from biggrasp.scene.scene import resolve_scene
 
-    check_output_file(out_path, "--out")
-    check_output_file(png, "--png")
+    check_npz_file(out_path, "--out")
+    check_picture_file(png, "--png")
+    record_option = _record_option(record)
     record = check_output_file(record or out_path.with_suffix(".mcap"), "--record")
+    check_distinct_files({"--out": out_path, "--png": png, record_option: record}, {"the scene document": scene_path})
     check_device(device)
     document = SceneDocument.load(scene_path)
     registry = load_registry()

@@ -14,7 +14,7 @@ from typing import Annotated, Optional
 import typer
 from rich.console import Console
 
-from biggrasp.cli.checks import check_output_dir, check_output_file
+from biggrasp.cli.checks import check_distinct_files, check_output_dir, check_output_file, check_picture_file
 from biggrasp.errors import ConfigError
 from biggrasp.seeds import MAX_SEED
 
@@ -140,8 +140,9 @@ def evaluate(
     """Prediction errors over foreground pixels (eq. 25) per dataset, beside the paper's Table II."""
     from biggrasp.network.evaluate import evaluate_datasets, table_rows
 
-    check_output_file(png, "--png")
+    check_picture_file(png, "--png")
     check_output_file(record, "--record")
+    check_distinct_files({"--png": png, "--record": record}, {"--checkpoint": checkpoint})
     if checkpoint is None:
         checkpoint = shipped_checkpoint(data, gripper)
         split = "all" if split is None else split

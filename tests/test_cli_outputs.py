@@ -1,0 +1,94 @@
+"""Output paths a command would write wrongly: a picture suffix matplotlib cannot write (found only after the
+work), an archive name NumPy would change, and an output that is another output or an input of the same
+command (which it would overwrite). Each is refused up front, in one line naming the option and the file,
+and the files already there are left as they were."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from biggrasp.cli.main import run as cli_run
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory) -> Path:
+    """A small dropped (not settled) built-in scene document."""
+    d = tmp_path_factory.mktemp("outputs")
+    config = d / "pipeline.json"
+    config.write_text(json.dumps({"clutter": {"table_size_m": 0.15, "min_objects": 1, "max_objects": 2},
+                                  "camera": {"width_px": 64, "height_px": 64, "focal_px": 140.0}, "settle": {"engine": "none"}}))
+    assert cli_run(["scene", "--out", str(d / "scene.json"), "--config", str(config), "--seed", "1"]) == 0
+    return d / "scene.json"
+
+
+def _refused(capsys, argv: list[str]) -> str:
+    """The one error line of a command that must exit with status 2."""
+    capsys.readouterr()
+    assert cli_run(argv) == 2
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.startswith("error:")]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
+
+
+@pytest.mark.parametrize("command", ["render", "label"])
+def test_a_picture_suffix_matplotlib_cannot_write_is_refused_before_any_work(scene, tmp_path, capsys, command):
+    gripper = ["--gripper", "jaw"] if command == "label" else []
+    line = _refused(capsys, [command, str(scene), "--out", str(tmp_path / "v.npz"), "--png", str(tmp_path / "v.txt"), *gripper])
+    assert "--png" in line and "v.txt" in line and "'.txt' is no picture format" in line and ".png" in line
+    line = _refused(capsys, [command, str(scene), "--out", str(tmp_path / "v.npz"), "--png", str(tmp_path / "view"), *gripper])
+    assert "no file suffix" in line and "view.png" in line
+    assert not list(tmp_path.iterdir())  # nothing written: no arrays, no record
+    capsys.readouterr()
+    assert cli_run([command, str(scene), "--out", str(tmp_path / "v.npz"), "--png", str(tmp_path / "v.jpg"), *gripper]) == 0
+    assert (tmp_path / "v.jpg").stat().st_size > 1000  # another suffix matplotlib writes is accepted
+
+
+def test_dataset_info_and_evaluate_refuse_the_picture_suffix_before_reading(tmp_path, capsys):
+    (tmp_path / "not_read").mkdir()
+    line = _refused(capsys, ["dataset", "info", str(tmp_path / "not_read"), "--png", str(tmp_path / "samples.txt")])
+    assert "--png" in line and "'.txt' is no picture format" in line
+    line = _refused(capsys, ["evaluate", "--data", str(tmp_path / "not_read"), "--png", str(tmp_path / "fig8.json")])
+    assert "--png" in line and "'.json' is no picture format" in line
+
+
+@pytest.mark.parametrize("command", ["render", "label"])
+def test_an_archive_name_numpy_would_change_is_refused(scene, tmp_path, capsys, command):
+    gripper = ["--gripper", "jaw"] if command == "label" else []
+    line = _refused(capsys, [command, str(scene), "--out", str(tmp_path / "view.json"), *gripper])
+    assert "--out" in line and "view.json.npz" in line and "name a .npz file" in line
+    assert not list(tmp_path.iterdir())
+
+
+def test_an_output_over_the_scene_it_reads_is_refused_and_the_scene_kept(scene, tmp_path, capsys):
+    copy = tmp_path / "scene.json"
+    copy.write_bytes(scene.read_bytes())
+    line = _refused(capsys, ["render", str(copy), "--out", str(tmp_path / "v.npz"), "--record", str(copy)])
+    assert "--record" in line and "the same file as the scene document" in line
+    line = _refused(capsys, ["label", str(copy), "--out", str(tmp_path / "l.npz"), "--gripper", "jaw", "--png", str(tmp_path / "l.png"),
+                             "--record", str(tmp_path / "l.png")])
+    assert "--record" in line and "the same file as --png" in line
+    assert copy.read_bytes() == scene.read_bytes()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["scene.json"]
+
+
+def test_a_scene_named_like_its_record_is_refused(tmp_path, capsys):
+    line = _refused(capsys, ["scene", "--out", str(tmp_path / "s.mcap"), "--settle", "none"])
+    assert "the run record (--out with the suffix .mcap)" in line and "the same file as --out" in line
+    line = _refused(capsys, ["scene", "--out", str(tmp_path / "s.json"), "--record", str(tmp_path / "s.json"), "--settle", "none"])
+    assert "--record" in line and "the same file as --out" in line
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_grasp_record_over_its_mesh_is_refused(tmp_path, capsys):
+    import trimesh
+
+    mesh = tmp_path / "box.stl"
+    trimesh.creation.box(extents=(0.04, 0.04, 0.04)).export(mesh)
+    before = mesh.read_bytes()
+    line = _refused(capsys, ["grasp", "--at", "0", "0", "--mesh", str(mesh), "--gripper", "jaw", "--record", str(mesh)])
+    assert "--record" in line and "the same file as --mesh" in line
+    assert mesh.read_bytes() == before
