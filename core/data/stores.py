@@ -108,6 +108,22 @@ def shard_file(store: str, array: str, ndim: int, shard: int) -> str:
     return "/".join([store, array, "c", str(shard), *("0" * (ndim - 1))])
 
 
+def shard_file_problem(directory: Path, rel: str) -> str | None:
+    """Why the shard file `rel` of the dataset in `directory` cannot hold its scenes, or None when it is there.
+
+    Missing, or empty (0 bytes: a copy or a crash that left the name without its data); zarr reads both as
+    an unwritten shard, every value its fill value (depth 0, no labels), without an error. Every shard file
+    biggrasp writes exists and holds at least its shard index and checksum, all-zero ones included.
+    """
+    try:
+        size = (directory / rel).stat().st_size
+    except FileNotFoundError:
+        return f"shard file {rel} is missing"
+    if size == 0:
+        return f"shard file {rel} is empty (0 bytes)"
+    return None
+
+
 # ---------------------------------------------------------------------------------------------- create
 
 
@@ -484,9 +500,9 @@ class DatasetReader:
         for (store, name), array in self._arrays.items():
             if store not in stores:
                 continue
-            rel = shard_file(store, name, array.ndim, shard)
-            if not (self.directory / rel).is_file():
-                raise DatasetError(f"{self.directory}: {store}/{name}: scene {i} (shard {shard}): shard file {rel} is missing")
+            problem = shard_file_problem(self.directory, shard_file(store, name, array.ndim, shard))
+            if problem is not None:
+                raise DatasetError(f"{self.directory}: {store}/{name}: scene {i} (shard {shard}): {problem}")
             try:
                 values[store, name] = np.asarray(array[i])
             except Exception as err:  # noqa: BLE001 - a CRC32C mismatch is a ValueError, a truncated file others
@@ -586,6 +602,10 @@ def verify(directory: str | Path) -> list[str]:
                     digest = hashlib.sha256(f.read()).hexdigest()
             except FileNotFoundError:
                 problems.append(f"{where}: shard file {rel} is missing")
+                continue
+            empty = shard_file_problem(directory, rel)
+            if empty is not None:
+                problems.append(f"{where}: {empty}")
                 continue
             if recorded is None:
                 problems.append(f"{where}: shard file {rel} is not in the manifest entry")

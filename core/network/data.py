@@ -3,7 +3,7 @@ seeded order, and a DataLoader over `biggrasp.data.torch_dataset.GraspDataset`."
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -12,7 +12,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from biggrasp.data.layout import read_layout
-from biggrasp.errors import DatasetError, NetworkError
+from biggrasp.errors import BigGraspError, DatasetError, NetworkError
 from biggrasp.heads import NetworkHeadSpec
 
 
@@ -46,15 +46,54 @@ def epoch_batches(n: int, batch: int, *, seed: int, epoch: int, shuffle: bool = 
     return [order[i:i + batch].tolist() for i in range(0, n, batch)]
 
 
-def make_loader(dataset, batches: Sequence[Sequence[int]], *, workers: int, pin_memory: bool = False) -> DataLoader:
-    """A DataLoader yielding `batches` of `dataset` in order, read by `workers` processes (0: this one)."""
-    return DataLoader(
+class WorkerErrors:
+    """Iterates a DataLoader; a `BigGraspError` a worker process raised comes out as it was raised there.
+
+    torch re-raises a worker's exception as the same type with a new message: "Caught DatasetError in
+    DataLoader worker process 0. Original Traceback ..." and the whole traceback, which the CLI would print
+    as its one error line. The original message is the traceback's last line, after the class name.
+    """
+
+    def __init__(self, loader: DataLoader) -> None:
+        self.loader = loader
+
+    def __len__(self) -> int:
+        return len(self.loader)
+
+    def __iter__(self) -> Iterator[Any]:
+        batches = iter(self.loader)
+        while True:
+            try:
+                batch = next(batches)
+            except StopIteration:
+                return
+            except BigGraspError as err:
+                raise type(err)(worker_message(err)) from None
+            yield batch
+
+
+def worker_message(err: BaseException) -> str:
+    """The message `err` had in the DataLoader worker that raised it (its own message if it was not re-raised)."""
+    text = str(err)
+    if not text.startswith("Caught ") or "Original Traceback" not in text:
+        return text
+    last = next((line for line in reversed(text.splitlines()) if line.strip()), text)
+    for name in (f"{type(err).__module__}.{type(err).__qualname__}: ", f"{type(err).__qualname__}: "):
+        if last.startswith(name):
+            return last[len(name):]
+    return last
+
+
+def make_loader(dataset, batches: Sequence[Sequence[int]], *, workers: int, pin_memory: bool = False) -> WorkerErrors:
+    """A DataLoader yielding `batches` of `dataset` in order, read by `workers` processes (0: this one); a
+    worker's `BigGraspError` is raised with its own message (`WorkerErrors`)."""
+    return WorkerErrors(DataLoader(
         dataset,
         batch_sampler=[list(b) for b in batches],
         num_workers=workers,
         pin_memory=pin_memory,
         prefetch_factor=4 if workers > 0 else None,
-    )
+    ))
 
 
 def to_device(batch: dict[str, torch.Tensor], device: torch.device, *, channels_last: bool = False) -> dict[str, torch.Tensor]:

@@ -35,6 +35,7 @@ import numpy as np
 import torch
 
 from biggrasp.data.layout import LABELS_DIR, SCENES_STORE, DatasetLayout, read_layout
+from biggrasp.data.stores import shard_file, shard_file_problem
 from biggrasp.errors import ConfigError, DatasetError
 
 PRELOAD_MODES = ("none", "host", "device")
@@ -172,9 +173,14 @@ def storage_device(mode: str, training: torch.device) -> torch.device:
     raise ConfigError(f"--preload {mode!r}: expected one of {', '.join(PRELOAD_MODES)}")
 
 
-def _read_shard(arrays: dict[str, object], start: int, stop: int, root: Path, shard: int) -> dict[str, np.ndarray]:
+def _read_shard(arrays: dict[str, object], files: dict[str, tuple[str, str]], start: int, stop: int, root: Path, shard: int) -> dict[str, np.ndarray]:
+    """The scenes `start`..`stop - 1` of every array; `files` names each array's (store, array) in the dataset."""
     out = {}
     for name, array in arrays.items():
+        store, array_name = files[name]
+        problem = shard_file_problem(root, shard_file(store, array_name, array.ndim, shard))
+        if problem is not None:  # zarr would read the shard as unwritten: zeros
+            raise DatasetError(f"{root}: {store}/{array_name}: shard {shard} (scenes {start}..{stop - 1}): {problem}")
         try:
             out[name] = np.asarray(array[start:stop])
         except Exception as err:  # noqa: BLE001 - a CRC32C mismatch is a ValueError, a truncated file others
@@ -212,11 +218,10 @@ def preload_splits(
     noisy = noisy or {}
     hw = (layout.height, layout.width)
     dtypes = _map_dtypes(layout, gripper, maps)
+    labels = f"{LABELS_DIR}/{gripper}.zarr"
+    files = {"depth": (SCENES_STORE, "depth"), "mask": (labels, "mask"), **{f"map:{name}": (labels, name) for name in maps}}
     try:
-        sources = {"depth": zarr.open_array(str(root / SCENES_STORE / "depth"), mode="r", zarr_format=3),
-                   "mask": zarr.open_array(str(root / LABELS_DIR / f"{gripper}.zarr" / "mask"), mode="r", zarr_format=3)}
-        for name in maps:
-            sources[f"map:{name}"] = zarr.open_array(str(root / LABELS_DIR / f"{gripper}.zarr" / name), mode="r", zarr_format=3)
+        sources = {key: zarr.open_array(str(root / store / name), mode="r", zarr_format=3) for key, (store, name) in files.items()}
     except Exception as err:  # noqa: BLE001 - zarr raises many types; all mean an unreadable store
         raise DatasetError(f"{root}: the stores cannot be opened for preloading ({type(err).__name__}: {err})") from None
     out: dict[str, PreloadedSplit] = {}
@@ -240,7 +245,7 @@ def preload_splits(
 
     def read(shard: int) -> tuple[int, dict[str, np.ndarray]]:
         r = layout.shard_range(shard)
-        return shard, _read_shard(sources, r.start, r.stop, root, shard)
+        return shard, _read_shard(sources, files, r.start, r.stop, root, shard)
 
     threads = threads or min(8, os.cpu_count() or 1)
     with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
