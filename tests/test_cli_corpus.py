@@ -405,6 +405,7 @@ CASES: list[Case] = [
     c("plan", "--depth", "{d}/a_file", "--planner", "random", "--gripper", "chameleon_dhef", contains="needs --scene"),
     c("plan", "--depth", "{d}/a_file", "--checkpoint", "{d}/a_folder", contains="no model.safetensors"),
     c("plan", "--scene", "{d}/scene.json", "--depth", "{d}/a_file", contains="give one input"),
+    c("plan", "--depth", "{d}/scene.json", "--gripper", "chameleon_dhef", contains="not a .npy file"),
     c("plan", "--scene", "{d}/no_such.json", "--planner", "oracle", "--gripper", "chameleon_dhef"),
     c("plan", "--scene", "{d}/scene.json", "--planner", "oracle", "--gripper", "bogus", contains="unknown gripper 'bogus'"),
     c("plan", "--scene", "{d}/scene.json", "--planner", "oracle", "--gripper", "chameleon_dhef", "--top", "0"),

@@ -116,6 +116,48 @@ def test_bad_depth_images_are_refused(depth, message):
         depth_view(depth, overhead_camera(CameraConfig(), 0.35))
 
 
+def test_a_depth_in_millimetres_or_without_any_return_is_refused_not_planned_as_an_empty_table(files, capsys):
+    camera = overhead_camera(CameraConfig(), 0.35)
+    table_m = camera.T_world_camera[2, 3]
+    pile = np.full((240, 240), table_m, np.float32)
+    pile[100:140, 100:140] = table_m - 0.05  # a 5 cm block on the table
+    assert depth_view(pile, camera).mask.sum() == 1600
+    with pytest.raises(NetworkError, match="57600 of 57600 returns lie beyond twice the table's distance.*must be in metres"):
+        depth_view(pile * 1000, camera)
+    holes = pile.copy()
+    holes[:, :150] = 0  # no return over most of the image: the rest still counts
+    with pytest.raises(NetworkError, match="of 21600 returns lie beyond twice"):
+        depth_view(holes * 1000, camera)
+    spikes = pile.copy()
+    spikes[::10, ::10] = 50.0  # a few far returns (reflections) in metres: planned as before
+    assert depth_view(spikes, camera).mask.sum() > 1000
+    cases = [(pile * 1000, "must be in metres (a depth in millimetres divided by 1000)"),
+             (np.zeros((240, 240), np.float32), "depth has no return: all 57600 pixels are 0")]
+    for k, (depth, message) in enumerate(cases):
+        path = files["dir"] / f"bad{k}.npy"
+        np.save(path, depth)
+        capsys.readouterr()
+        assert cli_run(["plan", "--depth", str(path), "--checkpoint", str(files["checkpoint"])]) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("error:") == 1 and "no grasp" not in err, err
+
+
+def test_a_depth_file_that_is_not_one_npy_array_is_named(files, capsys):
+    d = files["dir"]
+    np.savez(d / "arrays.npz", depth=np.zeros((240, 240), np.float32), mask=np.zeros((240, 240), bool))
+    (d / "notes.npy").write_text("depth in metres\n")
+    (d / "empty.npy").write_bytes(b"")
+    cases = [(d / "arrays.npz", "an .npz archive (arrays: depth, mask); give one (H, W) array as a .npy file"),
+             (files["scene"], "not a .npy file (its first bytes are b'{"),
+             (d / "notes.npy", "not a .npy file (its first bytes are b'depth "),
+             (d / "empty.npy", "not a .npy file (an empty file)")]
+    for path, message in cases:
+        capsys.readouterr()
+        assert cli_run(["plan", "--depth", str(path), "--checkpoint", str(files["checkpoint"])]) == 2
+        err = capsys.readouterr().err
+        assert f"--depth {path}: {message}" in err and err.count("error:") == 1 and "pickled" not in err, err
+
+
 def test_plan_refuses_inconsistent_options(files, capsys):
     cases = [
         (["--scene", str(files["scene"])], "--planner network needs --checkpoint"),
@@ -123,7 +165,7 @@ def test_plan_refuses_inconsistent_options(files, capsys):
         (["--scene", str(files["scene"]), "--depth", "x.npy", "--checkpoint", str(files["checkpoint"])], "give one input"),
         (["--scene", str(files["scene"]), "--checkpoint", str(files["jaw"]), "--gripper", GRIPPER], "is for gripper 'jaw'"),
         (["--scene", str(files["scene"]), "--planner", "bogus"], "--planner 'bogus'"),
-        (["--depth", str(files["dir"] / "missing.npy"), "--checkpoint", str(files["checkpoint"])], "not a readable .npy"),
+        (["--depth", str(files["dir"] / "missing.npy"), "--checkpoint", str(files["checkpoint"])], "cannot read the depth image (No such file"),
         (["--scene", str(files["scene"]), "--planner", "oracle", "--gripper", GRIPPER, "--approach", "depth"], "with --planner network"),
         (["--scene", str(files["scene"]), "--checkpoint", str(files["checkpoint"]), "--approach", "sideways"], "--approach 'sideways'"),
         (["--scene", str(files["scene"]), "--checkpoint", str(files["jaw"]), "--approach", "depth"], "also predicts a yaw"),

@@ -224,9 +224,8 @@ def plan(
     as_json: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
 ) -> None:
     """Ranked grasps from one depth image: pixel, direction, quality and step in image, camera, world and robot frames."""
-    import numpy as np
 
-    from biggrasp.network.plan import LABEL_PLANNERS, PLANNERS, depth_view, plan_labels, plan_network
+    from biggrasp.network.plan import LABEL_PLANNERS, PLANNERS, depth_view, plan_labels, plan_network, read_depth_file
     from biggrasp.robots.iiwa14 import RobotPlacement
 
     if planner not in PLANNERS:
@@ -274,10 +273,7 @@ def plan(
         from biggrasp.cli.main import _pipeline_config
         from biggrasp.render.camera import overhead_camera
 
-        try:
-            array = np.load(depth, allow_pickle=False)
-        except (OSError, ValueError) as err:
-            raise ConfigError(f"--depth {depth}: not a readable .npy array ({err})") from None
+        array = read_depth_file(depth, "--depth")
         cfg = _pipeline_config(None, None, config)
         view = depth_view(array, overhead_camera(cfg.camera, cfg.clutter.table_size_m))
         noisy = None  # a camera's depth is noisy already

@@ -19,6 +19,7 @@ predicts one, else 0) and, where the maps carry the decoding's ``holds_map``, it
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -66,10 +67,40 @@ class PlannedGrasp:
         }
 
 
+NPY_MAGIC = b"\x93NUMPY"
+ZIP_MAGIC = b"PK\x03\x04"  # an .npz archive is a zip file
+
+
+def read_depth_file(path: str | Path, option: str = "--depth") -> np.ndarray:
+    """The array of a .npy file (`numpy.save`), for `depth_view`; NetworkError naming `option` and the file
+    when it is missing, an .npz archive (naming its arrays), not a .npy file at all, or cut short."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            head = f.read(len(NPY_MAGIC))
+    except OSError as err:
+        raise NetworkError(f"{option} {path}: cannot read the depth image ({err.strerror or type(err).__name__})") from None
+    if head.startswith(ZIP_MAGIC):
+        try:
+            with np.load(path, allow_pickle=False) as archive:
+                names = ", ".join(archive.files) or "none"
+        except (OSError, ValueError):
+            names = "unreadable"
+        raise NetworkError(f"{option} {path}: an .npz archive (arrays: {names}); give one (H, W) array as a .npy file (numpy.save)")
+    if head != NPY_MAGIC:
+        what = "an empty file" if not head else f"its first bytes are {head!r}"
+        raise NetworkError(f"{option} {path}: not a .npy file ({what}); give one (H, W) array saved with numpy.save")
+    try:
+        return np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as err:
+        raise NetworkError(f"{option} {path}: not a readable .npy array ({err})") from None
+
+
 def depth_view(depth: Any, camera: Camera, *, table_tolerance_m: float = TABLE_TOLERANCE_M) -> RenderedView:
     """A view of a depth image alone: (H, W) float metres along the optical axis, 0 where no return. The
     foreground is what stands more than `table_tolerance_m` above the table plane. NetworkError for a
-    depth of another shape or dtype than expected, or with NaN, infinite or negative values."""
+    depth of another shape or dtype than expected, with NaN, infinite or negative values, without any
+    return, or with most returns beyond twice the table's distance (millimetres or centimetres, not metres)."""
     if not isinstance(depth, np.ndarray):
         raise NetworkError(f"depth must be a NumPy array, got {type(depth).__name__}")
     if depth.dtype not in (np.float32, np.float64):
@@ -81,10 +112,19 @@ def depth_view(depth: Any, camera: Camera, *, table_tolerance_m: float = TABLE_T
         raise NetworkError(f"depth has {int(bad.sum())} NaN or infinite pixels (use 0 for pixels without a return)")
     if (depth < 0).any():
         raise NetworkError(f"depth has {int((depth < 0).sum())} negative pixels")
+    returns = depth > 0
+    if not returns.any():
+        raise NetworkError(f"depth has no return: all {depth.size} pixels are 0 (no return), so it shows neither table nor objects")
     depth = depth.astype(np.float32)
     view = RenderedView(depth=depth, mask=np.zeros(depth.shape, bool), object_ids=np.zeros(depth.shape, np.int32),
                         normals=np.zeros((*depth.shape, 3), np.float32), camera=camera)
     height = view.points_world()[..., 2]
+    camera_height = float(camera.T_world_camera[2, 3])
+    below = returns & (height < -camera_height)  # farther than twice the table: behind an opaque table
+    if below.sum() > returns.sum() / 2:
+        raise NetworkError(f"depth: {int(below.sum())} of {int(returns.sum())} returns lie beyond twice the table's distance, behind the table "
+                           f"(median depth {float(np.median(depth[returns])):.4g}; the camera is {camera_height:.3g} m above the table): "
+                           "depth must be in metres (a depth in millimetres divided by 1000)")
     mask = (depth > 0) & np.nan_to_num(height > table_tolerance_m, nan=False)
     return RenderedView(depth=depth, mask=mask, object_ids=view.object_ids, normals=view.normals, camera=camera)
 
