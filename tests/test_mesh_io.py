@@ -130,10 +130,42 @@ def test_text_without_triangles_is_refused(tmp_path, suffix) -> None:
     assert_refused(path, "no triangles", "cannot be parsed")
 
 
-def test_empty_file_is_refused(tmp_path) -> None:
-    path = tmp_path / "empty.obj"
+@pytest.mark.parametrize("suffix", [".obj", ".stl", ".ply"])
+def test_empty_file_is_refused_as_empty(tmp_path, suffix) -> None:
+    path = tmp_path / f"empty{suffix}"
     path.write_bytes(b"")
-    assert_refused(path, "no triangles")
+    assert_refused(path, "the file is empty (0 bytes)")
+
+
+def test_a_binary_stl_cut_short_is_named_as_such(tmp_path) -> None:
+    path = tmp_path / "cut.stl"
+    box().export(path)  # binary: 84 + 50 * 12 bytes
+    whole = path.read_bytes()
+    assert len(whole) == 684
+    path.write_bytes(whole[:342])
+    assert_refused(path, "its binary STL header declares 12 triangles (684 bytes) but the file has 342 bytes (cut short, or not an STL file)")
+    path.write_bytes(b"not a mesh at all")
+    assert_refused(path, "17 bytes, shorter than a binary STL's 84-byte header, and no ASCII STL")
+
+
+def test_an_ascii_stl_cut_short_is_named_as_such(tmp_path) -> None:
+    path = tmp_path / "cut_ascii.stl"
+    text = trimesh.exchange.stl.export_stl_ascii(box())
+    path.write_text(text[: len(text) // 2])
+    assert_refused(path, "an ASCII STL without its closing 'endsolid' line (cut short)")
+
+
+def test_a_folder_with_a_cut_stl_is_refused_by_the_cli_naming_the_file(tmp_path, capsys) -> None:
+    from biggrasp.cli.main import run
+
+    (tmp_path / "meshes").mkdir()
+    path = tmp_path / "meshes" / "cut.stl"
+    box().export(path)
+    path.write_bytes(path.read_bytes()[:500])
+    assert run(["scene", "--out", str(tmp_path / "s.json"), "--objects", str(tmp_path / "meshes"), "--settle", "none"]) == 2
+    err = capsys.readouterr().err
+    assert f"error: {path}: contains no triangles: its binary STL header declares 12 triangles (684 bytes) but the file has 500 bytes" in err
+    assert err.count("error:") == 1 and not (tmp_path / "s.json").exists()
 
 
 def test_obj_with_only_vertices_is_refused(tmp_path) -> None:

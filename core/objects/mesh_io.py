@@ -34,12 +34,14 @@ def load_mesh(path: str | Path, *, repair: bool = True) -> trimesh.Trimesh:
         raise MeshError(f"{path}: no such mesh file")
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise MeshError(f"{path}: unsupported mesh format {path.suffix!r} (use {', '.join(MESH_SUFFIXES)})")
+    if path.stat().st_size == 0:
+        raise MeshError(f"{path}: contains no triangles: the file is empty (0 bytes)")
     try:
         raw = trimesh.load(path, force="mesh", process=False)
     except Exception as err:  # noqa: BLE001 - trimesh raises many types for malformed files
         raise MeshError(f"{path}: cannot be parsed as {path.suffix[1:].upper()} ({type(err).__name__}: {err})") from None
     if not isinstance(raw, trimesh.Trimesh) or len(raw.faces) == 0 or len(raw.vertices) == 0:
-        raise MeshError(f"{path}: contains no triangles")
+        raise MeshError(f"{path}: contains no triangles{_why_no_triangles(path)}")
     if not np.isfinite(raw.vertices).all():
         bad = int((~np.isfinite(raw.vertices)).any(axis=1).sum())
         raise MeshError(f"{path}: {bad} vertices are NaN or infinite")
@@ -87,6 +89,35 @@ def load_mesh(path: str | Path, *, repair: bool = True) -> trimesh.Trimesh:
     if not mesh.volume > 0:
         raise MeshError(f"{path}: encloses no volume")
     return mesh
+
+
+STL_HEADER_BYTES, STL_TRIANGLE_BYTES = 84, 50  # binary STL: 80-byte header, uint32 count; 50 bytes a triangle
+
+
+def _why_no_triangles(path: Path) -> str:
+    """Why a (non-empty) file trimesh read no triangles from holds none, as ": reason", where the bytes tell: an
+    STL that is neither ASCII nor a binary STL of its own size (cut short, or not an STL at all: trimesh then
+    falls back to reading it as ASCII and finds nothing), or an ASCII STL without its end. "" otherwise."""
+    size = path.stat().st_size
+    if path.suffix.lower() != ".stl":
+        return ""
+    with open(path, "rb") as f:
+        head = f.read(STL_HEADER_BYTES)
+        f.seek(max(0, size - 256))
+        tail = f.read()
+    if head.lstrip().lower().startswith(b"solid"):
+        if b"endsolid" not in tail.lower():
+            return ": an ASCII STL without its closing 'endsolid' line (cut short)"
+        return ""  # ASCII STL (or a binary one whose header starts so) with no facet trimesh could read
+    if size < STL_HEADER_BYTES:
+        return f": {size} bytes, shorter than a binary STL's {STL_HEADER_BYTES}-byte header, and no ASCII STL ('solid' line)"
+    count = int(np.frombuffer(head[80:84], dtype="<u4")[0])
+    expected = STL_HEADER_BYTES + STL_TRIANGLE_BYTES * count
+    if expected != size:
+        state = "cut short" if expected > size else "longer than its triangles"
+        return (f": its binary STL header declares {count:,} triangles ({expected:,} bytes) but the file has {size:,} bytes "
+                f"({state}, or not an STL file)")
+    return ""
 
 
 def _edges(n: int) -> str:
