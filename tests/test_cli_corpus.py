@@ -85,6 +85,8 @@ DATASET_ERRORS = {  # copies of a good dataset, each damaged in one way
     "corrupt_shard": "scenes.zarr/depth: scene 1 (shard 1)", "manifest_latin1": "manifest entry of shard 0 is not UTF-8 text",
     "manifest_garbage": "manifest entry of shard 1 is not valid JSON", "spec_attribute": "spec.friction: store has 0.5, dataset.json 0.99",
     "fingerprint": "written for another layout than dataset.json holds", "missing_entry": "shard 1 (scenes 1..1): not finished",
+    "array_metadata_gone": "array 'quality' is missing (no labels/chameleon_dhef.zarr/quality/zarr.json)",
+    "empty_shard": "shard file scenes.zarr/depth/c/0/0/0 is empty (0 bytes)",
 }
 VERIFY_ONLY = {"spec_attribute", "fingerprint", "missing_entry"}  # `info` reads what it needs; `verify` checks all
 
@@ -605,6 +607,8 @@ def make_broken_datasets(d: Path) -> None:
     entry["layout"]["gripper:chameleon_dhef"] = "0" * 64
     entry_path(target, 0).write_text(json.dumps(entry))
     entry_path(copy("missing_entry"), 1).unlink()
+    (copy("array_metadata_gone") / "labels" / "chameleon_dhef.zarr" / "quality" / "zarr.json").unlink()
+    (copy("empty_shard") / shard_file("scenes.zarr", "depth", 3, 0)).write_bytes(b"")
 
 
 @pytest.fixture(scope="module")

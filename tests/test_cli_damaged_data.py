@@ -79,3 +79,11 @@ def test_evaluate_with_loader_processes_prints_the_workers_error_alone(dataset, 
     problem = f"shard file {DEPTH_SHARD_1} is empty (0 bytes)" if damage == "empty" else "is corrupt (ValueError: Stored and computed checksum do not match"
     assert line.startswith(f"error: {dataset}: scenes.zarr/depth: scene 2 (shard 1)") and problem in line
     assert "DataLoader worker" not in line
+
+
+def test_an_array_without_its_metadata_is_named_not_a_key_error(dataset, capsys):
+    (dataset / "labels" / "chameleon_dhef.zarr" / "quality" / "zarr.json").unlink()
+    line = _one_error_line(capsys, ["dataset", "info", str(dataset)])
+    assert line == (f"error: {dataset}: store labels/chameleon_dhef.zarr: array 'quality' is missing "
+                    "(no labels/chameleon_dhef.zarr/quality/zarr.json)")
+    assert verify(dataset) == [line.removeprefix("error: ")]

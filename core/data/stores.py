@@ -464,6 +464,8 @@ class DatasetReader:
                 if found != FORMAT_VERSION:
                     raise DatasetError(f"{self.directory}: store {store} has format {found!r}, but this biggrasp reads {FORMAT_VERSION!r}")
                 for name in arrays:
+                    if not (self.directory / store / name / "zarr.json").is_file():
+                        raise DatasetError(f"{self.directory}: store {store}: array {name!r} is missing (no {store}/{name}/zarr.json)")
                     self._arrays[store, name] = group[name]
             except DatasetError:
                 raise
