@@ -137,6 +137,7 @@ CASES: list[Case] = [
     c("scene", "--out", "{o}/s.json", "--objects", "{d}/meshes_garbage"),
     c("scene", "--out", "{o}/s.json", "--objects", "{d}/meshes_open", contains="open edges"),
     c("scene", "--out", "{o}/s.json", "--objects", "{d}/meshes_bad_index"),
+    c("scene", "--out", "{o}/s.json", "--objects", "{d}/meshes_dangling_link", contains="which does not exist"),
     c("scene", "--out", "{o}/s.json", "--objects", "", contains="expected 'builtin'"),
     c("scene", "--out", "{o}/s.json", "--objects", "{d}/scene.json"),
     c("scene", "--out", "{o}/s.json", "--scenario", "s9"),
@@ -517,6 +518,9 @@ def make_meshes(d: Path) -> None:
     _write(d / "meshes_bad_index" / "bad.obj", _obj([(0, 0, 0), (0.05, 0, 0), (0, 0.05, 0)], [(1, 2, 9), (1, 2, 3)]))
     trimesh.creation.cylinder(radius=0.008, height=0.04, sections=64).apply_translation((0, 0, 0.02)).export(d / "cylinder.stl")
     _write(d / "notes.txt", "not a mesh\n")
+    (d / "meshes_dangling_link").mkdir()
+    box.export(d / "meshes_dangling_link" / "cube.obj")
+    (d / "meshes_dangling_link" / "gone.obj").symlink_to(d / "moved" / "gone.obj")
 
 
 def make_scenes(d: Path) -> None:

@@ -372,6 +372,19 @@ def test_folder_without_meshes_is_refused(tmp_path) -> None:
     assert str(empty) in str(info.value)
 
 
+def test_a_link_to_a_mesh_that_is_gone_is_refused_not_left_out(tmp_path, capsys) -> None:
+    from biggrasp.cli.main import run
+
+    folder = mesh_folder(tmp_path)
+    assert folder_set(tmp_path, folder).keys()
+    (folder / "mug.stl").symlink_to(tmp_path / "moved" / "mug.stl")
+    with pytest.raises(MeshError, match=f"mug.stl: a link to {tmp_path / 'moved' / 'mug.stl'}, which does not exist"):
+        folder_set(tmp_path, folder)
+    assert run(["scene", "--out", str(tmp_path / "s.json"), "--objects", str(folder), "--settle", "none"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("error:") == 1 and "mug.stl: a link to" in err and not (tmp_path / "s.json").exists()
+
+
 def test_folder_files_sharing_a_name_are_refused_when_drawn(tmp_path) -> None:
     folder = mesh_folder(tmp_path)
     trimesh.creation.box(extents=(0.02, 0.02, 0.02)).export(folder / "brick.stl")

@@ -151,7 +151,12 @@ class MeshFolderObjectSet(ObjectSet):
         if not folder.is_dir():
             raise ConfigError(f"object folder {folder} does not exist or is not a directory")
         self.folder = folder.resolve()
-        files = sorted(p for p in self.folder.iterdir() if p.suffix.lower() in MESH_SUFFIXES and p.is_file())
+        named = sorted(p for p in self.folder.iterdir() if p.suffix.lower() in MESH_SUFFIXES)
+        dangling = [p for p in named if p.is_symlink() and not p.exists()]
+        if dangling:  # else the set would silently lack that object
+            raise MeshError(f"{dangling[0]}: a link to {dangling[0].readlink()}, which does not exist"
+                            + (f" (and {len(dangling) - 1} more such links in {folder})" if len(dangling) > 1 else ""))
+        files = [p for p in named if p.is_file()]
         if not files:
             raise ConfigError(f"object folder {folder} holds no {'/'.join(MESH_SUFFIXES)} files")
         self._files = {p.stem: p for p in files}
