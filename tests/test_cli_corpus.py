@@ -85,6 +85,8 @@ DATASET_ERRORS = {  # copies of a good dataset, each damaged in one way
     "corrupt_shard": "scenes.zarr/depth: scene 1 (shard 1)", "manifest_latin1": "manifest entry of shard 0 is not UTF-8 text",
     "manifest_garbage": "manifest entry of shard 1 is not valid JSON", "spec_attribute": "spec.friction: store has 0.5, dataset.json 0.99",
     "fingerprint": "written for another layout than dataset.json holds", "missing_entry": "shard 1 (scenes 1..1): not finished",
+    "array_metadata_gone": "array 'quality' is missing (no labels/chameleon_dhef.zarr/quality/zarr.json)",
+    "empty_shard": "shard file scenes.zarr/depth/c/0/0/0 is empty (0 bytes)",
 }
 VERIFY_ONLY = {"spec_attribute", "fingerprint", "missing_entry"}  # `info` reads what it needs; `verify` checks all
 
@@ -135,6 +137,7 @@ CASES: list[Case] = [
     c("scene", "--out", "{o}/s.json", "--objects", "{d}/meshes_garbage"),
     c("scene", "--out", "{o}/s.json", "--objects", "{d}/meshes_open", contains="open edges"),
     c("scene", "--out", "{o}/s.json", "--objects", "{d}/meshes_bad_index"),
+    c("scene", "--out", "{o}/s.json", "--objects", "{d}/meshes_dangling_link", contains="which does not exist"),
     c("scene", "--out", "{o}/s.json", "--objects", "", contains="expected 'builtin'"),
     c("scene", "--out", "{o}/s.json", "--objects", "{d}/scene.json"),
     c("scene", "--out", "{o}/s.json", "--scenario", "s9"),
@@ -145,6 +148,7 @@ CASES: list[Case] = [
     c("scene", "--out", "{d}/a_file/s.json"),
     c("scene", "--out", "/proc/biggrasp/s.json"),
     c("scene", "--out", "{o}/s.json", "--record", "{d}/a_folder"),
+    c("scene", "--out", "{o}/s.mcap", contains="the same file as --out"),
     # --- render
     c("render"),
     c("render", "{d}/scene.json"),
@@ -166,6 +170,9 @@ CASES: list[Case] = [
     c("render", "{d}/scene.json", "--out", "/proc/biggrasp/v.npz"),
     c("render", "{d}/scene.json", "--out", "{o}/v.npz", "--record", "{d}/a_folder"),
     c("render", "{d}/scene.json", "--out", "{d}/a_file/v.npz"),
+    c("render", "{d}/scene.json", "--out", "{o}/v.json", contains="name a .npz file"),
+    c("render", "{d}/scene.json", "--out", "{o}/v.npz", "--png", "{o}/v.txt", contains="'.txt' is no picture format"),
+    c("render", "{d}/scene.json", "--out", "{o}/v.npz", "--record", "{d}/scene.json", contains="the same file as the scene document"),
     # --- label
     c("label"),
     c("label", "{d}/scene.json"),
@@ -194,6 +201,7 @@ CASES: list[Case] = [
     c("label", "{d}/scene.json", "--out", "{o}/l.npz", "--gripper", "jaw", "--set", "grasp_depth_m=0.5", contains="grasp_depth_m"),
     c("label", "{d}/scene.json", "--out", "{o}/l.npz", "--gripper", "jaw", "--approach", "sideways", contains="approach"),
     c("label", "{d}/scene.json", "--out", "{d}/a_folder", contains="is a folder"),
+    c("label", "{d}/scene.json", "--out", "{o}/l.npz", "--png", "{o}/l", contains="no file suffix"),
     # --- grasp
     c("grasp"),
     c("grasp", "--mesh", "{d}/cylinder.stl"),
@@ -303,6 +311,7 @@ CASES: list[Case] = [
     c("dataset", "info", "{d}/ds", "--seed", BIG),
     c("dataset", "info", "{d}/ds", "--png", "{d}/a_folder"),
     c("dataset", "info", "{d}/ds", "--png", "/proc/biggrasp/p.png"),
+    c("dataset", "info", "{d}/ds", "--png", "{o}/p.txt", contains="'.txt' is no picture format"),
     c("dataset", "verify"),
     c("dataset", "verify", "{d}/no_such_dataset", expect=1),
     c("dataset", "verify", "{d}/a_folder", expect=1),
@@ -391,6 +400,7 @@ CASES: list[Case] = [
     c("evaluate", "--data", "{d}/ds", "--checkpoint", "{d}/a_folder", "--batch", "0"),
     c("evaluate", "--data", "{d}/ds", "--checkpoint", "{d}/a_folder", "--png", "{d}/a_folder"),
     c("evaluate", "--data", "{d}/ds", "--checkpoint", "{d}/a_folder", "--device", "bogus"),
+    c("evaluate", "--data", "{d}/ds", "--png", "{o}/fig8.txt", contains="'.txt' is no picture format"),
     c("plan", contains="give one input"),
     c("plan", "--scene", "{d}/scene.json", contains="--planner network needs --checkpoint"),
     c("plan", "--scene", "{d}/scene.json", "--planner", "bogus", contains="--planner 'bogus'"),
@@ -398,6 +408,7 @@ CASES: list[Case] = [
     c("plan", "--depth", "{d}/a_file", "--planner", "random", "--gripper", "chameleon_dhef", contains="needs --scene"),
     c("plan", "--depth", "{d}/a_file", "--checkpoint", "{d}/a_folder", contains="no model.safetensors"),
     c("plan", "--scene", "{d}/scene.json", "--depth", "{d}/a_file", contains="give one input"),
+    c("plan", "--depth", "{d}/scene.json", "--gripper", "chameleon_dhef", contains="not a .npy file"),
     c("plan", "--scene", "{d}/no_such.json", "--planner", "oracle", "--gripper", "chameleon_dhef"),
     c("plan", "--scene", "{d}/scene.json", "--planner", "oracle", "--gripper", "bogus", contains="unknown gripper 'bogus'"),
     c("plan", "--scene", "{d}/scene.json", "--planner", "oracle", "--gripper", "chameleon_dhef", "--top", "0"),
@@ -507,6 +518,9 @@ def make_meshes(d: Path) -> None:
     _write(d / "meshes_bad_index" / "bad.obj", _obj([(0, 0, 0), (0.05, 0, 0), (0, 0.05, 0)], [(1, 2, 9), (1, 2, 3)]))
     trimesh.creation.cylinder(radius=0.008, height=0.04, sections=64).apply_translation((0, 0, 0.02)).export(d / "cylinder.stl")
     _write(d / "notes.txt", "not a mesh\n")
+    (d / "meshes_dangling_link").mkdir()
+    box.export(d / "meshes_dangling_link" / "cube.obj")
+    (d / "meshes_dangling_link" / "gone.obj").symlink_to(d / "moved" / "gone.obj")
 
 
 def make_scenes(d: Path) -> None:
@@ -597,6 +611,8 @@ def make_broken_datasets(d: Path) -> None:
     entry["layout"]["gripper:chameleon_dhef"] = "0" * 64
     entry_path(target, 0).write_text(json.dumps(entry))
     entry_path(copy("missing_entry"), 1).unlink()
+    (copy("array_metadata_gone") / "labels" / "chameleon_dhef.zarr" / "quality" / "zarr.json").unlink()
+    (copy("empty_shard") / shard_file("scenes.zarr", "depth", 3, 0)).write_bytes(b"")
 
 
 @pytest.fixture(scope="module")
