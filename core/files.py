@@ -1,15 +1,23 @@
-"""Reading the user's text files (configs, scene documents, dataset metadata) with errors that name them.
+"""The user's files: reading text with errors that name the file, and writing whole files or none.
 
-Every such file is UTF-8 JSON or YAML. `read_text` turns the ways reading can fail (missing, a folder, no
-permission, bytes that are not UTF-8) into the caller's `BigGraspError` subclass, naming the file and the
-problem, so no `OSError` or `UnicodeDecodeError` reaches the user as a traceback. `file_sha256` is the
-digest the project records for meshes, checkpoints and shipped models.
+Every text file biggrasp reads (configs, scene documents, dataset metadata) is UTF-8 JSON or YAML. `read_text`
+turns the ways reading can fail (missing, a folder, no permission, bytes that are not UTF-8) into the caller's
+`BigGraspError` subclass, naming the file and the problem, so no `OSError` or `UnicodeDecodeError` reaches the
+user as a traceback. `write_atomic` (and `save_npz` on it) writes a file under a temporary name in its folder
+and renames it over the target, so a write that fails or is killed midway leaves the file that was there (or
+none), never part of one. `file_sha256` is the digest the project records for meshes, checkpoints and shipped
+models.
 """
 
 from __future__ import annotations
 
 import hashlib
+import os
+import secrets
+import stat
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import Any
 
 from biggrasp.errors import BigGraspError
 
@@ -43,3 +51,59 @@ def file_sha256(path: str | Path) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def write_atomic(path: str | Path, write: Callable[[Path], Any]) -> Path:
+    """Write the file `path` whole or not at all; returns `path`.
+
+    `write(tmp)` writes the complete contents to `tmp`, a new name in `path`'s folder (``.<name>.tmp-<pid>-<hex>``);
+    the file is then fsynced and renamed over `path` (`os.replace`, atomic on one file system), and the folder
+    fsynced. If `write` raises, the temporary file is removed and the error raised again, and `path` is as it
+    was. A file being replaced keeps its permission bits; a symbolic link is written through (its target is
+    replaced, the link stays). The folder must exist.
+    """
+    path = Path(path)
+    target = path.resolve() if path.is_symlink() else path
+    tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}")
+    try:
+        write(tmp)
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        if target.exists():
+            os.chmod(tmp, stat.S_IMODE(target.stat().st_mode))
+        os.replace(tmp, target)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync_folder(target.parent)
+    return path
+
+
+def _fsync_folder(folder: Path) -> None:
+    """Make a rename in `folder` durable (where the platform can open a folder: not on Windows)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass  # some file systems refuse fsync on a folder; the rename itself is done
+    finally:
+        os.close(fd)
+
+
+def save_npz(path: str | Path, arrays: Mapping[str, Any], *, compressed: bool = True) -> Path:
+    """Write `arrays` as the NumPy archive `path` (zip-compressed by default) with `write_atomic`.
+
+    The name is kept as given: NumPy's own functions would add ``.npz`` to a path that lacks it.
+    """
+    import numpy as np
+
+    save = np.savez_compressed if compressed else np.savez
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as f:
+            save(f, **arrays)
+
+    return write_atomic(path, write)

@@ -92,3 +92,57 @@ def test_a_grasp_record_over_its_mesh_is_refused(tmp_path, capsys):
     line = _refused(capsys, ["grasp", "--at", "0", "0", "--mesh", str(mesh), "--gripper", "jaw", "--record", str(mesh)])
     assert "--record" in line and "the same file as --mesh" in line
     assert mesh.read_bytes() == before
+
+
+# ---------------------------------------------------------------------------------------------- whole files or none
+
+
+def _fail_after_some_bytes(target):
+    """A writer that starts writing `target` (a path or an open file), then fails as a full disk does."""
+    import errno
+    import os
+
+    def write(file, *args, **kwargs):
+        name = getattr(file, "name", file)
+        handle = file if hasattr(file, "write") else open(file, "wb")
+        handle.write(b"PK\x03\x04 the first bytes of an archive")
+        handle.flush()
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(name))
+
+    return write
+
+
+@pytest.mark.parametrize("command", ["render", "label"])
+def test_a_failed_rewrite_of_an_npz_output_leaves_the_old_file_and_no_temporary_file(scene, tmp_path, capsys, monkeypatch, command):
+    import numpy as np
+
+    gripper = ["--gripper", "jaw"] if command == "label" else []
+    out = tmp_path / "v.npz"
+    assert cli_run([command, str(scene), "--out", str(out), *gripper]) == 0
+    before = out.read_bytes()
+    monkeypatch.setattr(np, "savez_compressed", _fail_after_some_bytes(out))
+    line = _refused(capsys, [command, str(scene), "--out", str(out), *gripper])
+    assert "No space left on device" in line
+    assert out.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["v.mcap", "v.npz"]  # nothing left under a temporary name
+
+
+def test_a_failed_rewrite_of_a_scene_document_leaves_the_old_one(tmp_path, capsys, monkeypatch):
+    import errno
+    import os
+
+    out = tmp_path / "s.json"
+    out.write_text('{"the": "scene that was there"}')
+    original = Path.write_text
+
+    def write_text(self, data, *args, **kwargs):
+        if "s.json" not in self.name:
+            return original(self, data, *args, **kwargs)
+        original(self, data[: len(data) // 2], *args, **kwargs)
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(self))
+
+    monkeypatch.setattr(Path, "write_text", write_text)
+    line = _refused(capsys, ["scene", "--out", str(out), "--settle", "none"])
+    assert "No space left on device" in line
+    assert out.read_text() == '{"the": "scene that was there"}'
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.json", "s.mcap"]

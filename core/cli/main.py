@@ -129,8 +129,7 @@ def render(
     record: RecordOpt = None,
 ) -> None:
     """Render a saved scene: depth, mask, object ids and normals (.npz), and optionally a PNG."""
-    import numpy as np
-
+    from biggrasp.files import save_npz
     from biggrasp.pictures import save_view_png
     from biggrasp.pipeline import PipelineConfig, ScenePipeline
     from biggrasp.plugin_manager import load_registry
@@ -163,16 +162,8 @@ def render(
         view = pipeline.render(sc)
         noisy = pipeline.noisy_depth(view, noise_seed)
         out_path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(
-            out_path,
-            depth=view.depth,
-            depth_noisy=noisy,
-            mask=view.mask,
-            object_ids=view.object_ids,
-            normals=view.normals,
-            K=view.camera.K,
-            T_world_camera=view.camera.T_world_camera,
-        )
+        save_npz(out_path, {"depth": view.depth, "depth_noisy": noisy, "mask": view.mask, "object_ids": view.object_ids,
+                            "normals": view.normals, "K": view.camera.K, "T_world_camera": view.camera.T_world_camera})
         now = time.time_ns()
         log_scene(rec, sc, time_ns=now)
         log_view(rec, view, time_ns=now, noisy_depth=noisy)
@@ -311,8 +302,7 @@ def label(
     record: RecordOpt = None,
 ) -> None:
     """Label every foreground pixel of a scene's view with a gripper's contact model."""
-    import numpy as np
-
+    from biggrasp.files import save_npz
     from biggrasp.label_stats import holds_image, object_label_stats, summarize
     from biggrasp.labelling import label_view, make_contact_model
     from biggrasp.pictures import save_labels_png
@@ -353,7 +343,7 @@ def label(
         labels = label_view(definition, model, view, sc, chosen)
         elapsed = time.perf_counter() - t0
         out_path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(out_path, mask=labels.mask, depth=view.depth, **labels.maps)
+        save_npz(out_path, {"mask": labels.mask, "depth": view.depth, **labels.maps})
         now = time.time_ns()
         log_scene(rec, sc, time_ns=now)
         log_view(rec, view, time_ns=now)

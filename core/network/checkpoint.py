@@ -17,7 +17,6 @@ temporary name, fsynced and renamed.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
@@ -25,21 +24,13 @@ import torch
 
 from biggrasp import __version__
 from biggrasp.errors import NetworkError
-from biggrasp.files import file_sha256
+from biggrasp.files import file_sha256, write_atomic
 from biggrasp.heads import NetworkHeadSpec
 from biggrasp.network.bignet import BigNet, BigNetConfig
 
 FORMAT = "biggrasp.checkpoint/1"
 MODEL_PREFIX = "model."
 OPTIMIZER_PREFIX = "optimizer."
-
-
-def _write_atomic(path: Path, write) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    write(tmp)
-    with open(tmp, "rb+") as f:
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def pair(path: str | Path) -> tuple[Path, Path]:
@@ -78,7 +69,7 @@ def save_checkpoint(path: str | Path, model: BigNet, *, optimizer: torch.optim.O
                 else:
                     scalars.setdefault(str(index), {})[key] = value
         optimizer_json = {"type": type(optimizer).__name__, "param_groups": state["param_groups"], "scalars": scalars}
-    _write_atomic(tensors_path, lambda tmp: save_file(tensors, str(tmp), metadata={"format": FORMAT}))
+    write_atomic(tensors_path, lambda tmp: save_file(tensors, str(tmp), metadata={"format": FORMAT}))
     document = {
         "format": FORMAT,
         "biggrasp_version": __version__,
@@ -89,7 +80,7 @@ def save_checkpoint(path: str | Path, model: BigNet, *, optimizer: torch.optim.O
         "tensors_sha256": file_sha256(tensors_path),
     }
     text = json.dumps(document, indent=1, allow_nan=False)
-    _write_atomic(json_path, lambda tmp: tmp.write_text(text))
+    write_atomic(json_path, lambda tmp: tmp.write_text(text))
     return tensors_path
 
 

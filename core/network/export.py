@@ -31,7 +31,7 @@ import torch
 
 from biggrasp import __version__
 from biggrasp.errors import ConfigError, DatasetError, NetworkError
-from biggrasp.files import file_sha256
+from biggrasp.files import file_sha256, write_atomic
 from biggrasp.network.checkpoint import load_model, pair, read_description, resolve_checkpoint, save_checkpoint
 
 CARD_FORMAT = "biggrasp.model-card/1"
@@ -194,9 +194,8 @@ def export_model(
         "notes": notes,
     }
     card_path = out_dir / f"{model.gripper}.card.json"
-    tmp = card_path.with_name(card_path.name + ".tmp")
-    tmp.write_text(json.dumps(card, indent=1, allow_nan=False, default=_json_default))
-    os.replace(tmp, card_path)
+    text = json.dumps(card, indent=1, allow_nan=False, default=_json_default)
+    write_atomic(card_path, lambda tmp: tmp.write_text(text))
     return card
 
 

@@ -47,6 +47,7 @@ from pydantic import Field
 
 from biggrasp.config import Config
 from biggrasp.errors import ConfigError, NetworkError
+from biggrasp.files import write_atomic
 from biggrasp.heads import NetworkHeadSpec
 from biggrasp.network.bignet import BigNet, BigNetConfig, bignet, count_parameters
 from biggrasp.network.checkpoint import checkpoint_name, latest_checkpoint, load_training_state, read_description, save_checkpoint
@@ -299,9 +300,7 @@ def _start_or_check_run(run_file: Path, out: Path, config: TrainConfig, train_se
     text = json.dumps({"format": RUN_FORMAT, "config": config.model_dump(mode="json"), "train_scenes": len(train_set),
                        "test_scenes": len(val_set), "train_fingerprint": fingerprint, "train_means": means,
                        "steps_per_epoch": steps_per_epoch, "total_steps": total_steps}, indent=1)
-    tmp = run_file.with_name(run_file.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, run_file)
+    write_atomic(run_file, lambda tmp: tmp.write_text(text))
     return means
 
 

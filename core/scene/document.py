@@ -12,7 +12,7 @@ from pydantic import Field, ValidationError, field_validator
 
 from biggrasp.config import Config, format_validation_error
 from biggrasp.errors import SceneError
-from biggrasp.files import read_text
+from biggrasp.files import read_text, write_atomic
 from biggrasp.objects.model import ObjectSource
 from biggrasp.render.camera import CameraConfig
 from biggrasp.seeds import MAX_SEED
@@ -108,10 +108,12 @@ class SceneDocument(Config):
         return self.model_dump_json(indent=1)
 
     def save(self, path: str | Path) -> Path:
+        """Write the document to `path` (its folder is made); whole or not at all (`write_atomic`), so an
+        interrupted rewrite leaves the document that was there."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(self.to_json())
-        return path
+        text = self.to_json()
+        return write_atomic(path, lambda tmp: tmp.write_text(text))
 
     @classmethod
     def load(cls, path: str | Path) -> "SceneDocument":

@@ -1,0 +1,50 @@
+"""biggrasp.files: whole-file writes (write_atomic, save_npz)."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from biggrasp.files import save_npz, write_atomic
+
+
+def test_write_atomic_replaces_the_file_keeping_its_mode(tmp_path):
+    path = tmp_path / "a.json"
+    path.write_text("old")
+    os.chmod(path, 0o640)
+    assert write_atomic(path, lambda tmp: tmp.write_text("new")) == path
+    assert path.read_text() == "new" and (path.stat().st_mode & 0o777) == 0o640
+    assert os.listdir(tmp_path) == ["a.json"]
+
+
+@pytest.mark.parametrize("error", [OSError("disk gone"), KeyboardInterrupt()], ids=["oserror", "interrupt"])
+def test_write_atomic_that_fails_midway_keeps_the_old_file_and_leaves_no_temporary_file(tmp_path, error):
+    path = tmp_path / "a.npz"
+    path.write_bytes(b"old bytes")
+
+    def write(tmp):
+        tmp.write_bytes(b"half of the new")
+        raise error
+
+    with pytest.raises(type(error)):
+        write_atomic(path, write)
+    assert path.read_bytes() == b"old bytes" and os.listdir(tmp_path) == ["a.npz"]
+
+
+def test_write_atomic_writes_through_a_link(tmp_path):
+    target = tmp_path / "real.json"
+    target.write_text("old")
+    link = tmp_path / "link.json"
+    link.symlink_to(target)
+    write_atomic(link, lambda tmp: tmp.write_text("new"))
+    assert link.is_symlink() and target.read_text() == "new"
+
+
+def test_save_npz_keeps_the_name_and_the_arrays(tmp_path):
+    path = tmp_path / "arrays.npz"
+    save_npz(path, {"depth": np.arange(6, dtype=np.float32).reshape(2, 3), "mask": np.array([True, False])})
+    with np.load(path) as data:
+        assert data["depth"].dtype == np.float32 and data["depth"][1, 2] == 5 and data["mask"].tolist() == [True, False]
+    assert os.listdir(tmp_path) == ["arrays.npz"]
