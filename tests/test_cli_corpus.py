@@ -435,6 +435,7 @@ CASES: list[Case] = [
     c("replay"),
     c("replay", "{d}/missing.mcap", contains="no such run record"),
     c("replay", "{d}/records/empty.mcap", contains="is empty (0 bytes)"),
+    c("replay", "{d}/records/magic_only.mcap", contains="a run record with no complete message (8 bytes, only the MCAP magic)"),
     c("replay", "{d}/a_file", contains="is not an MCAP file"),
     c("replay", "{d}/scene.json", contains="is not an MCAP file"),
     c("replay", "{d}/a_folder", contains="is a folder"),
@@ -561,10 +562,12 @@ def make_scenes(d: Path) -> None:
 
 
 def make_records(d: Path) -> None:
-    """Files that `replay` must refuse: empty, an MCAP file another program wrote, a record of a newer format."""
+    """Files that `replay` must refuse: empty, the MCAP magic alone, an MCAP file another program wrote, a record of
+    a newer format."""
     from mcap.writer import Writer
 
     _write(d / "records" / "empty.mcap", b"")
+    _write(d / "records" / "magic_only.mcap", b"\x89MCAP0\r\n")
     for name, library, info in (("other_program.mcap", "some-robot-logger 2.0", {"n": 1}),
                                 ("future.mcap", "biggrasp/99.0", {"format_version": 99, "command": "scene"})):
         with open(d / "records" / name, "wb") as f:

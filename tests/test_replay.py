@@ -89,8 +89,9 @@ def test_unknown_json_topics_are_shown_by_name_and_fields(tmp_path):
 
 
 def test_a_record_cut_at_any_byte_replays_its_prefix_with_one_warning(server, records, tmp_path):
-    """The demo's record cut at every 1/60 of its length and near its start: exit 0, one warning line, and a
-    timeline that is the full one's, up to a last step that may lack the images after the cut."""
+    """The demo's record cut at every 1/60 of its length and near its start: once its first chunk is whole, exit
+    0, one warning line, and a timeline that is the full one's, up to a last step that may lack the images after
+    the cut; before that, refused in one line as a record with no complete message."""
     full_path = records / "demo" / "demo.mcap"
     data = full_path.read_bytes()
     _, full = replay_json(server, full_path)
@@ -98,10 +99,17 @@ def test_a_record_cut_at_any_byte_replays_its_prefix_with_one_warning(server, re
     offsets = sorted({1, 5, 8, 9, 30, 100, *range(200, len(data), max(1, len(data) // 60)), len(data) - 1})
     previous = -1
     seen_partial = 0
+    refused = []
     for cut in offsets:
         path = tmp_path / f"cut_{cut}.mcap"
         path.write_bytes(data[:cut])
         reply, doc = replay_json(server, path)
+        if reply["code"] == 2 and previous < 0:  # no chunk complete yet
+            lines = reply["stderr"].splitlines()
+            assert len(lines) == 1 and lines[0].startswith(f"error: {path}: a run record with no complete message ({cut} bytes"), reply["stderr"]
+            refused.append(cut)
+            path.unlink()
+            continue
         assert reply["code"] == 0, f"cut at {cut}: {reply['stderr']}"
         warnings = [line for line in reply["stderr"].splitlines() if line.startswith("warning:")]
         assert len(warnings) == 1 and len(reply["stderr"].splitlines()) == 1, f"cut at {cut}: {reply['stderr']}"
@@ -113,12 +121,13 @@ def test_a_record_cut_at_any_byte_replays_its_prefix_with_one_warning(server, re
         ended = bool(got) and got[-1][0] == "/run/end"  # a cut in the summary section after /run/end
         assert doc["summary"]["truncated"] and doc["summary"]["status"] == ("ok" if ended else "unfinished")
         messages = doc["summary"]["messages"]
-        assert messages >= previous, f"cut at {cut}: {messages} messages, {previous} at the cut before"
+        assert messages >= max(previous, 1), f"cut at {cut}: {messages} messages, {previous} at the cut before"
         previous = messages
         seen_partial += 0 < len(got) < len(expected)
         path.unlink()
     assert previous >= full["summary"]["messages"] - 1  # the cut before the last byte loses only /run/end at most
     assert seen_partial >= 20
+    assert refused[:4] == [1, 5, 8, 9] and len(refused) < len(offsets) // 4
 
 
 def test_a_record_damaged_in_the_middle_replays_up_to_the_damage(server, records, tmp_path):
@@ -144,24 +153,46 @@ def other_program_mcap(path: Path) -> None:
         writer.finish()
 
 
+def cut_in_first_chunk(path: Path) -> None:
+    """A real record cut one byte before the end of its first chunk: its header whole, no message complete."""
+    from biggrasp.record import Recorder
+    from biggrasp.record.reader import MAGIC
+
+    whole = path.with_name("whole.mcap")
+    with Recorder(whole, command="scene", config={}, seed=1, argv=["biggrasp", "scene"]) as rec:
+        rec.log_event("first")
+        rec.flush()
+        rec.log_event("second")
+    data = whole.read_bytes()
+    at = len(MAGIC)
+    while data[at] != 0x06:  # opcode 6: Chunk
+        at += 9 + int.from_bytes(data[at + 1 : at + 9], "little")
+    path.write_bytes(data[: at + 9 + int.from_bytes(data[at + 1 : at + 9], "little") - 1])
+
+
 @pytest.mark.parametrize(
     "make, text",
     [
         (lambda p: p.write_bytes(b""), "is empty (0 bytes)"),
+        (lambda p: p.write_bytes(b"\x89MCAP0\r\n"), "a run record with no complete message (8 bytes, only the MCAP magic)"),
+        (lambda p: p.write_bytes(b"\x89MCA"), "a run record with no complete message (4 bytes, cut inside the MCAP magic)"),
+        (lambda p: p.write_bytes(b"\x89MCAP0\r\n\x01\x20\x00"), "a run record with no complete message (11 bytes, cut inside its MCAP header)"),
+        (cut_in_first_chunk, "bytes, no whole, readable chunk after its header); nothing to replay"),
         (lambda p: p.write_text("just some notes\n"), "is not an MCAP file"),
         (lambda p: p.mkdir(), "is a folder"),
         (other_program_mcap, "written by 'some-robot-logger 2.0', not a biggrasp run record"),
         (lambda p: None, "no such run record"),
     ],
-    ids=["empty", "text", "folder", "other-program", "missing"],
+    ids=["empty", "magic-only", "cut-in-magic", "cut-in-header", "cut-in-first-chunk", "text", "folder", "other-program", "missing"],
 )
-def test_bad_inputs_give_one_error_line(server, tmp_path, make, text):
+@pytest.mark.parametrize("as_json", [False, True], ids=["table", "json"])
+def test_bad_inputs_give_one_error_line(server, tmp_path, make, text, as_json):
     path = tmp_path / "run.mcap"
     make(path)
-    reply = server.run(["replay", str(path)])
+    reply = server.run(["replay", str(path), *(["--json"] if as_json else [])])
     lines = reply["stderr"].splitlines()
-    assert reply["code"] == 2 and len(lines) == 1 and lines[0].startswith("error:") and text in lines[0], reply["stderr"]
-    assert "Traceback" not in reply["stdout"] + reply["stderr"]
+    assert reply["code"] == 2 and len(lines) == 1 and lines[0].startswith(f"error: {path}") and text in lines[0], reply["stderr"]
+    assert reply["stdout"] == "" and "Traceback" not in reply["stderr"]
 
 
 def test_a_record_of_a_newer_format_is_refused(tmp_path):

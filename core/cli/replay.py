@@ -38,10 +38,9 @@ def _warning(replay) -> str | None:
     summary = replay.summary
     if replay.damage is not None:
         return f"warning: {replay.damage}; replayed what came before the damage"
-    if summary.truncated:
-        what = f"{summary.message_count} messages" if summary.message_count else "no complete message"
+    if summary.truncated:  # `open_replay` refuses a record with no complete message
         return (f"warning: {summary.path} is cut short at byte {summary.size_bytes} (no valid MCAP footer: the run crashed or the copy is "
-                f"partial); replayed up to its last complete chunk: {what}")
+                f"partial); replayed up to its last complete chunk: {summary.message_count} messages")
     return None
 
 
@@ -89,7 +88,8 @@ def replay(
 ) -> None:
     """Replay a run record: what the run was (command, config, versions, seed, duration, status) and its timeline.
 
-    A record cut short by a crash replays up to its last complete chunk, with a warning.
+    A record cut short by a crash replays up to its last complete chunk, with a warning; one cut before its first
+    message was complete is refused.
     """
     from biggrasp.record.replay import open_replay
     from biggrasp.record.timeline import timeline

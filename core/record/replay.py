@@ -16,8 +16,9 @@ record's messages into steps. Messages logged at one instant form one step:
 `MessageStep`
     one message of any other protobuf topic, decoded but not interpreted.
 
-A record cut short by a crash replays up to its last complete chunk (`Replay.truncated`); a record damaged
-in its middle replays up to the damage (`Replay.damage` says where it stopped).
+A record cut short by a crash replays up to its last complete chunk (`Replay.truncated`); one cut before its
+first message was complete holds nothing to replay and is refused. A record damaged in its middle replays up
+to the damage (`Replay.damage` says where it stopped).
 
 Examples
 --------
@@ -97,10 +98,9 @@ class RunSummary:
     path : Path
     size_bytes : int
     writer : str or None
-        The MCAP header's library field (``"biggrasp/0.x mcap-python/..."``); None when the file was cut
-        inside its header.
+        The MCAP header's library field (``"biggrasp/0.x mcap-python/..."``).
     command, argv, seed, config, versions, hostname, start_time, format_version
-        As ``/run/info`` holds them; None (and empty) when the record was cut before its first chunk.
+        As ``/run/info`` holds them; None (and empty) when the record holds no readable ``/run/info``.
     status : {"ok", "error", "unfinished"}
         ``/run/end``'s status; "unfinished" when the record has no ``/run/end`` (a crash or a cut file).
     error : str or None
@@ -457,13 +457,13 @@ class Replay:
     Attributes
     ----------
     record : RunRecord
-        The underlying reader (``None`` for a file cut inside its first 8 bytes, which holds nothing).
+        The underlying reader.
     summary : RunSummary
     damage : str or None
         Set after `steps` stopped early at a damaged chunk of an otherwise complete file: where and why.
     """
 
-    def __init__(self, path: Path, record: RunRecord | None, summary: RunSummary) -> None:
+    def __init__(self, path: Path, record: RunRecord, summary: RunSummary) -> None:
         self.path = path
         self.record = record
         self.summary = summary
@@ -475,8 +475,6 @@ class Replay:
 
     def messages(self, topics: Iterable[str] | None = None, *, image_arrays: bool = False) -> Iterator[RecordMessage]:
         """The decoded messages (`RunRecord.messages`), stopping at damage (then `damage` says where)."""
-        if self.record is None:
-            return
         try:
             yield from self.record.messages(topics, image_arrays=image_arrays)
         except DamagedRecordError as err:
@@ -543,7 +541,8 @@ def open_replay(path: str | Path) -> Replay:
     ------
     RecordError
         The path is missing or a folder, the file is empty or not MCAP, an MCAP file another program wrote,
-        or a record of a newer format than this biggrasp reads.
+        a record cut short before its first message was complete (nothing to replay), or a record of a newer
+        format than this biggrasp reads.
     """
     path = Path(path)
     if path.is_dir():
@@ -558,9 +557,8 @@ def open_replay(path: str | Path) -> Replay:
         raise RecordError(f"{path}: cannot read the run record ({err.strerror or err})") from None
     if size == 0:
         raise RecordError(f"{path} is empty (0 bytes), not a run record")
-    if size < len(MAGIC) and MAGIC.startswith(head):  # cut inside the magic: a record that holds nothing
-        summary = _summary(path, size, None, None, truncated=True)
-        return Replay(path, None, summary)
+    if size < len(MAGIC) and MAGIC.startswith(head):
+        raise RecordError(_nothing_to_replay(path, size, "cut inside the MCAP magic"))
     if not head.startswith(MAGIC):
         raise RecordError(f"{path} is not an MCAP file (its first bytes are {head[:8]!r})")
     library = _header_library(head)
@@ -568,6 +566,10 @@ def open_replay(path: str | Path) -> Replay:
         raise RecordError(f"{path} is an MCAP file written by {library or 'an unnamed program'!r}, not a biggrasp run record")
     record = RunRecord(path)
     summary = _summary(path, size, library, record, truncated=record.truncated)
+    if summary.message_count == 0:  # a complete file always holds /run/info (`_summary` refuses one without)
+        where = ("only the MCAP magic" if size == len(MAGIC) else "cut inside its MCAP header" if library is None
+                 else "no whole, readable chunk after its header")
+        raise RecordError(_nothing_to_replay(path, size, where))
     if summary.format_version is not None and summary.format_version > RECORD_FORMAT_VERSION:
         raise RecordError(
             f"{path}: record format {summary.format_version} is newer than this biggrasp reads ({RECORD_FORMAT_VERSION}); update biggrasp"
@@ -575,9 +577,14 @@ def open_replay(path: str | Path) -> Replay:
     return Replay(path, record, summary)
 
 
-def _summary(path: Path, size: int, library: str | None, record: RunRecord | None, *, truncated: bool) -> RunSummary:
-    info, start_ns, end, last_ns, topics = _run_messages(record) if record is not None else (None, None, None, None, [])
-    if record is not None and info is None and library is not None and not truncated:
+def _nothing_to_replay(path: Path, size: int, where: str) -> str:
+    return (f"{path}: a run record with no complete message ({size} bytes, {where}); nothing to replay (the run stopped "
+            "before its first chunk was written, or the copy is partial)")
+
+
+def _summary(path: Path, size: int, library: str | None, record: RunRecord, *, truncated: bool) -> RunSummary:
+    info, start_ns, end, last_ns, topics = _run_messages(record)
+    if info is None and library is not None and not truncated:
         raise RecordError(f"{path}: a complete MCAP file without /run/info, not a biggrasp run record")
     info = info or {}
     if end is not None:
