@@ -5,8 +5,9 @@ turns the ways reading can fail (missing, a folder, no permission, bytes that ar
 `BigGraspError` subclass, naming the file and the problem, so no `OSError` or `UnicodeDecodeError` reaches the
 user as a traceback. `write_atomic` (and `save_npz` on it) writes a file under a temporary name in its folder
 and renames it over the target, so a write that fails or is killed midway leaves the file that was there (or
-none), never part of one. `file_sha256` is the digest the project records for meshes, checkpoints and shipped
-models.
+none), never part of one. `check_apart` refuses an output folder or file that is, lies inside or holds a
+folder the command reads (a training run inside its dataset). `file_sha256` is the digest the project records
+for meshes, checkpoints and shipped models.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from biggrasp.errors import BigGraspError
+from biggrasp.errors import BigGraspError, ConfigError
 
 
 def read_text(path: str | Path, error: type[BigGraspError], what: str) -> str:
@@ -42,6 +43,24 @@ def read_text(path: str | Path, error: type[BigGraspError], what: str) -> str:
         return data.decode("utf-8")
     except UnicodeDecodeError as err:
         raise error(f"{path}: {what} is not UTF-8 text (byte 0x{data[err.start]:02x} at offset {err.start})") from None
+
+
+def check_apart(path: str | Path, what: str, folder: str | Path, folder_what: str, why: str) -> None:
+    """ConfigError when the output `path` (a folder or a file) is the folder `folder`, lies inside it, or holds it.
+
+    Both are compared resolved (links followed, ``..`` taken out), whether or not they exist yet. The message
+    names both as given: ``"<what> <path>: lies inside <folder_what> <folder>; <why>"`` (or ``is`` / ``holds``).
+    """
+    a, b = Path(path).resolve(), Path(folder).resolve()
+    if a == b:
+        relation = "is"
+    elif b in a.parents:
+        relation = "lies inside"
+    elif a in b.parents:
+        relation = "holds"
+    else:
+        return
+    raise ConfigError(f"{what} {path}: {relation} {folder_what} {folder}; {why}")
 
 
 def file_sha256(path: str | Path) -> str:
@@ -93,17 +112,15 @@ def _fsync_folder(folder: Path) -> None:
         os.close(fd)
 
 
-def save_npz(path: str | Path, arrays: Mapping[str, Any], *, compressed: bool = True) -> Path:
-    """Write `arrays` as the NumPy archive `path` (zip-compressed by default) with `write_atomic`.
+def save_npz(path: str | Path, arrays: Mapping[str, Any]) -> Path:
+    """Write `arrays` as the zip-compressed NumPy archive `path` with `write_atomic`.
 
     The name is kept as given: NumPy's own functions would add ``.npz`` to a path that lacks it.
     """
     import numpy as np
 
-    save = np.savez_compressed if compressed else np.savez
-
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as f:
-            save(f, **arrays)
+            np.savez_compressed(f, **arrays)
 
     return write_atomic(path, write)

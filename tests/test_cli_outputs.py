@@ -1,7 +1,8 @@
 """Output paths a command would write wrongly: a picture suffix matplotlib cannot write (found only after the
-work), an archive name NumPy would change, and an output that is another output or an input of the same
-command (which it would overwrite). Each is refused up front, in one line naming the option and the file,
-and the files already there are left as they were."""
+work), an archive name NumPy would change, an output that is another output or an input of the same command
+(which it would overwrite), and an output folder or file that is, lies inside or holds a folder the command
+reads (a training run and its dataset). Each is refused up front, in one line naming the option and the file,
+and the files already there are left as they were. And a rewrite that fails midway leaves the old file."""
 
 from __future__ import annotations
 
@@ -146,3 +147,78 @@ def test_a_failed_rewrite_of_a_scene_document_leaves_the_old_one(tmp_path, capsy
     assert "No space left on device" in line
     assert out.read_text() == '{"the": "scene that was there"}'
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.json", "s.mcap"]
+
+
+# ---------------------------------------------------------------------------------------------- outputs apart from datasets
+
+
+@pytest.fixture()
+def dataset(tmp_path, labelled) -> Path:
+    """The conftest's three labelled scenes written as a dataset in ``tmp_path/ds``."""
+    from biggrasp.data import create_dataset, write_shard
+
+    layout, scenes = labelled
+    create_dataset(tmp_path / "ds", layout)
+    for shard in range(layout.num_shards):
+        write_shard(tmp_path / "ds", shard, [scenes[i] for i in layout.shard_range(shard)])
+    return tmp_path / "ds"
+
+
+def _files(folder: Path) -> dict[str, int]:
+    return {str(p.relative_to(folder)): p.stat().st_size for p in sorted(folder.rglob("*"))}
+
+
+TRAIN = ["--gripper", "chameleon_dhef", "--epochs", "1", "--batch", "1", "--max-steps", "1", "--workers", "0", "--val-scenes", "1"]
+
+
+@pytest.mark.parametrize("where, relation", [("ds", "is"), ("ds/run", "lies inside"), (".", "holds")])
+@pytest.mark.usefixtures("one_torch_thread")
+def test_train_refuses_a_run_folder_that_overlaps_its_dataset_before_any_work(dataset, tmp_path, capsys, where, relation):
+    before = _files(tmp_path)
+    out = tmp_path / where
+    line = _refused(capsys, ["train", "--data", str(dataset), "--out", str(out), *TRAIN])
+    assert f"--out {out}: {relation} the dataset folder --data {dataset}" in line and "name a run folder apart from the dataset" in line
+    assert _files(tmp_path) == before
+
+
+@pytest.mark.usefixtures("one_torch_thread")
+def test_evaluate_refuses_a_record_or_picture_inside_a_dataset(dataset, tmp_path, capsys, monkeypatch):
+    before = _files(dataset)
+    line = _refused(capsys, ["evaluate", "--data", str(dataset), "--gripper", "chameleon_dhef", "--record", str(dataset / "e.mcap")])
+    assert f"--record {dataset / 'e.mcap'}: lies inside the dataset folder --data {dataset}" in line
+    line = _refused(capsys, ["evaluate", "--data", str(dataset), "--gripper", "chameleon_dhef", "--record", str(tmp_path / "e.mcap"),
+                             "--png", str(dataset / "labels" / "fig8.png")])
+    assert f"--png {dataset / 'labels' / 'fig8.png'}: lies inside the dataset folder --data {dataset}" in line
+    monkeypatch.chdir(dataset)  # a shipped model's record goes into the current directory by default
+    line = _refused(capsys, ["evaluate", "--data", ".", "--gripper", "chameleon_dhef"])
+    assert "the run record (its default place)" in line and "evaluate-chameleon_dhef.mcap: lies inside the dataset folder --data ." in line
+    assert _files(dataset) == before and not (tmp_path / "e.mcap").exists()
+
+
+@pytest.mark.usefixtures("one_torch_thread")
+def test_export_model_refuses_an_output_inside_a_dataset_it_measures(dataset, tmp_path, capsys):
+    from biggrasp.models import models_dir
+
+    shipped = models_dir() / "chameleon_dhef.safetensors"
+    before = _files(dataset)
+    line = _refused(capsys, ["export-model", str(shipped), "--out", str(dataset / "model"), "--data", str(dataset), "--scenes", "1"])
+    assert f"--out {dataset / 'model'}: lies inside the dataset folder --data {dataset}" in line
+    line = _refused(capsys, ["export-model", str(shipped), "--out", str(tmp_path / "model"), "--data", str(dataset), "--scenes", "1",
+                             "--card-md", str(dataset / "card.md")])
+    assert f"--card-md {dataset / 'card.md'}: lies inside the dataset folder --data {dataset}" in line
+    assert _files(dataset) == before and not (tmp_path / "model").exists()
+
+
+@pytest.mark.parametrize("where, relation", [("meshes", "is"), ("meshes/ds", "lies inside"), (".", "holds")])
+def test_generate_refuses_a_dataset_folder_that_overlaps_its_mesh_folder(tmp_path, capsys, where, relation):
+    import trimesh
+
+    meshes = tmp_path / "meshes"
+    meshes.mkdir()
+    trimesh.creation.box(extents=(0.04, 0.05, 0.06)).export(meshes / "box.stl")
+    before = _files(tmp_path)
+    out = tmp_path / where
+    line = _refused(capsys, ["generate", "--out", str(out), "--objects", str(meshes), "--scenes", "1", "--grippers", "jaw", "--settle", "none",
+                             "--workers", "1"])
+    assert f"--out {out}: {relation} the mesh folder of --objects {meshes}" in line
+    assert _files(tmp_path) == before

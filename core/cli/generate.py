@@ -18,6 +18,7 @@ from rich.console import Console
 from biggrasp.cli.checks import check_device, check_output_dir, parse_grippers
 from biggrasp.cli.options import parse_sets
 from biggrasp.errors import ConfigError
+from biggrasp.files import check_apart
 from biggrasp.limits import MAX_SCENES, MAX_SCENES_PER_SHARD, RAY_TIMEOUT_S
 from biggrasp.seeds import MAX_SEED, check_seed
 
@@ -76,6 +77,9 @@ def generate(
     check_output_dir(out_dir, "--out")
     check_device(device)
     cfg = _pipeline_config(scenario, objects, config, device, settle)
+    if cfg.objects.path is not None:
+        check_apart(out_dir, "--out", cfg.objects.path, "the mesh folder of " + ("--objects" if objects is not None else "--config"),
+                    "the dataset's stores and records would mix with the meshes; name a dataset folder apart from the meshes")
     registry = load_registry()
     if cfg.settle.engine != "none" and cfg.objects.kind != "builtin":
         from biggrasp.objects.collision import missing_decompositions

@@ -16,6 +16,7 @@ from rich.console import Console
 
 from biggrasp.cli.checks import check_distinct_files, check_output_dir, check_output_file, check_picture_file
 from biggrasp.errors import ConfigError
+from biggrasp.files import check_apart
 from biggrasp.seeds import MAX_SEED
 
 out = Console()
@@ -191,6 +192,9 @@ def export_model(
     from biggrasp.network.export import export_model as run_export
 
     check_output_file(card_md, "--card-md")
+    for root in data or []:
+        if card_md is not None:
+            check_apart(card_md, "--card-md", root, "the dataset folder --data", "export-model writes nothing into a dataset; name a file outside it")
     target = out_dir if out_dir is not None else models_dir()
     card = run_export(checkpoint, target, dtype=dtype, data=data or [], scenes=scenes, batch=batch, device=device, notes=notes, argv=sys.argv)
     if card_md is not None:

@@ -16,6 +16,7 @@ from torch.utils.data import ConcatDataset
 
 from biggrasp.data.layout import read_layout
 from biggrasp.errors import DatasetError
+from biggrasp.files import check_apart
 from biggrasp.network.checkpoint import load_model, read_description, resolve_checkpoint
 from biggrasp.network.data import constant_prediction, make_loader, to_device
 from biggrasp.network.metrics import PAPER_TABLE_II, ErrorMeter, FlagMeter, TopGraspMeter
@@ -151,17 +152,23 @@ def evaluate_datasets(data: Sequence[Path], checkpoint: Path, *, split: str = "t
                       device: str = "cpu", workers: int = 2, png: Path | None = None, record: Path | None = None,
                       argv: list[str] | None = None) -> dict[str, Any]:
     """Evaluate a checkpoint on each dataset; returns {"checkpoint", "gripper", "datasets": [...], "scenarios":
-    {s1: errors, ...}, "paper_table_ii", "record"} and writes the record (and `png`)."""
+    {s1: errors, ...}, "paper_table_ii", "record"} and writes the record (and `png`). A record or `png` inside
+    one of the dataset folders is refused (ConfigError) before any work."""
     from biggrasp.record import Recorder
 
     path = resolve_checkpoint(checkpoint)
+    record_what = "--record" if record is not None else "the run record (its default place)"
+    record = record or default_record(path)
+    for root in data:  # a dataset folder holds the dataset's own files only
+        check_apart(record, record_what, root, "the dataset folder --data", "evaluate writes nothing into a dataset; name --record outside it")
+        if png is not None:
+            check_apart(png, "--png", root, "the dataset folder --data", "evaluate writes nothing into a dataset; name --png outside it")
     document = read_description(path)
     torch_device = _resolve_device(device)
     model = load_model(path).to(torch_device)
     if torch_device.type == "cuda":
         model = model.to(memory_format=torch.channels_last)
     training = document.get("training", {})
-    record = record or default_record(path)
     config = {"checkpoint": str(path), "data": [str(d) for d in data], "split": split, "max_scenes": max_scenes, "batch": batch, "device": str(torch_device)}
     results, figures = [], []
     with Recorder(record, command="evaluate", config=config, seed=training.get("config", {}).get("seed"), argv=argv if argv is not None else sys.argv) as rec:

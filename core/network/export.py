@@ -31,7 +31,7 @@ import torch
 
 from biggrasp import __version__
 from biggrasp.errors import ConfigError, DatasetError, NetworkError
-from biggrasp.files import file_sha256, write_atomic
+from biggrasp.files import check_apart, file_sha256, write_atomic
 from biggrasp.network.checkpoint import load_model, pair, read_description, resolve_checkpoint, save_checkpoint
 
 CARD_FORMAT = "biggrasp.model-card/1"
@@ -121,12 +121,18 @@ def export_model(
         run's own dataset, every scene of any other) and, with float16, the float16 against float32 comparison
         (on the first dataset). Without it the card holds the run's own validations only.
     scenes : at most this many scenes per dataset.
+
+    An `out_dir` that is one of the dataset folders, lies inside one or holds one is refused (ConfigError)
+    before any work.
     """
     from biggrasp.network.evaluate import evaluate_dataset
     from biggrasp.network.train import _resolve_device
 
     if dtype not in DTYPES:
         raise ConfigError(f"--dtype {dtype!r}: expected float16 or float32")
+    for root in data:
+        check_apart(out_dir, "--out", root, "the dataset folder --data",
+                    "the model's files would mix with the dataset's; name a folder apart from the dataset")
     source = resolve_checkpoint(checkpoint)
     document = read_description(source)
     model = load_model(source)

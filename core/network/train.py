@@ -47,7 +47,7 @@ from pydantic import Field
 
 from biggrasp.config import Config
 from biggrasp.errors import ConfigError, NetworkError
-from biggrasp.files import write_atomic
+from biggrasp.files import check_apart, write_atomic
 from biggrasp.heads import NetworkHeadSpec
 from biggrasp.network.bignet import BigNet, BigNetConfig, bignet, count_parameters
 from biggrasp.network.checkpoint import checkpoint_name, latest_checkpoint, load_training_state, read_description, save_checkpoint
@@ -333,12 +333,17 @@ def train(
         all three (with ``noise_draw="per_step"``); a preload that does not fit is refused before reading.
     time_limit_s : stop after the step at which this many seconds have passed since the call began, with a
         checkpoint (and a validation); the summary then says ``stopped_early`` and the same call resumes.
+
+    A run folder `out` that is the dataset folder, lies inside it or holds it is refused (ConfigError) before
+    any work.
     """
     from biggrasp.data.torch_dataset import GraspDataset
     from biggrasp.record import Recorder
 
     t_start = time.perf_counter()
     out = Path(out)
+    check_apart(out, "--out", config.data, "the dataset folder --data",
+                "the run's checkpoints, model and records would mix with the dataset's files; name a run folder apart from the dataset")
     if preload not in PRELOAD_MODES:
         raise ConfigError(f"--preload {preload!r}: expected one of {', '.join(PRELOAD_MODES)}")
     if preload != "none" and cache:
