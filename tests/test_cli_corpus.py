@@ -272,6 +272,7 @@ CASES: list[Case] = [
     c("generate", "--out", "{o}/ds", "--scenes", "2", "--device", "cuda:5"),
     c("generate", "--out", "{o}/ds", "--scenes", "2", "--objects", "{d}/no_such_folder"),
     c("generate", "--out", "{o}/ds", "--scenes", "2", "--objects", "{d}/meshes_nonmanifold"),
+    c("generate", "--out", "{d}/meshes_good/ds", "--scenes", "2", "--objects", "{d}/meshes_good", contains="lies inside the mesh folder of --objects"),
     c("generate", "--out", "{o}/ds", "--scenes", "2", "--scenario", "s9"),
     c("generate", "--out", "{o}/ds", "--scenes", "2", "--config", "{d}/configs/latin1.yaml"),
     c("generate", "--out", "{o}/ds", "--scenes", "2", "--config", "{d}/configs/nan_table.yaml"),
@@ -373,6 +374,7 @@ CASES: list[Case] = [
     c("train", "--data", "{d}/a_folder", "--gripper", "chameleon_dhef", "--out", "{o}/run", contains="no dataset.json"),
     c("train", "--data", "{d}/ds", "--gripper", "jaw", "--out", "{o}/run", contains="no gripper 'jaw' in this dataset"),
     c("train", "--data", "{d}/ds", "--gripper", "chameleon_dhef", "--out", "{o}/run", "--out", "{d}/a_file", contains="exists and is not a folder"),
+    c("train", "--data", "{d}/ds", "--gripper", "chameleon_dhef", "--out", "{d}/ds/run", contains="lies inside the dataset folder --data"),
     *(c("train", "--data", "{d}/ds", "--gripper", "chameleon_dhef", "--out", "{o}/run", option, value) for option, value in (("--epochs", "0"), ("--batch", "0"), ("--lr", "nan"), ("--lr", "0"), ("--seed", "-1"),
                                                            ("--seed", BIG), ("--test-fraction", "1.5"), ("--workers", "-1"), ("--max-steps", "0"))),
     c("train", "--data", "{d}/ds", "--gripper", "chameleon_dhef", "--out", "{o}/run", "--device", "bogus", contains="--device 'bogus'"),
@@ -389,6 +391,7 @@ CASES: list[Case] = [
     c("export-model", "{d}/a_folder", "--out", "{o}/models", "--dtype", "float8", contains="--dtype 'float8'"),
     c("export-model", "{d}/a_folder", "--out", "{o}/models", "--card-md", "{d}/a_folder"),
     c("export-model", "{d}/a_folder", "--out", "{o}/models", "--scenes", "0"),
+    c("export-model", "{d}/a_folder", "--out", "{d}/ds/models", "--data", "{d}/ds", contains="lies inside the dataset folder --data"),
     c("evaluate"),
     c("evaluate", "--data", "{d}/ds", "--gripper", "bogus", contains="--gripper 'bogus': the datasets label"),
     c("evaluate", "--data", "{d}/no_such_ds", contains="not a biggrasp dataset"),
@@ -398,6 +401,7 @@ CASES: list[Case] = [
     c("evaluate", "--data", "{d}/ds", "--checkpoint", "{d}/a_file", contains="no checkpoint here"),
     c("evaluate", "--data", "{d}/ds", "--checkpoint", "{d}/a_folder", "--split", "bogus", contains="--split 'bogus'"),
     c("evaluate", "--data", "{d}/ds", "--checkpoint", "{d}/a_folder", "--batch", "0"),
+    c("evaluate", "--data", "{d}/ds", "--gripper", "chameleon_dhef", "--record", "{d}/ds/e.mcap", contains="lies inside the dataset folder --data"),
     c("evaluate", "--data", "{d}/ds", "--checkpoint", "{d}/a_folder", "--png", "{d}/a_folder"),
     c("evaluate", "--data", "{d}/ds", "--checkpoint", "{d}/a_folder", "--device", "bogus"),
     c("evaluate", "--data", "{d}/ds", "--png", "{o}/fig8.txt", contains="'.txt' is no picture format"),
@@ -435,6 +439,7 @@ CASES: list[Case] = [
     c("replay"),
     c("replay", "{d}/missing.mcap", contains="no such run record"),
     c("replay", "{d}/records/empty.mcap", contains="is empty (0 bytes)"),
+    c("replay", "{d}/records/magic_only.mcap", contains="a run record with no complete message (8 bytes, only the MCAP magic)"),
     c("replay", "{d}/a_file", contains="is not an MCAP file"),
     c("replay", "{d}/scene.json", contains="is not an MCAP file"),
     c("replay", "{d}/a_folder", contains="is a folder"),
@@ -561,10 +566,12 @@ def make_scenes(d: Path) -> None:
 
 
 def make_records(d: Path) -> None:
-    """Files that `replay` must refuse: empty, an MCAP file another program wrote, a record of a newer format."""
+    """Files that `replay` must refuse: empty, the MCAP magic alone, an MCAP file another program wrote, a record of
+    a newer format."""
     from mcap.writer import Writer
 
     _write(d / "records" / "empty.mcap", b"")
+    _write(d / "records" / "magic_only.mcap", b"\x89MCAP0\r\n")
     for name, library, info in (("other_program.mcap", "some-robot-logger 2.0", {"n": 1}),
                                 ("future.mcap", "biggrasp/99.0", {"format_version": 99, "command": "scene"})):
         with open(d / "records" / name, "wb") as f:
