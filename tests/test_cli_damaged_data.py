@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from biggrasp.cli.main import run as cli_run
-from biggrasp.data import create_dataset, verify, write_shard
+from biggrasp.data import verify
 from biggrasp.data.stores import read_scene, shard_file
 from biggrasp.errors import DatasetError
+from cli_checks import one_error_line, written_dataset
 
 DEPTH_SHARD_1 = shard_file("scenes.zarr", "depth", 3, 1)  # scene 2 of the fixture's 3 (shards of 2 scenes)
 QUALITY_SHARD_0 = shard_file("labels/chameleon_dhef.zarr", "quality", 3, 0)
@@ -22,20 +22,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")  # see conftest
 
 @pytest.fixture()
 def dataset(tmp_path, labelled):
-    layout, scenes = labelled
-    create_dataset(tmp_path / "ds", layout)
-    for shard in range(layout.num_shards):
-        write_shard(tmp_path / "ds", shard, [scenes[i] for i in layout.shard_range(shard)])
-    return tmp_path / "ds"
-
-
-def _one_error_line(capsys, argv: list[str]) -> str:
-    capsys.readouterr()
-    assert cli_run(argv) == 2
-    err = capsys.readouterr().err
-    lines = [line for line in err.splitlines() if line.startswith("error:")]
-    assert len(lines) == 1 and "Traceback" not in err, err
-    return lines[0]
+    return written_dataset(tmp_path / "ds", *labelled)
 
 
 def test_an_empty_shard_file_is_named_not_read_as_zeros(dataset):
@@ -63,7 +50,7 @@ def test_preloading_names_a_deleted_or_empty_shard_file(dataset, damage):
 @pytest.mark.parametrize("preload", ["none", "host"])
 def test_train_refuses_an_empty_shard_file_naming_it(dataset, tmp_path, capsys, preload):
     (dataset / QUALITY_SHARD_0).write_bytes(b"")
-    line = _one_error_line(capsys, ["train", "--data", str(dataset), "--gripper", "chameleon_dhef", "--out", str(tmp_path / "run"),
+    line = one_error_line(capsys, ["train", "--data", str(dataset), "--gripper", "chameleon_dhef", "--out", str(tmp_path / "run"),
                                     "--epochs", "1", "--batch", "1", "--max-steps", "1", "--workers", "0", "--preload", preload])
     assert f"shard file {QUALITY_SHARD_0} is empty (0 bytes)" in line
     assert not (tmp_path / "run" / "model.safetensors").exists()
@@ -75,7 +62,7 @@ def test_evaluate_with_loader_processes_prints_the_workers_error_alone(dataset, 
     data = bytearray(path.read_bytes())
     data[len(data) // 3] ^= 0xFF
     path.write_bytes(b"" if damage == "empty" else bytes(data))
-    line = _one_error_line(capsys, ["evaluate", "--data", str(dataset), "--workers", "1", "--batch", "1", "--record", str(tmp_path / "e.mcap")])
+    line = one_error_line(capsys, ["evaluate", "--data", str(dataset), "--workers", "1", "--batch", "1", "--record", str(tmp_path / "e.mcap")])
     problem = f"shard file {DEPTH_SHARD_1} is empty (0 bytes)" if damage == "empty" else "is corrupt (ValueError: Stored and computed checksum do not match"
     assert line.startswith(f"error: {dataset}: scenes.zarr/depth: scene 2 (shard 1)") and problem in line
     assert "DataLoader worker" not in line
@@ -83,7 +70,7 @@ def test_evaluate_with_loader_processes_prints_the_workers_error_alone(dataset, 
 
 def test_an_array_without_its_metadata_is_named_not_a_key_error(dataset, capsys):
     (dataset / "labels" / "chameleon_dhef.zarr" / "quality" / "zarr.json").unlink()
-    line = _one_error_line(capsys, ["dataset", "info", str(dataset)])
+    line = one_error_line(capsys, ["dataset", "info", str(dataset)])
     assert line == (f"error: {dataset}: store labels/chameleon_dhef.zarr: array 'quality' is missing "
                     "(no labels/chameleon_dhef.zarr/quality/zarr.json)")
     assert verify(dataset) == [line.removeprefix("error: ")]

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from biggrasp.cli.main import run as cli_run
+from cli_checks import one_error_line, written_dataset
 
 
 @pytest.fixture(scope="module")
@@ -25,22 +26,14 @@ def scene(tmp_path_factory) -> Path:
     return d / "scene.json"
 
 
-def _refused(capsys, argv: list[str]) -> str:
-    """The one error line of a command that must exit with status 2."""
-    capsys.readouterr()
-    assert cli_run(argv) == 2
-    err = capsys.readouterr().err
-    lines = [line for line in err.splitlines() if line.startswith("error:")]
-    assert len(lines) == 1 and "Traceback" not in err, err
-    return lines[0]
 
 
 @pytest.mark.parametrize("command", ["render", "label"])
 def test_a_picture_suffix_matplotlib_cannot_write_is_refused_before_any_work(scene, tmp_path, capsys, command):
     gripper = ["--gripper", "jaw"] if command == "label" else []
-    line = _refused(capsys, [command, str(scene), "--out", str(tmp_path / "v.npz"), "--png", str(tmp_path / "v.txt"), *gripper])
+    line = one_error_line(capsys, [command, str(scene), "--out", str(tmp_path / "v.npz"), "--png", str(tmp_path / "v.txt"), *gripper])
     assert "--png" in line and "v.txt" in line and "'.txt' is no picture format" in line and ".png" in line
-    line = _refused(capsys, [command, str(scene), "--out", str(tmp_path / "v.npz"), "--png", str(tmp_path / "view"), *gripper])
+    line = one_error_line(capsys, [command, str(scene), "--out", str(tmp_path / "v.npz"), "--png", str(tmp_path / "view"), *gripper])
     assert "no file suffix" in line and "view.png" in line
     assert not list(tmp_path.iterdir())  # nothing written: no arrays, no record
     capsys.readouterr()
@@ -50,16 +43,16 @@ def test_a_picture_suffix_matplotlib_cannot_write_is_refused_before_any_work(sce
 
 def test_dataset_info_and_evaluate_refuse_the_picture_suffix_before_reading(tmp_path, capsys):
     (tmp_path / "not_read").mkdir()
-    line = _refused(capsys, ["dataset", "info", str(tmp_path / "not_read"), "--png", str(tmp_path / "samples.txt")])
+    line = one_error_line(capsys, ["dataset", "info", str(tmp_path / "not_read"), "--png", str(tmp_path / "samples.txt")])
     assert "--png" in line and "'.txt' is no picture format" in line
-    line = _refused(capsys, ["evaluate", "--data", str(tmp_path / "not_read"), "--png", str(tmp_path / "fig8.json")])
+    line = one_error_line(capsys, ["evaluate", "--data", str(tmp_path / "not_read"), "--png", str(tmp_path / "fig8.json")])
     assert "--png" in line and "'.json' is no picture format" in line
 
 
 @pytest.mark.parametrize("command", ["render", "label"])
-def test_an_archive_name_numpy_would_change_is_refused(scene, tmp_path, capsys, command):
+def test_an_archive_name_numpy_would_change_isone_error_line(scene, tmp_path, capsys, command):
     gripper = ["--gripper", "jaw"] if command == "label" else []
-    line = _refused(capsys, [command, str(scene), "--out", str(tmp_path / "view.json"), *gripper])
+    line = one_error_line(capsys, [command, str(scene), "--out", str(tmp_path / "view.json"), *gripper])
     assert "--out" in line and "view.json.npz" in line and "name a .npz file" in line
     assert not list(tmp_path.iterdir())
 
@@ -67,30 +60,30 @@ def test_an_archive_name_numpy_would_change_is_refused(scene, tmp_path, capsys, 
 def test_an_output_over_the_scene_it_reads_is_refused_and_the_scene_kept(scene, tmp_path, capsys):
     copy = tmp_path / "scene.json"
     copy.write_bytes(scene.read_bytes())
-    line = _refused(capsys, ["render", str(copy), "--out", str(tmp_path / "v.npz"), "--record", str(copy)])
+    line = one_error_line(capsys, ["render", str(copy), "--out", str(tmp_path / "v.npz"), "--record", str(copy)])
     assert "--record" in line and "the same file as the scene document" in line
-    line = _refused(capsys, ["label", str(copy), "--out", str(tmp_path / "l.npz"), "--gripper", "jaw", "--png", str(tmp_path / "l.png"),
+    line = one_error_line(capsys, ["label", str(copy), "--out", str(tmp_path / "l.npz"), "--gripper", "jaw", "--png", str(tmp_path / "l.png"),
                              "--record", str(tmp_path / "l.png")])
     assert "--record" in line and "the same file as --png" in line
     assert copy.read_bytes() == scene.read_bytes()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["scene.json"]
 
 
-def test_a_scene_named_like_its_record_is_refused(tmp_path, capsys):
-    line = _refused(capsys, ["scene", "--out", str(tmp_path / "s.mcap"), "--settle", "none"])
+def test_a_scene_named_like_its_record_isone_error_line(tmp_path, capsys):
+    line = one_error_line(capsys, ["scene", "--out", str(tmp_path / "s.mcap"), "--settle", "none"])
     assert "the run record (--out with the suffix .mcap)" in line and "the same file as --out" in line
-    line = _refused(capsys, ["scene", "--out", str(tmp_path / "s.json"), "--record", str(tmp_path / "s.json"), "--settle", "none"])
+    line = one_error_line(capsys, ["scene", "--out", str(tmp_path / "s.json"), "--record", str(tmp_path / "s.json"), "--settle", "none"])
     assert "--record" in line and "the same file as --out" in line
     assert not list(tmp_path.iterdir())
 
 
-def test_a_grasp_record_over_its_mesh_is_refused(tmp_path, capsys):
+def test_a_grasp_record_over_its_mesh_isone_error_line(tmp_path, capsys):
     import trimesh
 
     mesh = tmp_path / "box.stl"
     trimesh.creation.box(extents=(0.04, 0.04, 0.04)).export(mesh)
     before = mesh.read_bytes()
-    line = _refused(capsys, ["grasp", "--at", "0", "0", "--mesh", str(mesh), "--gripper", "jaw", "--record", str(mesh)])
+    line = one_error_line(capsys, ["grasp", "--at", "0", "0", "--mesh", str(mesh), "--gripper", "jaw", "--record", str(mesh)])
     assert "--record" in line and "the same file as --mesh" in line
     assert mesh.read_bytes() == before
 
@@ -122,7 +115,7 @@ def test_a_failed_rewrite_of_an_npz_output_leaves_the_old_file_and_no_temporary_
     assert cli_run([command, str(scene), "--out", str(out), *gripper]) == 0
     before = out.read_bytes()
     monkeypatch.setattr(np, "savez_compressed", _fail_after_some_bytes(out))
-    line = _refused(capsys, [command, str(scene), "--out", str(out), *gripper])
+    line = one_error_line(capsys, [command, str(scene), "--out", str(out), *gripper])
     assert "No space left on device" in line
     assert out.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["v.mcap", "v.npz"]  # nothing left under a temporary name
@@ -143,7 +136,7 @@ def test_a_failed_rewrite_of_a_scene_document_leaves_the_old_one(tmp_path, capsy
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(self))
 
     monkeypatch.setattr(Path, "write_text", write_text)
-    line = _refused(capsys, ["scene", "--out", str(out), "--settle", "none"])
+    line = one_error_line(capsys, ["scene", "--out", str(out), "--settle", "none"])
     assert "No space left on device" in line
     assert out.read_text() == '{"the": "scene that was there"}'
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.json", "s.mcap"]
@@ -155,13 +148,7 @@ def test_a_failed_rewrite_of_a_scene_document_leaves_the_old_one(tmp_path, capsy
 @pytest.fixture()
 def dataset(tmp_path, labelled) -> Path:
     """The conftest's three labelled scenes written as a dataset in ``tmp_path/ds``."""
-    from biggrasp.data import create_dataset, write_shard
-
-    layout, scenes = labelled
-    create_dataset(tmp_path / "ds", layout)
-    for shard in range(layout.num_shards):
-        write_shard(tmp_path / "ds", shard, [scenes[i] for i in layout.shard_range(shard)])
-    return tmp_path / "ds"
+    return written_dataset(tmp_path / "ds", *labelled)
 
 
 def _files(folder: Path) -> dict[str, int]:
@@ -176,7 +163,7 @@ TRAIN = ["--gripper", "chameleon_dhef", "--epochs", "1", "--batch", "1", "--max-
 def test_train_refuses_a_run_folder_that_overlaps_its_dataset_before_any_work(dataset, tmp_path, capsys, where, relation):
     before = _files(tmp_path)
     out = tmp_path / where
-    line = _refused(capsys, ["train", "--data", str(dataset), "--out", str(out), *TRAIN])
+    line = one_error_line(capsys, ["train", "--data", str(dataset), "--out", str(out), *TRAIN])
     assert f"--out {out}: {relation} the dataset folder --data {dataset}" in line and "name a run folder apart from the dataset" in line
     assert _files(tmp_path) == before
 
@@ -184,13 +171,13 @@ def test_train_refuses_a_run_folder_that_overlaps_its_dataset_before_any_work(da
 @pytest.mark.usefixtures("one_torch_thread")
 def test_evaluate_refuses_a_record_or_picture_inside_a_dataset(dataset, tmp_path, capsys, monkeypatch):
     before = _files(dataset)
-    line = _refused(capsys, ["evaluate", "--data", str(dataset), "--gripper", "chameleon_dhef", "--record", str(dataset / "e.mcap")])
+    line = one_error_line(capsys, ["evaluate", "--data", str(dataset), "--gripper", "chameleon_dhef", "--record", str(dataset / "e.mcap")])
     assert f"--record {dataset / 'e.mcap'}: lies inside the dataset folder --data {dataset}" in line
-    line = _refused(capsys, ["evaluate", "--data", str(dataset), "--gripper", "chameleon_dhef", "--record", str(tmp_path / "e.mcap"),
+    line = one_error_line(capsys, ["evaluate", "--data", str(dataset), "--gripper", "chameleon_dhef", "--record", str(tmp_path / "e.mcap"),
                              "--png", str(dataset / "labels" / "fig8.png")])
     assert f"--png {dataset / 'labels' / 'fig8.png'}: lies inside the dataset folder --data {dataset}" in line
     monkeypatch.chdir(dataset)  # a shipped model's record goes into the current directory by default
-    line = _refused(capsys, ["evaluate", "--data", ".", "--gripper", "chameleon_dhef"])
+    line = one_error_line(capsys, ["evaluate", "--data", ".", "--gripper", "chameleon_dhef"])
     assert "the run record (its default place)" in line and "evaluate-chameleon_dhef.mcap: lies inside the dataset folder --data ." in line
     assert _files(dataset) == before and not (tmp_path / "e.mcap").exists()
 
@@ -201,9 +188,9 @@ def test_export_model_refuses_an_output_inside_a_dataset_it_measures(dataset, tm
 
     shipped = models_dir() / "chameleon_dhef.safetensors"
     before = _files(dataset)
-    line = _refused(capsys, ["export-model", str(shipped), "--out", str(dataset / "model"), "--data", str(dataset), "--scenes", "1"])
+    line = one_error_line(capsys, ["export-model", str(shipped), "--out", str(dataset / "model"), "--data", str(dataset), "--scenes", "1"])
     assert f"--out {dataset / 'model'}: lies inside the dataset folder --data {dataset}" in line
-    line = _refused(capsys, ["export-model", str(shipped), "--out", str(tmp_path / "model"), "--data", str(dataset), "--scenes", "1",
+    line = one_error_line(capsys, ["export-model", str(shipped), "--out", str(tmp_path / "model"), "--data", str(dataset), "--scenes", "1",
                              "--card-md", str(dataset / "card.md")])
     assert f"--card-md {dataset / 'card.md'}: lies inside the dataset folder --data {dataset}" in line
     assert _files(dataset) == before and not (tmp_path / "model").exists()
@@ -218,7 +205,7 @@ def test_generate_refuses_a_dataset_folder_that_overlaps_its_mesh_folder(tmp_pat
     trimesh.creation.box(extents=(0.04, 0.05, 0.06)).export(meshes / "box.stl")
     before = _files(tmp_path)
     out = tmp_path / where
-    line = _refused(capsys, ["generate", "--out", str(out), "--objects", str(meshes), "--scenes", "1", "--grippers", "jaw", "--settle", "none",
+    line = one_error_line(capsys, ["generate", "--out", str(out), "--objects", str(meshes), "--scenes", "1", "--grippers", "jaw", "--settle", "none",
                              "--workers", "1"])
     assert f"--out {out}: {relation} the mesh folder of --objects {meshes}" in line
     assert _files(tmp_path) == before

@@ -8,8 +8,8 @@ import sys
 
 import pytest
 
-from biggrasp.data import create_dataset, write_shard
 from biggrasp.data.stores import shard_file
+from cli_checks import written_dataset
 
 
 def _biggrasp(*args):
@@ -19,10 +19,7 @@ def _biggrasp(*args):
 @pytest.fixture()
 def dataset(tmp_path, labelled):
     layout, scenes = labelled
-    create_dataset(tmp_path / "ds", layout)
-    for shard in range(layout.num_shards):
-        write_shard(tmp_path / "ds", shard, [scenes[i] for i in layout.shard_range(shard)])
-    return tmp_path / "ds", layout, scenes
+    return written_dataset(tmp_path / "ds", layout, scenes), layout, scenes
 
 
 def test_info_counts_scenes_and_grasps_and_draws_samples(dataset, tmp_path):
