@@ -101,8 +101,7 @@ def scene(
     from biggrasp.record.topics import log_scene
 
     check_output_file(out_path, "--out")
-    record_option = _record_option(record)
-    record = check_output_file(record or out_path.with_suffix(".mcap"), "--record")
+    record, record_option = _run_record(record, out_path)
     check_distinct_files({"--out": out_path, record_option: record})
     cfg = _pipeline_config(scenario, objects, config, settle=settle)
     with Recorder(record, command="scene", config=cfg.model_dump(mode="json"), seed=seed, argv=sys.argv) as rec:
@@ -139,8 +138,7 @@ def render(
 
     check_npz_file(out_path, "--out")
     check_picture_file(png, "--png")
-    record_option = _record_option(record)
-    record = check_output_file(record or out_path.with_suffix(".mcap"), "--record")
+    record, record_option = _run_record(record, out_path)
     check_distinct_files({"--out": out_path, "--png": png, record_option: record}, {"the scene document": scene_path})
     check_device(device)
     document = SceneDocument.load(scene_path)
@@ -173,9 +171,11 @@ def render(
     out.print(f"{out_path}: {view.shape[1]} x {view.shape[0]} px, {int(view.mask.sum())} object pixels; record {record}" + (f"; picture {png}" if png else ""))
 
 
-def _record_option(record: Path | None) -> str:
-    """What messages call the run record: the option, or the default it takes when not given."""
-    return "--record" if record is not None else "the run record (--out with the suffix .mcap)"
+def _run_record(record: Path | None, out_path: Path) -> tuple[Path, str]:
+    """The run record's path (`--record`, else `--out` with the suffix .mcap), checked as an output, and what
+    messages call it."""
+    what = "--record" if record is not None else "the run record (--out with the suffix .mcap)"
+    return check_output_file(record or out_path.with_suffix(".mcap"), "--record"), what
 
 
 GripperOpt = Annotated[str, typer.Option("--gripper", help="registered gripper (see 'biggrasp plugins')")]
@@ -317,8 +317,7 @@ def label(
 
     check_npz_file(out_path, "--out")
     check_picture_file(png, "--png")
-    record_option = _record_option(record)
-    record = check_output_file(record or out_path.with_suffix(".mcap"), "--record")
+    record, record_option = _run_record(record, out_path)
     check_distinct_files({"--out": out_path, "--png": png, record_option: record}, {"the scene document": scene_path})
     check_device(device)
     document = SceneDocument.load(scene_path)

@@ -599,16 +599,12 @@ def verify(directory: str | Path) -> list[str]:
             rel = shard_file(store, name, array.ndim, shard)
             where = f"{directory}: {store}/{name}: {span}"
             recorded = own["files"].get(rel)
-            try:
-                with open(directory / rel, "rb") as f:
-                    digest = hashlib.sha256(f.read()).hexdigest()
-            except FileNotFoundError:
-                problems.append(f"{where}: shard file {rel} is missing")
+            problem = shard_file_problem(directory, rel)  # missing or empty
+            if problem is not None:
+                problems.append(f"{where}: {problem}")
                 continue
-            empty = shard_file_problem(directory, rel)
-            if empty is not None:
-                problems.append(f"{where}: {empty}")
-                continue
+            with open(directory / rel, "rb") as f:
+                digest = hashlib.sha256(f.read()).hexdigest()
             if recorded is None:
                 problems.append(f"{where}: shard file {rel} is not in the manifest entry")
             elif digest != recorded:
