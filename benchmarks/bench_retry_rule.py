@@ -7,7 +7,10 @@ The rule (`biggrasp.sim.rounds.retry_exclusion`): a grasp that failed on the pil
 planner off its spot until the pile changes. "Without" runs the same rounds with `retry_exclusion` replaced
 by one that excludes nothing, which is how rounds ran before the rule. Each cell runs rounds 0..R-1 (scene
 seeds 0..R-1) in this process, without pose samples, and prints successes / attempts, objects removed and the
-outcome counts of both, and how many attempts chose the previous failed attempt's pixel again.
+outcome counts of both, and how many attempts chose the previous failed attempt's pixel again. Every chosen
+grasp is attempted (`--replans 0`, as rounds ran when the rule came, and the figures in docs/picking.md);
+`--replans N` lets the motion planner turn down grasps first, in both runs (its own A/B:
+`bench_replans.py`).
 """
 
 from __future__ import annotations
@@ -35,17 +38,19 @@ def main() -> None:
     parser.add_argument("--layout", choices=("isolated", "stacked"), default="stacked")
     parser.add_argument("--per-round", type=int, default=5)
     parser.add_argument("--cells", default=CELLS, help="comma-separated gripper/planner pairs")
+    parser.add_argument("--replans", type=int, default=0, help="grasps the motion planner may turn down before each attempt")
     args = parser.parse_args()
 
     import biggrasp.sim.rounds as rounds_module
     from biggrasp.sim.benchmark import PickBenchmarkConfig, run_round, summarise
 
     with_rule = rounds_module.retry_exclusion
-    print(f"# {args.rounds} rounds of {args.objects} {args.layout} piles of {args.per_round} objects per cell, seeds 0..{args.rounds - 1}; one process")
+    print(f"# {args.rounds} rounds of {args.objects} {args.layout} piles of {args.per_round} objects per cell, seeds 0..{args.rounds - 1}; "
+          f"replans {args.replans}; one process")
     for cell in args.cells.split(","):
         gripper, planner = cell.split("/")
         config = PickBenchmarkConfig.parse({"gripper": gripper, "planner": planner, "objects": args.objects, "layout": args.layout, "rounds": args.rounds,
-                                            "objects_per_round": args.per_round, "seed": 0, "sample_s": None})
+                                            "objects_per_round": args.per_round, "seed": 0, "sample_s": None, "replans": args.replans})
         lines = []
         for label, rule in (("without the rule", lambda view, failed: None), ("with the rule", with_rule)):
             rounds_module.retry_exclusion = rule

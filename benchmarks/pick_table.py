@@ -55,17 +55,18 @@ def run_cell(objects: str, layout: str, gripper: str, planner: str, min_attempts
 
 
 def table(rows: list[dict]) -> str:
-    lines = ["| objects | layout | gripper | planner | rounds | attempts | grasp success (95 % CI) | declutter (95 % CI) | failures |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| objects | layout | gripper | planner | rounds | attempts | grasp success (95 % CI) | declutter (95 % CI) | failures | turned down |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
 
     def pct(rate, ci) -> str:
         return "-" if rate is None else f"{100 * rate:.1f} % ({100 * ci[0]:.1f}-{100 * ci[1]:.1f})"
 
     for r in rows:
         failures = ", ".join(f"{n} {why}" for why, n in r["reasons"].items() if why != "success") or "none"
+        turned = ", ".join(f"{n} {why}" for why, n in (r.get("rejected") or {}).items()) or ("none" if "rejected" in r else "-")
         planner = r["planner"] + (f" (--approach {r['approach']})" if r.get("approach") else "")
         lines.append(f"| {r['object_set']} | {r['layout']} | {r['gripper']} | {planner} | {r['rounds']} | {r['attempts']} | "
-                     f"{pct(r['grasp_success_rate'], r['grasp_success_ci95'])} | {pct(r['declutter_rate'], r['declutter_ci95'])} | {failures} |")
+                     f"{pct(r['grasp_success_rate'], r['grasp_success_ci95'])} | {pct(r['declutter_rate'], r['declutter_ci95'])} | {failures} | {turned} |")
     return "\n".join(lines)
 
 

@@ -98,6 +98,7 @@ def test_the_pages_files_are_the_example_plugin():
         assert body == (EXAMPLE / name).read_text(), f"{name}: the page and examples/plugins/gecko_pad differ"
 
 
+@pytest.mark.slow
 def test_the_page_from_an_empty_folder_to_a_dataset(tmp_path):
     site = tmp_path / "site"
     env = {**os.environ, "PYTHONPATH": str(site), "COLUMNS": "250"}  # wide enough that tables show whole names

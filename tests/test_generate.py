@@ -213,6 +213,7 @@ def test_dataset_stores_only_the_grippers_dataset_maps(tmp_path, registry):
     assert stored == set(registry.gripper("chameleon_dhef").dataset_maps)
 
 
+@pytest.mark.slow
 def test_ray_tasks_make_the_same_dataset(env, reference):
     """`--ray-address local` starts a Ray instance of its own and runs every shard as a task."""
     pytest.importorskip("ray", reason="the 'cluster' extra (ray) is not installed")

@@ -67,7 +67,7 @@ def clutter(rng, count: int = 10, half_m: float = 0.06):
     return meshes
 
 
-@pytest.mark.parametrize("seed", [1, 2])
+@pytest.mark.parametrize("seed", [pytest.param(1, marks=pytest.mark.slow), 2])
 def test_kernel_matches_reference_on_random_clutter_yaws_and_tilts(seed):
     rng = np.random.default_rng(seed)
     field = field_of(clutter(rng), half_m=0.14)

@@ -176,9 +176,28 @@ def test_resimulate_reruns_every_attempt_identically(server, picked):
     assert [s["what"] for s in result["steps"]] == ["chameleon_dhef / centroid round 0 (seed 3): pile"] + [
         f"chameleon_dhef / centroid round 0 (seed 3) attempt {a.attempt}" for a in pile.attempts]
     names = [o["name"] for o in result["steps"][1]["outputs"]]
-    assert names == ["planner's view (depth)", "planner's grasp", "labelled pixels", "outcome (success)", "reason", "lifted object",
-                     "outcome details", "arm and objects at stage ends", "pose samples"]
-    assert [o["name"] for o in result["steps"][0]["outputs"]] == ["pile from config and seed", "how the round ended"]
+    assert names == ["planner's view (depth)", "planner's grasp", "labelled pixels", "grasps turned down by the motion planner", "outcome (success)",
+                     "reason", "lifted object", "outcome details", "arm and objects at stage ends", "pose samples"]
+    assert [o["name"] for o in result["steps"][0]["outputs"]] == ["pile from config and seed", "how the round ended", "grasps turned down at the round's end"]
+
+
+def test_grasps_turned_down_by_the_motion_planner_are_recorded_and_rerun(server, tmp_path):
+    """The suction oracle on the demo's pile: the pyramid's flat faces, its best grasps, are out of the arm's
+    reach; they are turned down (not attempted), recorded, and the re-run turns down the same ones."""
+    out = tmp_path / "turned"
+    ok(server, "pick", "--gripper", "suction", "--planner", "oracle", "--objects", "builtin", "--layout", "stacked",
+       "--rounds", "1", "--objects-per-round", "4", "--seed", "0", "--out", out)
+    saved = json.loads((out / "pick.json").read_text())
+    record = saved["rounds"][0]
+    turned = [r for a in record["attempts"] for r in a["rejected"]] + record["rejected_at_end"]
+    assert turned and all(r["reason"] == "unreachable" and r["grasp"]["object_id"] for r in turned)
+    assert "unreachable" not in [a["reason"] for a in record["attempts"]]
+    assert saved["summary"]["rejected"] == {"unreachable": len(turned)}
+    pile = next(pick_rounds(open_replay(out / "pick.mcap")))
+    assert [a.outcome["rejected"] for a in pile.attempts] == [a["rejected"] for a in record["attempts"]]
+    assert pile.data["rejected_at_end"] == record["rejected_at_end"]
+    reply = ok(server, "replay", out / "pick.mcap", "--resimulate", "--json")
+    assert json.loads(reply["stdout"])["resimulate"]["identical"]
 
 
 def test_resimulate_reports_a_tampered_record_as_different(server, picked, tmp_path):

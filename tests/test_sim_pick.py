@@ -134,3 +134,75 @@ def test_lifting_too_fast_pulls_the_object_out_of_the_grip(cache, lift_speed, re
     result = pick_once(scene, top_grasp(), ChameleonExecutor(ChameleonSpec()), parts, config)
     assert result.reason == reason
     assert result.grip.force_limit_n > result.grip.weight_n
+
+
+def test_planning_first_moves_nothing_and_the_attempt_follows_that_plan(cache):
+    from biggrasp.robots.motion import ApproachPlan, MotionFailure
+
+    scene, parts = can_scene(cache)
+    executor = ChameleonExecutor(ChameleonSpec())
+    sim = PickSimulation(scene, parts, executor)
+    poses, q = sim.object_poses(), sim.world.q()
+    far = sim.plan(top_grasp(0.9, 0.0, 0.0))
+    beside = sim.plan(top_grasp(0.045, 0.0, 0.0, object_id=1))
+    assert isinstance(far, MotionFailure) and far.reason == UNREACHABLE
+    assert isinstance(beside, MotionFailure) and beside.reason == COLLISION and "object 1" in beside.detail
+    top = sim.plan(top_grasp())
+    assert isinstance(top, ApproachPlan)
+    np.testing.assert_array_equal(sim.world.q(), q)  # planning simulates nothing
+    assert all(np.array_equal(T, sim.object_poses()[oid]) for oid, T in poses.items()) and sim.world.time_s == 0.0
+    planned = sim.pick(top_grasp(), top)
+    alone = pick_once(scene, top_grasp(), ChameleonExecutor(ChameleonSpec()), parts)
+    assert planned.reason == alone.reason == SUCCESS
+    np.testing.assert_array_equal(planned.reached_tcp_T, alone.reached_tcp_T)  # the same motions as planning inside the attempt
+    assert planned.sim_time_s == alone.sim_time_s
+
+
+class _Script:
+    """A planner that proposes the given grasps in turn (None: no grasp) and notes the pixels it was kept off."""
+
+    name = "script"
+
+    def __init__(self, grasps):
+        self.grasps, self.excluded = list(grasps), []
+
+    def choose(self, view, scene, model, executor, rng, exclude=None):
+        from biggrasp.sim.planners import Choice
+
+        self.excluded.append(None if exclude is None else int(exclude.sum()))
+        return Choice(self.grasps.pop(0), 1)
+
+
+def test_grasps_the_arm_cannot_make_are_turned_down_and_the_planner_asked_again(cache):
+    from biggrasp.render.camera import CameraConfig, overhead_camera
+    from biggrasp.render.raycast import MeshBank
+    from biggrasp.render.view import render_view
+    from biggrasp.robots.motion import ApproachPlan, MotionFailure
+    from biggrasp.sim.rounds import PileMemory, choose_planned
+
+    scene, parts = can_scene(cache)
+    executor = ChameleonExecutor(ChameleonSpec())
+    sim = PickSimulation(scene, parts, executor)
+    view = render_view(scene.geometry(MeshBank("cpu")), overhead_camera(CameraConfig(), scene.table_size_m))
+    rng = np.random.default_rng(0)
+    # on the can's top, so that the exclusion of a turned-down grasp covers pixels of the can
+    unreachable = Grasp(point=np.array([0.0, 0.0, CAN_HEIGHT_M]), approach=np.array([1.0, 0.0, 0.05]), depth_m=0.0, object_id=1)
+    colliding = top_grasp(0.045, 0.0, 0.0, object_id=1)
+    script = _Script([unreachable, colliding, top_grasp()])
+    planned = choose_planned(script, view, scene, executor.model, executor, rng, sim, PileMemory(), replans=3)
+    assert planned.choice.grasp.summary() == top_grasp().summary()
+    assert isinstance(planned.plan, ApproachPlan) and planned.labelled == 3
+    assert [r.reason for r in planned.rejected] == [UNREACHABLE, COLLISION]
+    assert planned.rejected[0].summary()["grasp"] == unreachable.summary() and planned.rejected[1].stage
+    assert script.excluded[0] is None and 0 < script.excluded[1] <= script.excluded[2]  # each turned-down grasp kept off
+    # at most `replans` turned down: the last choice comes back with its failed plan, to be attempted
+    planned = choose_planned(_Script([unreachable, colliding]), view, scene, executor.model, executor, rng, sim, PileMemory(), replans=1)
+    assert planned.choice.grasp is colliding and isinstance(planned.plan, MotionFailure) and planned.plan.reason == COLLISION
+    assert [r.reason for r in planned.rejected] == [UNREACHABLE]
+    result = sim.pick(planned.choice.grasp, planned.plan)
+    assert result.reason == COLLISION and result.sim_time_s == 0.0
+    planned = choose_planned(_Script([unreachable]), view, scene, executor.model, executor, rng, sim, PileMemory(), replans=0)
+    assert planned.choice.grasp is unreachable and planned.plan.reason == UNREACHABLE and planned.rejected == ()
+    # a planner that finds nothing after a turned-down grasp: no grasp
+    planned = choose_planned(_Script([unreachable, None]), view, scene, executor.model, executor, rng, sim, PileMemory(), replans=3)
+    assert planned.choice.grasp is None and planned.plan is None and len(planned.rejected) == 1

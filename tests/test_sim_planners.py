@@ -252,8 +252,8 @@ def test_planners_keep_off_the_spot_of_a_grasp_that_failed_on_the_same_pile(labe
 
 
 def test_a_round_does_not_try_a_grasp_again_on_the_pile_it_failed_on(registry, pose_cache):
-    """The demo's pile for the suction cup: the oracle's second grasp is out of reach (nothing moves); the
-    attempt after it is another grasp, away from that one."""
+    """The demo's pile for the suction cup, every chosen grasp attempted: the oracle's second grasp is out of
+    reach (nothing moves); the attempt after it is another grasp, away from that one."""
     from biggrasp.pipeline import ScenePipeline
     from biggrasp.plugins.suction.executor import SuctionExecutor
     from biggrasp.plugins.suction.spec import SuctionSpec
@@ -262,10 +262,37 @@ def test_a_round_does_not_try_a_grasp_again_on_the_pile_it_failed_on(registry, p
 
     pipeline = ScenePipeline(pile_pipeline_config({"kind": "builtin", "cache_dir": str(pose_cache)}, "stacked", 4, "cpu"), registry)
     executor = SuctionExecutor(SuctionSpec())
-    result = declutter_round(pipeline, pipeline.scene(0), executor.model, executor, OraclePlanner(), seed=0)
+    result = declutter_round(pipeline, pipeline.scene(0), executor.model, executor, OraclePlanner(), seed=0, replans=0)  # every choice attempted
     reasons = [a.result.reason for a in result.attempts]
     assert "unreachable" in reasons, reasons
     for before, after in zip(result.attempts, result.attempts[1:]):
         if before.result.reason == "unreachable":
             a, b = before.result.grasp, after.result.grasp
             assert np.linalg.norm(np.asarray(a.point) - np.asarray(b.point)) > RETRY_DISTANCE_M - 1e-3 or a.object_id != b.object_id
+
+
+def test_an_unreachable_grasp_keeps_the_planner_off_its_objects_surface_facing_the_same_way(labelled):
+    from biggrasp.robots.motion import COLLISION, UNREACHABLE
+    from biggrasp.sim.rounds import FACING_RAD, RETRY_DISTANCE_M, PileMemory, Rejected, retry_exclusion, turned_down_exclusion
+
+    scene, view, executor, labels = labelled
+    rng = np.random.default_rng(0)
+    first = OraclePlanner().choose(view, scene, executor.model, executor, rng).grasp  # on a flat top: every pixel there faces up
+    near = retry_exclusion(view, [first])
+    colliding = turned_down_exclusion(view, [Rejected(first, COLLISION, "approach", "touches")])
+    np.testing.assert_array_equal(colliding, near)  # a colliding approach: its spot only
+    unreachable = turned_down_exclusion(view, [Rejected(first, UNREACHABLE, "pre-grasp", "no configuration")])
+    facing = (view.normals.astype(np.float64) @ first.approach >= np.cos(FACING_RAD)) & (view.object_ids == first.object_id)
+    np.testing.assert_array_equal(unreachable, near | facing)
+    assert facing.sum() > 5 * near.sum() and not (unreachable & (view.object_ids != first.object_id)).any()
+    again = OraclePlanner().choose(view, scene, executor.model, executor, rng, exclude=unreachable).grasp
+    u, v = again.pixel
+    assert not unreachable[v, u] and (again.object_id != first.object_id or np.dot(again.approach, first.approach) < np.cos(FACING_RAD) + 0.05)
+    # remembered until the pile changes or a pick succeeds; a failed attempt's own grasp keeps its spot off
+    poses = {1: np.eye(4)}
+    memory = PileMemory().after(again, [Rejected(first, UNREACHABLE, "pre-grasp", "")], False, poses, poses)
+    np.testing.assert_array_equal(memory.exclusion(view), unreachable | retry_exclusion(view, [again]))
+    assert memory.after(again, [], True, poses, poses) == PileMemory() and PileMemory().exclusion(view) is None
+    moved = {1: np.eye(4) + np.pad(np.full((3, 1), 0.01), ((0, 1), (3, 0)))}
+    assert memory.after(again, [], False, poses, moved) == PileMemory()
+    assert np.linalg.norm(again.point - first.point) > RETRY_DISTANCE_M - 1e-3 or again.object_id != first.object_id

@@ -24,6 +24,7 @@ ObjectsPickOpt = Annotated[str, typer.Option("--objects", help="builtin, househo
 LayoutOpt = Annotated[str, typer.Option("--layout", help="isolated: every object on the free table; stacked: half of them dropped on the others")]
 RoundsOpt = Annotated[int, typer.Option("--rounds", help="piles to clear; round r is the pile of scene seed --seed + r", min=1, max=100000)]
 PerRoundOpt = Annotated[int, typer.Option("--objects-per-round", help="objects in each pile", min=1, max=20)]
+ReplansOpt = Annotated[int, typer.Option("--replans", help="grasps the arm's motion planner may turn down (unreachable, colliding approach) before each attempt, the planner asked again each time; 0 attempts every chosen grasp", min=0, max=50)]
 WorkersOpt = Annotated[int, typer.Option("--workers", help="rounds run in this many worker processes", min=1, max=256)]
 
 
@@ -90,6 +91,7 @@ def pick(
     rounds: RoundsOpt = 10,
     objects_per_round: PerRoundOpt = 5,
     seed: Annotated[int, typer.Option("--seed", help="scene seed of the first round", min=0, max=MAX_SEED)] = 0,
+    replans: ReplansOpt = 3,
     workers: WorkersOpt = 1,
     device: Annotated[str, typer.Option("--device", help="Warp device: cpu or cuda")] = "cpu",
     as_json: Annotated[bool, typer.Option("--json", help="print the summary as JSON (grasp_success_rate, declutter_rate, attempts, ...)")] = False,
@@ -97,6 +99,8 @@ def pick(
     """Clutter removal in the picking simulation: piles of N objects, cleared by the gripper with the planner's grasps.
 
     A round ends when the pile is clear, after two failures in a row, or when the planner finds no grasp.
+    Before each attempt the arm's motions are planned: a grasp it cannot make is turned down and the
+    planner asked again (--replans times at most); turned-down grasps are not attempts.
     Prints and saves the grasp success rate (successes / attempts) and the declutter rate (removed /
     objects) with 95 % Wilson intervals; every attempt is recorded to DIR/pick.mcap (depth, grasp, joint
     states, object poses, outcome and reason).
@@ -114,7 +118,7 @@ def pick(
     if approach is not None and approach not in APPROACHES:
         raise ConfigError(f"--approach {approach!r}: choose {' or '.join(APPROACHES)}")
     config = PickBenchmarkConfig(gripper=gripper, planner=planner, approach=approach, objects=objects, layout=layout, rounds=rounds,
-                                 objects_per_round=objects_per_round, seed=seed, device=device)
+                                 objects_per_round=objects_per_round, seed=seed, device=device, replans=replans)
     check_benchmark(config)  # unknown gripper, planner or objects refused before anything is written
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -133,4 +137,6 @@ def pick(
     out.print(f"{gripper} / {planner} on {rounds} {layout} {objects} piles of {objects_per_round}: {rate_line(summary)}", highlight=False)
     reasons = ", ".join(f"{n} {r}" for r, n in summary["reasons"].items())
     out.print(f"outcomes: {reasons}; {summary['picks_per_minute'] or 0:.1f} picks per minute per worker", highlight=False)
+    if summary["rejected"]:
+        out.print("turned down by the motion planner before an attempt: " + ", ".join(f"{n} {r}" for r, n in summary["rejected"].items()), highlight=False)
     out.print(f"{out_dir}/pick.json, record {out_dir / 'pick.mcap'}", highlight=False)

@@ -8,7 +8,8 @@ them up. Then, attempt by attempt, in the recorded order on one simulated world:
 
 1. the view of the pile as it is now is rendered again and compared with the recorded depth (the planner's
    input);
-2. the planner chooses again and its grasp and labelled pixel count are compared with the recorded ones;
+2. the planner chooses again, the arm's motions checked as the run checked them, and its grasp, the grasps
+   the motion planner turned down before it and the labelled pixel count are compared with the recorded ones;
 3. the recorded grasp is attempted, and the outcome (success), the reason, the lifted object, the rest of
    the outcome's numbers (detail, grip, reached pose, lift, simulated time, objects fallen off; not the wall
    timings), the arm and every object at each stage end and at every pose sample are compared with the
@@ -61,6 +62,7 @@ def cell_config(summary: RunSummary, pile: PickRound) -> PickBenchmarkConfig:
             raise RecordError(f"{summary.path}: the recorded config has no cell of {pile.gripper} / {pile.planner}")
     fields = {k: v for k, v in data.items() if k in PickBenchmarkConfig.model_fields}
     fields.setdefault("sample_s", None)  # records from before pose samples: the run took none
+    fields.setdefault("replans", 0)  # records from before motion-checked choices: every chosen grasp was attempted
     return PickBenchmarkConfig.parse(fields)
 
 
@@ -125,7 +127,7 @@ def _rerun_round(pile: PickRound, cell: _Cell, checks: list[StepCheck]) -> None:
     from biggrasp.sim.benchmark import make_executor
     from biggrasp.sim.pick import PickConfig, PickSimulation, _json_ready
     from biggrasp.sim.planners import make_planner
-    from biggrasp.sim.rounds import retry_exclusion, still_failed
+    from biggrasp.sim.rounds import PileMemory, choose_planned
 
     config = cell.config
     label = f"{pile.gripper} / {pile.planner} round {pile.round} (seed {pile.seed})"
@@ -158,7 +160,7 @@ def _rerun_round(pile: PickRound, cell: _Cell, checks: list[StepCheck]) -> None:
     sim = PickSimulation(scene, cell.pipeline.collision_parts, executor, PickConfig(sample_s=config.sample_s))
     pile_check = check
     successes: list[bool] = []
-    failed: list = []  # as `declutter_round` keeps them: the grasps that failed on the pile as it still is
+    memory = PileMemory()  # as `declutter_round` keeps it: the grasps that failed or were turned down on the pile as it still is
     for k, attempt in enumerate(pile.attempts):
         outcome = attempt.outcome or {}
         check = StepCheck(len(checks), f"{label} attempt {attempt.attempt}")
@@ -167,10 +169,11 @@ def _rerun_round(pile: PickRound, cell: _Cell, checks: list[StepCheck]) -> None:
         view = cell.pipeline.render(now)
         if attempt.depth is not None:
             check.comparisons.append(compare_arrays("planner's view (depth)", attempt.depth, view.depth))
-        choice = planner.choose(view, now, model, executor, rng, exclude=retry_exclusion(view, failed))
-        chosen = None if choice.grasp is None else choice.grasp.summary()
+        planned = choose_planned(planner, view, now, model, executor, rng, sim, memory, config.replans)
+        chosen = None if planned.choice.grasp is None else planned.choice.grasp.summary()
         check.comparisons.append(compare_json("planner's grasp", outcome.get("grasp"), chosen))
-        check.comparisons.append(compare_json("labelled pixels", outcome.get("labelled"), choice.labelled))
+        check.comparisons.append(compare_json("labelled pixels", outcome.get("labelled"), planned.labelled))
+        check.comparisons.append(compare_json("grasps turned down by the motion planner", outcome.get("rejected") or [], _json_ready([r.summary() for r in planned.rejected])))
         try:
             grasp = _recorded_grasp(outcome.get("grasp"))
         except (KeyError, TypeError, ValueError, IndexError) as err:
@@ -178,7 +181,7 @@ def _rerun_round(pile: PickRound, cell: _Cell, checks: list[StepCheck]) -> None:
             return skip(f"attempt {attempt.attempt} before it could not be re-run", pile.attempts[k + 1 :])
         before = sim.object_poses()
         result = sim.pick(grasp)
-        failed = still_failed(failed, grasp, result.success, before, sim.object_poses())
+        memory = memory.after(grasp, planned.rejected, result.success, before, sim.object_poses())
         successes.append(result.success)
         computed = _json_ready(result.summary())
         check.comparisons.append(compare_json("outcome (success)", outcome.get("success"), computed["success"]))
@@ -189,25 +192,29 @@ def _rerun_round(pile: PickRound, cell: _Cell, checks: list[StepCheck]) -> None:
         if attempt.samples:
             check.comparisons.append(_samples(attempt, result.samples))
     limit = 2 * len(document.objects) if config.max_attempts is None else config.max_attempts
-    end = _round_end(successes, limit, sim, cell.pipeline, planner, model, executor, rng, failed)
+    end, rejected = _round_end(successes, limit, sim, cell.pipeline, planner, model, executor, rng, memory, config.replans)
     pile_check.comparisons.append(compare_json("how the round ended", pile.data.get("end"), end))
+    pile_check.comparisons.append(compare_json("grasps turned down at the round's end", pile.data.get("rejected_at_end") or [], _json_ready(rejected)))
 
 
-def _round_end(successes: list[bool], limit: int, sim, pipeline, planner, model, executor, rng, failed: list) -> str:
-    """Why `declutter_round` would end the round after these attempts (its rules, in its order); "another
-    attempt" when it would go on."""
-    from biggrasp.sim.rounds import ATTEMPT_LIMIT, CLEAR, NO_GRASP, TWO_FAILURES, retry_exclusion
+def _round_end(successes: list[bool], limit: int, sim, pipeline, planner, model, executor, rng, memory, replans: int) -> tuple[str, list[dict]]:
+    """Why `declutter_round` would end the round after these attempts (its rules, in its order; "another
+    attempt" when it would go on) and the grasps the motion planner turned down before the planner found
+    none (summaries; none unless the round ends there)."""
+    from biggrasp.sim.rounds import ATTEMPT_LIMIT, CLEAR, NO_GRASP, TWO_FAILURES, choose_planned
 
     if len(successes) >= 2 and not successes[-1] and not successes[-2]:
-        return TWO_FAILURES
+        return TWO_FAILURES, []
     if not sim.remaining():
-        return CLEAR
+        return CLEAR, []
     if len(successes) >= limit:
-        return ATTEMPT_LIMIT
+        return ATTEMPT_LIMIT, []
     now = sim.scene()
     view = pipeline.render(now)
-    choice = planner.choose(view, now, model, executor, rng, exclude=retry_exclusion(view, failed))
-    return NO_GRASP if choice.grasp is None else "another attempt"
+    planned = choose_planned(planner, view, now, model, executor, rng, sim, memory, replans)
+    if planned.choice.grasp is None:
+        return NO_GRASP, [r.summary() for r in planned.rejected]
+    return "another attempt", []
 
 
 def _samples(attempt: PickAttempt, computed: list[dict]) -> Comparison:

@@ -142,8 +142,10 @@ def _grasp_result(d: Mapping[str, Any]) -> str:
 
 
 def _pick_attempt(d: Mapping[str, Any]) -> str:
+    rejected = d.get("rejected") or []
     return (f"{d.get('gripper')} / {d.get('planner')} round {d.get('round')} attempt {d.get('attempt')}: {d.get('reason')}"
-            + (f" - {d.get('detail')}" if d.get("detail") else ""))
+            + (f" - {d.get('detail')}" if d.get("detail") else "")
+            + (f" ({len(rejected)} grasp{'s' if len(rejected) != 1 else ''} turned down before it by the motion planner)" if rejected else ""))
 
 
 def _pick_round(d: Mapping[str, Any]) -> str:

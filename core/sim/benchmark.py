@@ -54,6 +54,7 @@ class PickBenchmarkConfig(Config):
     max_attempts: int | None = Field(None, ge=1, le=1000, description="attempts per round at most (default: twice the objects)")
     device: str = Field("cpu", description="Warp device of rendering and labels")
     spec: dict = Field(default_factory=dict, description="gripper spec overrides (SI units)")
+    replans: int = Field(3, ge=0, le=50, description="grasps the arm's motion planner may turn down (unreachable, colliding approach) before each attempt, the planner asked again each time (0: every chosen grasp is attempted)")
     sample_s: float | None = Field(0.2, gt=0.0, le=10.0, description="the arm and the pile are sampled this often per attempt for the record, simulated seconds (`PickConfig.sample_s`; None: stage ends only)")
 
     def pipeline_config(self):
@@ -116,10 +117,11 @@ def run_round(config: PickBenchmarkConfig, index: int) -> dict:
     model = make_contact_model(definition, spec, config.device)
     executor = make_executor(definition, spec)
     result = declutter_round(pipeline, scene, model, executor, make_planner(config.planner, config.gripper, registry, config.approach), seed,
-                             PickConfig(sample_s=config.sample_s), max_attempts=config.max_attempts)
+                             PickConfig(sample_s=config.sample_s), max_attempts=config.max_attempts, replans=config.replans)
     from biggrasp.sim.pick import _json_ready
 
-    attempts = [{"labelled": a.labelled, "depth": a.depth, "samples": a.result.samples, **_json_ready({**a.result.summary(), "states": a.result.states})}
+    attempts = [{"labelled": a.labelled, "depth": a.depth, "samples": a.result.samples,
+                 **_json_ready({**a.result.summary(), "states": a.result.states, "rejected": [r.summary() for r in a.rejected]})}
                 for a in result.attempts]
     return {
         "round": index,
@@ -130,6 +132,7 @@ def run_round(config: PickBenchmarkConfig, index: int) -> dict:
         "successes": result.successes,
         "removed": result.removed,
         "attempts": attempts,
+        "rejected_at_end": _json_ready([r.summary() for r in result.rejected_at_end]),
         "seconds": {**result.seconds, "scene": scene_s, "total": time.perf_counter() - t0},
         "document": scene.document.model_dump(mode="json"),
     }
@@ -164,6 +167,11 @@ def summarise(rounds: list[dict]) -> dict:
     for r in rounds:
         for a in r["attempts"]:
             reasons[a["reason"]] = reasons.get(a["reason"], 0) + 1
+    rejected: dict[str, int] = {}  # grasps the motion planner turned down before an attempt, by reason
+    for r in rounds:
+        for a in [*r["attempts"], {"rejected": r.get("rejected_at_end")}]:
+            for turned_down in a.get("rejected") or ():
+                rejected[turned_down["reason"]] = rejected.get(turned_down["reason"], 0) + 1
     ends: dict[str, int] = {}
     for r in rounds:
         ends[r["end"]] = ends.get(r["end"], 0) + 1
@@ -181,6 +189,7 @@ def summarise(rounds: list[dict]) -> dict:
         "declutter_rate": removed / objects if objects else None,
         "declutter_ci95": list(wilson_interval(removed, objects)),
         "reasons": dict(sorted(reasons.items(), key=lambda kv: -kv[1])),
+        "rejected": dict(sorted(rejected.items(), key=lambda kv: -kv[1])),
         "round_ends": ends,
         "pick_seconds": wall,
         "picks_per_minute": 60.0 * attempts / wall if wall > 0 else None,
@@ -223,7 +232,8 @@ def same_clutter(pipeline, scenes: list, grippers: list[str], planners: list[str
                 t1 = time.perf_counter()
                 result = declutter_round(pipeline, scene, model, make_executor(definition, spec), planner, seed + k)
                 records.append({"objects": result.objects, "successes": result.successes, "removed": result.removed, "end": result.end,
-                                "attempts": [{"reason": a.result.reason} for a in result.attempts],
+                                "attempts": [{"reason": a.result.reason, "rejected": [r.summary() for r in a.rejected]} for a in result.attempts],
+                                "rejected_at_end": [r.summary() for r in result.rejected_at_end],
                                 "seconds": {**result.seconds, "scene": 0.0, "total": time.perf_counter() - t1}})
             rows.append({"gripper": name, "planner": planner_name, **summarise(records), "wall_s": time.perf_counter() - t0})
     return rows

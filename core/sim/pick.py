@@ -32,7 +32,7 @@ from biggrasp.objects.model import ObjectModel
 from biggrasp.robots.collision import SceneCollision
 from biggrasp.robots.iiwa14 import RobotPlacement, ToolConfig
 from biggrasp.robots.kinematics import ArmKinematics, IKConfig
-from biggrasp.robots.motion import COLLISION, UNREACHABLE, MotionConfig, MotionFailure, plan_approach, plan_lift, tool_pose
+from biggrasp.robots.motion import COLLISION, UNREACHABLE, ApproachPlan, MotionConfig, MotionFailure, plan_approach, plan_lift, tool_pose
 from biggrasp.scene.scene import Scene
 from biggrasp.scene.settle import TABLE_THICKNESS_M
 from biggrasp.sim.executor import reached_pose
@@ -191,15 +191,27 @@ class PickSimulation:
         return {"time_s": time_s, "q": world.q(), "link_names": self._link_names, "links": xyzq[: len(links)],
                 "object_ids": tuple(int(oid) for oid, _ in bodies), "objects": xyzq[len(links) :]}
 
-    def pick(self, grasp: Grasp) -> PickResult:
+    def plan(self, grasp: Grasp) -> ApproachPlan | MotionFailure:
+        """The motions to `grasp` from the arm's configuration now, against the objects' poses now (IK and
+        collision checks, as an attempt starts with them); nothing moves. A `MotionFailure` says why the arm
+        cannot make the grasp (`UNREACHABLE`, `COLLISION`)."""
+        world = self.world
+        self.collision.set_objects({oid: self.parts_of(b.model) for oid, b in world.bodies.items()}, {oid: b.T() for oid, b in world.bodies.items()})
+        return plan_approach(self.kinematics, self.collision, world.q(), self.base_T, grasp.point, grasp.approach, grasp.depth_m, grasp.object_id,
+                             self.config.motion, closing_axis=grasp.closing_axis)
+
+    def pick(self, grasp: Grasp, plan: ApproachPlan | MotionFailure | None = None) -> PickResult:
         """Attempt `grasp` on the pile as it is now; the world is left ready for the next attempt.
+
+        `plan` is `plan(grasp)` made since the last attempt (so a caller that checked the motions first
+        does not plan them twice); None plans them here.
 
         With `PickConfig.sample_s` set, the result's ``samples`` hold the arm and the pile at the start,
         before every physics step that falls on a multiple of ``sample_s`` and at the end (reading poses
         does not change the simulation).
         """
         if self.config.sample_s is None:
-            return self._attempt(grasp)
+            return self._attempt(grasp, plan)
         world = self.world
         every = max(1, int(round(self.config.sample_s / world.timestep_s)))
         samples = [self._sample(0.0)]
@@ -213,14 +225,14 @@ class PickSimulation:
 
         world.before_step.append(sample)
         try:
-            result = self._attempt(grasp)
+            result = self._attempt(grasp, plan)
         finally:
             world.before_step.remove(sample)
         samples.append(self._sample(world.time_s - start_sim))
         result.samples = samples
         return result
 
-    def _attempt(self, grasp: Grasp) -> PickResult:
+    def _attempt(self, grasp: Grasp, plan: ApproachPlan | MotionFailure | None) -> PickResult:
         cfg = self.config
         world = self.world
         executor = self.executor
@@ -228,11 +240,10 @@ class PickSimulation:
         self._fell_off: list[int] = []
         states = [self._state("start", start_sim)]
         timings = {"planning": 0.0, "physics": 0.0, "gripper": 0.0}
-        t0 = time.perf_counter()
-        self.collision.set_objects({oid: self.parts_of(b.model) for oid, b in world.bodies.items()}, {oid: b.T() for oid, b in world.bodies.items()})
-        plan = plan_approach(self.kinematics, self.collision, world.q(), self.base_T, grasp.point, grasp.approach, grasp.depth_m, grasp.object_id, cfg.motion,
-                             closing_axis=grasp.closing_axis)
-        timings["planning"] += time.perf_counter() - t0
+        if plan is None:
+            t0 = time.perf_counter()
+            plan = self.plan(grasp)
+            timings["planning"] += time.perf_counter() - t0
 
         def result(success: bool, reason: str, detail: str, **extra) -> PickResult:
             timings["physics"] = world.physics_s - start_physics

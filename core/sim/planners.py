@@ -23,8 +23,9 @@ mask cut down to them), and turns the one it prefers into a `Grasp` through the 
   that pose for the executor (as it does wherever the arm ends up), and a predicted gripping step (a
   ``step`` map) sets how deep the gripper goes. One pixel's pose evaluated.
 
-Every planner takes an ``exclude`` mask, the pixels it must not choose (`biggrasp.sim.rounds.retry_exclusion`:
-around grasps that failed on the pile as it still is); without one (None) each chooses exactly as above.
+Every planner takes an ``exclude`` mask, the pixels it must not choose (`biggrasp.sim.rounds.PileMemory.exclusion`:
+around grasps that failed, or that the arm's motion planner turned down, on the pile as it still is); without one
+(None) each chooses exactly as above.
 """
 
 from __future__ import annotations
