@@ -16,21 +16,17 @@ from __future__ import annotations
 import argparse
 import time
 
-CELLS = "chameleon_dhef/centroid,chameleon_dhef/oracle,suction/centroid,suction/oracle,jaw/centroid,jaw/oracle"
+from round_cells import add_pile_arguments, cell_config
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--rounds", type=int, default=20)
-    parser.add_argument("--objects", default="builtin")
-    parser.add_argument("--layout", choices=("isolated", "stacked"), default="stacked")
-    parser.add_argument("--per-round", type=int, default=5)
+    add_pile_arguments(parser)
     parser.add_argument("--replans", type=int, default=3)
     parser.add_argument("--workers", type=int, default=1)
-    parser.add_argument("--cells", default=CELLS, help="comma-separated gripper/planner pairs")
     args = parser.parse_args()
 
-    from biggrasp.sim.benchmark import PickBenchmarkConfig, run_rounds, summarise
+    from biggrasp.sim.benchmark import run_rounds, summarise
 
     print(f"# {args.rounds} rounds of {args.objects} {args.layout} piles of {args.per_round} objects per cell, seeds 0..{args.rounds - 1}; "
           f"{args.workers} worker(s)")
@@ -38,9 +34,7 @@ def main() -> None:
         gripper, planner = cell.split("/")
         lines = []
         for label, replans in (("every grasp attempted", 0), (f"up to {args.replans} turned down", args.replans)):
-            config = PickBenchmarkConfig.parse({"gripper": gripper, "planner": planner, "objects": args.objects, "layout": args.layout,
-                                                "rounds": args.rounds, "objects_per_round": args.per_round, "seed": 0, "sample_s": None,
-                                                "replans": replans})
+            config = cell_config(args, cell, replans)
             t = time.perf_counter()
             s = summarise(list(run_rounds(config, args.workers)))
             lines.append(f"{label}: {s['successes']}/{s['attempts']} ({100 * (s['grasp_success_rate'] or 0):.1f} %), removed {s['removed']}/{s['objects']} "

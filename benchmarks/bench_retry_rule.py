@@ -18,7 +18,7 @@ from __future__ import annotations
 import argparse
 import time
 
-CELLS = "chameleon_dhef/centroid,chameleon_dhef/oracle,suction/centroid,suction/oracle,jaw/centroid,jaw/oracle"
+from round_cells import add_pile_arguments, cell_config
 
 
 def _repeats(rounds: list[dict]) -> int:
@@ -33,24 +33,19 @@ def _repeats(rounds: list[dict]) -> int:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--rounds", type=int, default=20)
-    parser.add_argument("--objects", default="builtin")
-    parser.add_argument("--layout", choices=("isolated", "stacked"), default="stacked")
-    parser.add_argument("--per-round", type=int, default=5)
-    parser.add_argument("--cells", default=CELLS, help="comma-separated gripper/planner pairs")
+    add_pile_arguments(parser)
     parser.add_argument("--replans", type=int, default=0, help="grasps the motion planner may turn down before each attempt")
     args = parser.parse_args()
 
     import biggrasp.sim.rounds as rounds_module
-    from biggrasp.sim.benchmark import PickBenchmarkConfig, run_round, summarise
+    from biggrasp.sim.benchmark import run_round, summarise
 
     with_rule = rounds_module.retry_exclusion
     print(f"# {args.rounds} rounds of {args.objects} {args.layout} piles of {args.per_round} objects per cell, seeds 0..{args.rounds - 1}; "
           f"replans {args.replans}; one process")
     for cell in args.cells.split(","):
         gripper, planner = cell.split("/")
-        config = PickBenchmarkConfig.parse({"gripper": gripper, "planner": planner, "objects": args.objects, "layout": args.layout, "rounds": args.rounds,
-                                            "objects_per_round": args.per_round, "seed": 0, "sample_s": None, "replans": args.replans})
+        config = cell_config(args, cell, args.replans)
         lines = []
         for label, rule in (("without the rule", lambda view, failed: None), ("with the rule", with_rule)):
             rounds_module.retry_exclusion = rule
