@@ -79,7 +79,7 @@ def test_the_record_holds_depth_grasp_joint_states_object_poses_and_outcomes(pic
 def test_compare_pick_runs_every_gripper_on_the_same_piles(tmp_path):
     out = tmp_path / "cmp"
     result = _biggrasp("compare", "--pick", "--grippers", "chameleon_dhef,suction", "--planners", "centroid", "--rounds", "1",
-                       "--objects-per-round", "2", "--seed", "7", "--layout", "isolated", "--out", str(out))
+                       "--objects-per-round", "2", "--seed", "7", "--layout", "isolated", "--replans", "1", "--out", str(out))
     assert result.returncode == 0, result.stderr
     report = json.loads((out / "pick_report.json").read_text())
     assert [(c["gripper"], c["planner"]) for c in report["cells"]] == [("chameleon_dhef", "centroid"), ("suction", "centroid")]
@@ -88,6 +88,9 @@ def test_compare_pick_runs_every_gripper_on_the_same_piles(tmp_path):
 
     piles = [m.data for m in RunRecord(out / "compare_pick.mcap").messages(topics=["/scene/document"])]
     assert len(piles) == 2 and piles[0] == piles[1]  # the same pile, object for object, for both grippers
+    from biggrasp.record.replay import open_replay
+
+    assert [c["replans"] for c in open_replay(out / "compare_pick.mcap").summary.config["cells"]] == [1, 1]  # --replans reaches every cell
 
 
 def test_pick_with_a_bignet_checkpoint_attempts_the_networks_grasps(tmp_path, registry):

@@ -198,6 +198,16 @@ def test_grasps_turned_down_by_the_motion_planner_are_recorded_and_rerun(server,
     assert pile.data["rejected_at_end"] == record["rejected_at_end"]
     reply = ok(server, "replay", out / "pick.mcap", "--resimulate", "--json")
     assert json.loads(reply["stdout"])["resimulate"]["identical"]
+    # --replans 0: every chosen grasp attempted, as rounds ran before; the pyramid's grasps fail as attempts
+    every = tmp_path / "every"
+    ok(server, "pick", "--gripper", "suction", "--planner", "oracle", "--objects", "builtin", "--layout", "stacked",
+       "--rounds", "1", "--objects-per-round", "4", "--seed", "0", "--replans", "0", "--out", every)
+    saved = json.loads((every / "pick.json").read_text())
+    attempts = saved["rounds"][0]["attempts"]
+    assert saved["config"]["replans"] == 0 and "unreachable" in [a["reason"] for a in attempts]
+    assert all(a["rejected"] == [] for a in attempts) and saved["rounds"][0]["rejected_at_end"] == [] and saved["summary"]["rejected"] == {}
+    reply = ok(server, "replay", every / "pick.mcap", "--resimulate", "--json")
+    assert json.loads(reply["stdout"])["resimulate"]["identical"]
 
 
 def test_resimulate_reports_a_tampered_record_as_different(server, picked, tmp_path):

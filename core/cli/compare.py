@@ -41,6 +41,7 @@ def compare(
     rounds: Annotated[int, typer.Option("--rounds", help="with --pick: piles per cell; round r is scene seed --seed + r", min=1, max=100000)] = 5,
     objects_per_round: Annotated[int, typer.Option("--objects-per-round", help="with --pick: objects in each pile", min=1, max=20)] = 5,
     workers: Annotated[int, typer.Option("--workers", help="with --pick: rounds run in this many worker processes", min=1, max=256)] = 1,
+    replans: Annotated[int, typer.Option("--replans", help="with --pick: grasps the arm's motion planner may turn down before each attempt, the planner asked again each time (0: every chosen grasp attempted)", min=0, max=50)] = 3,
 ) -> None:
     """Label the same scenes with several grippers and report, per gripper and object, what holds.
 
@@ -55,7 +56,7 @@ def compare(
             from biggrasp.errors import ConfigError
 
             raise ConfigError(f"{', '.join(given)} do not apply with --pick (its piles are the s1 table with --objects, --layout and --objects-per-round)")
-        return compare_picks(out_dir, parse_grippers(grippers), planners, objects or "builtin", layout, rounds, objects_per_round, seed, workers, device)
+        return compare_picks(out_dir, parse_grippers(grippers), planners, objects or "builtin", layout, rounds, objects_per_round, seed, workers, device, replans)
     from biggrasp.cli.main import _pipeline_config
     from biggrasp.compare import GripperComparison, save_histogram_png, write_markdown
     from biggrasp.label_stats import holds_image
@@ -131,7 +132,8 @@ def compare(
                            + "; ".join(f"{g}: {why}" for g, why in report["failed"].items()))
 
 
-def compare_picks(out_dir: Path, names: list[str], planners: str, objects: str, layout: str, rounds: int, per_round: int, seed: int, workers: int, device: str) -> None:
+def compare_picks(out_dir: Path, names: list[str], planners: str, objects: str, layout: str, rounds: int, per_round: int, seed: int, workers: int, device: str,
+                  replans: int = 3) -> None:
     """``compare --pick``: every gripper x planner on the same piles; DIR/pick_report.md (a table like the
     paper's Tables III-IV), pick_report.json and pick_rates.png, the run record DIR/compare_pick.mcap."""
     from biggrasp.cli.pick import check_layout, rate_line, run_cell
@@ -147,7 +149,8 @@ def compare_picks(out_dir: Path, names: list[str], planners: str, objects: str, 
     chosen = [p.strip() for p in planners.split(",")]
     if not chosen or any(not p for p in chosen):
         raise ConfigError(f"--planners {planners!r}: name at least one planner, separated by commas")
-    cells = [PickBenchmarkConfig(gripper=g, planner=p, objects=objects, layout=layout, rounds=rounds, objects_per_round=per_round, seed=seed, device=device)
+    cells = [PickBenchmarkConfig(gripper=g, planner=p, objects=objects, layout=layout, rounds=rounds, objects_per_round=per_round, seed=seed, device=device,
+                                 replans=replans)
              for g in names for p in chosen]
     for cell in cells:
         check_benchmark(cell)  # everything refused before any work
