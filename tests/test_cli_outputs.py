@@ -209,3 +209,41 @@ def test_generate_refuses_a_dataset_folder_that_overlaps_its_mesh_folder(tmp_pat
                              "--workers", "1"])
     assert f"--out {out}: {relation} the mesh folder of --objects {meshes}" in line
     assert _files(tmp_path) == before
+
+
+GENERATE = ["--scenes", "1", "--grippers", "jaw", "--settle", "none", "--workers", "1"]
+
+
+@pytest.mark.parametrize("where, relation", [("cfg/pipeline.json", "is"), ("cfg", "holds")])
+def test_generate_refuses_a_dataset_folder_that_is_or_holds_its_config_file(tmp_path, capsys, monkeypatch, where, relation):
+    monkeypatch.setenv("BIGGRASP_CACHE_DIR", str(tmp_path / "cache"))
+    config = tmp_path / "cfg" / "pipeline.json"
+    config.parent.mkdir()
+    config.write_text(json.dumps({"settle": {"engine": "none"}}))
+    before = _files(tmp_path)
+    out = tmp_path / where
+    line = one_error_line(capsys, ["generate", "--out", str(out), "--config", str(config), *GENERATE])
+    assert f"--out {out}: {relation} the --config file {config}" in line
+    assert _files(tmp_path) == before
+
+
+@pytest.mark.parametrize("where, relation", [("cache", "is"), ("cache/ds", "lies inside"), (".", "holds")])
+@pytest.mark.parametrize("source", ["config", "environment"])
+def test_generate_refuses_a_dataset_folder_that_overlaps_the_objects_cache_folder(tmp_path, capsys, monkeypatch, where, relation, source):
+    root = tmp_path / "work"  # the cache and every --out tried; the config file and the other cache lie beside it
+    cache = root / "cache"
+    cache.mkdir(parents=True)
+    config = tmp_path / "pipeline.json"
+    if source == "config":
+        monkeypatch.setenv("BIGGRASP_CACHE_DIR", str(tmp_path / "other-cache"))
+        config.write_text(json.dumps({"objects": {"cache_dir": str(cache)}, "settle": {"engine": "none"}}))
+        whose = "objects.cache_dir of --config"
+    else:
+        monkeypatch.setenv("BIGGRASP_CACHE_DIR", str(cache))
+        config.write_text(json.dumps({"settle": {"engine": "none"}}))
+        whose = "$BIGGRASP_CACHE_DIR"
+    before = _files(tmp_path)
+    out = root / where
+    line = one_error_line(capsys, ["generate", "--out", str(out), "--config", str(config), *GENERATE])
+    assert f"--out {out}: {relation} the objects' cache folder ({whose}) {cache}" in line
+    assert _files(tmp_path) == before

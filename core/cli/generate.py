@@ -74,12 +74,13 @@ def generate(
         from biggrasp.data.cluster import split_address
 
         split_address(ray_address)  # a malformed address is refused before any work
+    if config is not None:  # before the folder checks: --out naming the config file would be reported as "not a folder"
+        check_apart(out_dir, "--out", config, "the --config file",
+                    "generate would write its dataset over or around the file it reads; name a dataset folder apart from it")
     check_output_dir(out_dir, "--out")
     check_device(device)
     cfg = _pipeline_config(scenario, objects, config, device, settle)
-    if cfg.objects.path is not None:
-        check_apart(out_dir, "--out", cfg.objects.path, "the mesh folder of " + ("--objects" if objects is not None else "--config"),
-                    "the dataset's stores and records would mix with the meshes; name a dataset folder apart from the meshes")
+    _check_apart_from_objects(out_dir, cfg, objects_given=objects is not None)
     registry = load_registry()
     if cfg.settle.engine != "none" and cfg.objects.kind != "builtin":
         from biggrasp.objects.collision import missing_decompositions
@@ -151,6 +152,23 @@ def generate(
     if summary["stopped_at_time_limit"]:
         out.print(f"{out_dir}: stopped at the --time-limit of {time_limit:g} s with whole shards: {layout.num_scenes - left} of {layout.num_scenes} scenes "
                   f"written, {left} left; 'biggrasp train' uses the written ones as they are, and the same command goes on", soft_wrap=True)
+
+
+def _check_apart_from_objects(out_dir: Path, cfg: Any, objects_given: bool) -> None:
+    """ConfigError when the dataset folder `out_dir` is, lies inside or holds the folders the objects are read
+    from and cached in: the mesh folder (``--objects PATH`` or the config's) and the objects' cache folder."""
+    from biggrasp.objects.stable_poses import default_cache_dir
+
+    if cfg.objects.path is not None:
+        check_apart(out_dir, "--out", cfg.objects.path, "the mesh folder of " + ("--objects" if objects_given else "--config"),
+                    "the dataset's stores and records would mix with the meshes; name a dataset folder apart from the meshes")
+    if cfg.objects.cache_dir is not None:
+        cache, whose = cfg.objects.cache_dir, "objects.cache_dir of --config"
+    else:
+        cache = default_cache_dir()
+        whose = "$BIGGRASP_CACHE_DIR" if "BIGGRASP_CACHE_DIR" in os.environ else "the default ~/.cache/biggrasp"
+    check_apart(out_dir, "--out", cache, f"the objects' cache folder ({whose})",
+                "the dataset's stores and records would mix with cached poses and decompositions; name a dataset folder apart from the cache")
 
 
 def _connect_ray(address: str, timeout_s: float) -> None:
