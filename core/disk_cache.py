@@ -7,11 +7,11 @@ an entry that cannot be read (truncated, corrupt, another layout) counts as miss
 from __future__ import annotations
 
 import logging
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from biggrasp.files import save_npz
 
 log = logging.getLogger(__name__)
 
@@ -29,10 +29,7 @@ def load_arrays(path: Path, names: tuple[str, ...]) -> dict[str, np.ndarray] | N
 
 
 def save_arrays(path: Path, **arrays: np.ndarray) -> None:
-    """Write `arrays` to the .npz at `path` atomically (write, then rename), zip-compressed."""
+    """Write `arrays` to the .npz at `path` atomically (`biggrasp.files.save_npz`: write, then rename), zip-compressed,
+    readable by every user (mode 0644: a cache shared by several users' workers)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
-    with os.fdopen(fd, "wb") as f:
-        np.savez_compressed(f, **arrays)
-    os.chmod(tmp, 0o644)  # mkstemp makes 0600; a shared cache must be readable by others
-    os.replace(tmp, path)
+    save_npz(path, arrays, mode=0o644)

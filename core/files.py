@@ -72,14 +72,15 @@ def file_sha256(path: str | Path) -> str:
     return h.hexdigest()
 
 
-def write_atomic(path: str | Path, write: Callable[[Path], Any]) -> Path:
+def write_atomic(path: str | Path, write: Callable[[Path], Any], mode: int | None = None) -> Path:
     """Write the file `path` whole or not at all; returns `path`.
 
     `write(tmp)` writes the complete contents to `tmp`, a new name in `path`'s folder (``.<name>.tmp-<pid>-<hex>``);
     the file is then fsynced and renamed over `path` (`os.replace`, atomic on one file system), and the folder
     fsynced. If `write` raises, the temporary file is removed and the error raised again, and `path` is as it
-    was. A file being replaced keeps its permission bits; a symbolic link is written through (its target is
-    replaced, the link stays). The folder must exist.
+    was. The file gets the permission bits `mode` where given (e.g. ``0o644`` for a cache other users read);
+    otherwise a file being replaced keeps its bits, and a new one has those `write` made. A symbolic link is
+    written through (its target is replaced, the link stays). The folder must exist.
     """
     path = Path(path)
     target = path.resolve() if path.is_symlink() else path
@@ -88,7 +89,9 @@ def write_atomic(path: str | Path, write: Callable[[Path], Any]) -> Path:
         write(tmp)
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
-        if target.exists():
+        if mode is not None:
+            os.chmod(tmp, mode)
+        elif target.exists():
             os.chmod(tmp, stat.S_IMODE(target.stat().st_mode))
         os.replace(tmp, target)
     except BaseException:
@@ -112,8 +115,8 @@ def _fsync_folder(folder: Path) -> None:
         os.close(fd)
 
 
-def save_npz(path: str | Path, arrays: Mapping[str, Any]) -> Path:
-    """Write `arrays` as the zip-compressed NumPy archive `path` with `write_atomic`.
+def save_npz(path: str | Path, arrays: Mapping[str, Any], mode: int | None = None) -> Path:
+    """Write `arrays` as the zip-compressed NumPy archive `path` with `write_atomic` (`mode` as there).
 
     The name is kept as given: NumPy's own functions would add ``.npz`` to a path that lacks it.
     """
@@ -123,4 +126,4 @@ def save_npz(path: str | Path, arrays: Mapping[str, Any]) -> Path:
         with open(tmp, "wb") as f:
             np.savez_compressed(f, **arrays)
 
-    return write_atomic(path, write)
+    return write_atomic(path, write, mode)

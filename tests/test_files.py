@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 
 import numpy as np
@@ -48,3 +49,45 @@ def test_save_npz_keeps_the_name_and_the_arrays(tmp_path):
     with np.load(path) as data:
         assert data["depth"].dtype == np.float32 and data["depth"][1, 2] == 5 and data["mask"].tolist() == [True, False]
     assert os.listdir(tmp_path) == ["arrays.npz"]
+
+
+class _Unconvertible:
+    """An array-like whose conversion fails: np.savez_compressed raises after writing the arrays before it."""
+
+    def __array__(self, *args, **kwargs):
+        raise OSError("disk gone")
+
+
+def test_a_dataset_json_write_that_fails_midway_keeps_the_old_file_and_leaves_no_temporary_file(tmp_path):
+    from biggrasp.data.layout import write_json_atomic
+
+    path = tmp_path / "dataset.json"
+    write_json_atomic(path, {"scenes": 3})
+    with pytest.raises(TypeError):
+        write_json_atomic(path, {"a": 1, "b": object()})  # json.dump has written '{"a": 1' when it fails
+    assert json.loads(path.read_text()) == {"scenes": 3} and os.listdir(tmp_path) == ["dataset.json"]
+
+
+def test_a_cache_entry_write_that_fails_midway_keeps_the_old_entry_and_leaves_no_temporary_file(tmp_path):
+    from biggrasp.disk_cache import load_arrays, save_arrays
+
+    path = tmp_path / "poses" / "entry.npz"
+    save_arrays(path, a=np.arange(3))
+    with pytest.raises(OSError, match="disk gone"):
+        save_arrays(path, a=np.arange(5), b=_Unconvertible())
+    assert load_arrays(path, ("a",))["a"].tolist() == [0, 1, 2] and os.listdir(path.parent) == ["entry.npz"]
+
+
+def test_cache_entries_are_readable_by_every_user_whatever_the_umask(tmp_path):
+    from biggrasp.disk_cache import save_arrays
+
+    old = os.umask(0o077)
+    try:
+        save_arrays(tmp_path / "new.npz", a=np.arange(3))
+        replaced = tmp_path / "old.npz"
+        replaced.write_bytes(b"")
+        os.chmod(replaced, 0o600)
+        save_arrays(replaced, a=np.arange(3))
+    finally:
+        os.umask(old)
+    assert {p.name: p.stat().st_mode & 0o777 for p in tmp_path.iterdir()} == {"new.npz": 0o644, "old.npz": 0o644}

@@ -20,7 +20,7 @@ from pydantic import Field, ValidationError, model_validator
 from biggrasp.config import Config, format_validation_error
 from biggrasp.contact import LabelMaps
 from biggrasp.errors import DatasetError
-from biggrasp.files import read_text
+from biggrasp.files import read_text, write_atomic
 from biggrasp.limits import MAX_SCENES, MAX_SCENES_PER_SHARD
 from biggrasp.maps import MapSpec
 from biggrasp.seeds import MAX_SEED
@@ -187,14 +187,14 @@ def read_layout(directory: str | Path) -> DatasetLayout:
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
-    """Write JSON to a temporary name beside `path`, fsync it, rename it over `path`, fsync the folder."""
-    tmp = path.with_name(f".{path.name}.tmp.{os.getpid()}")
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=1, sort_keys=True)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    fsync_dir(path.parent)
+    """Write `data` as JSON to `path` whole or not at all (`biggrasp.files.write_atomic`: a temporary name beside
+    it, fsynced, renamed over it, the folder fsynced); a write that fails midway leaves the old file."""
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "w") as f:
+            json.dump(data, f, indent=1, sort_keys=True)
+
+    write_atomic(path, write)
 
 
 def fsync_dir(directory: Path) -> None:
