@@ -170,6 +170,67 @@ def cut_in_first_chunk(path: Path) -> None:
     path.write_bytes(data[: at + 9 + int.from_bytes(data[at + 1 : at + 9], "little") - 1])
 
 
+def _chunks_of_a_record(path: Path) -> tuple[bytearray, list[tuple[int, int]]]:
+    """A real record of four chunks (a flush after each event) written at `path`, and (offset, record length)
+    of each chunk, in file order."""
+    from biggrasp.record import Recorder
+    from biggrasp.record.reader import MAGIC
+
+    with Recorder(path, command="scene", config={}, seed=1, argv=["biggrasp", "scene"]) as rec:
+        for k in range(4):
+            rec.log_event(f"event {k}")
+            rec.flush()
+    data = bytearray(path.read_bytes())
+    chunks, at = [], len(MAGIC)
+    while data[at] != 0x02:  # opcode 2: Footer
+        length = int.from_bytes(data[at + 1 : at + 9], "little")
+        if data[at] == 0x06:  # opcode 6: Chunk
+            chunks.append((at, length))
+        at += 9 + length
+    assert len(chunks) >= 4
+    return data, chunks
+
+
+CHUNK_SIZE_FIELD = 9 + 8 + 8  # opcode, length, message start and end times; then the uncompressed size (8 bytes)
+
+
+@pytest.mark.parametrize("where, reason", [("middle", "CRC mismatch (the chunk was changed after it was written)"),
+                                           # a size of terabytes, or past an index: checked before a buffer is taken
+                                           (CHUNK_SIZE_FIELD + 5, "its zstd frame holds"), (CHUNK_SIZE_FIELD + 7, "its zstd frame holds")],
+                         ids=["records", "size", "size-top-byte"])
+@pytest.mark.parametrize("cut", [False, True], ids=["complete", "cut"])
+@pytest.mark.parametrize("as_json", [False, True], ids=["table", "json"])
+def test_a_record_whose_first_chunk_is_damaged_is_refused_in_one_line_naming_it(server, tmp_path, where, reason, cut, as_json):
+    """Bytes flipped inside the first chunk (the later ones intact), of a complete record or one cut inside its
+    last chunk: not "no /run/info" nor "stopped before its first chunk was written", but that chunk, unreadable."""
+    path = tmp_path / "run.mcap"
+    data, chunks = _chunks_of_a_record(path)
+    start, length = chunks[0]
+    for k in range(length // 2, length // 2 + 8) if where == "middle" else [where]:
+        data[start + k] ^= 0xFF
+    path.write_bytes(bytes(data[: chunks[-1][0] + 5] if cut else data))
+    reply = server.run(["replay", str(path), *(["--json"] if as_json else [])])
+    lines = reply["stderr"].splitlines()
+    assert reply["code"] == 2 and len(lines) == 1 and reply["stdout"] == "", reply["stderr"]
+    assert lines[0].startswith(f"error: {path}: its first chunk cannot be read (chunk at {start}: {reason}"), lines[0]
+    assert "so the record holds no complete message" in lines[0] and "nothing to replay" in lines[0]
+
+
+@pytest.mark.parametrize("cut", [False, True], ids=["complete", "cut"])
+def test_a_record_damaged_after_its_first_chunk_replays_that_chunk_with_one_warning(server, tmp_path, cut):
+    path = tmp_path / "run.mcap"
+    data, chunks = _chunks_of_a_record(path)
+    start, length = chunks[1]
+    for k in range(length // 2, length // 2 + 8):
+        data[start + k] ^= 0xFF
+    path.write_bytes(bytes(data[: chunks[-1][0] + 5] if cut else data))
+    reply, doc = replay_json(server, path)
+    lines = reply["stderr"].splitlines()
+    assert reply["code"] == 0 and len(lines) == 1 and lines[0].startswith("warning:"), reply["stderr"]
+    assert (f"cut short at byte {chunks[-1][0] + 5}" if cut else f"damaged after 1 messages (chunk at {start}: CRC mismatch") in lines[0]
+    assert [row["topic"] for row in doc["timeline"]] == ["/run/info"] and not doc["complete"]
+
+
 @pytest.mark.parametrize(
     "make, text",
     [

@@ -39,7 +39,7 @@ try:  # ISA-L's CRC-32 is ~6x zlib's, a fifth of a replay's CPU time; zlib's giv
 except ImportError:  # pragma: no cover - isal is a dependency; this keeps records readable without it
     from zlib import crc32
 
-__all__ = ["ChunkError", "READ_AHEAD", "indexed_messages", "stream_messages", "supported"]
+__all__ = ["ChunkError", "READ_AHEAD", "first_chunk_error", "indexed_messages", "stream_messages", "supported"]
 
 READ_AHEAD = 4
 """Chunks decompressed ahead of the one being read (memory: about this many uncompressed chunks)."""
@@ -98,7 +98,10 @@ def _read_chunk(fd: int, offset: int, chunk_length: int, validate_crc: bool, buf
         raise ChunkError(f"no chunk record at {offset} (opcode {opcode:#x}, length {length})")
     at = _CHUNK_HEAD.size
     (name_length,) = _U32.unpack_from(raw, at)
-    compression = raw[at + 4 : at + 4 + name_length].decode("utf-8")
+    try:
+        compression = raw[at + 4 : at + 4 + name_length].decode("utf-8")
+    except UnicodeDecodeError:
+        raise ChunkError(f"chunk at {offset}: its compression name is not UTF-8 text") from None
     at += 4 + name_length
     (records_length,) = _U64.unpack_from(raw, at)
     records = memoryview(raw)[at + 8 : at + 8 + records_length]
@@ -106,21 +109,35 @@ def _read_chunk(fd: int, offset: int, chunk_length: int, validate_crc: bool, buf
         raise ChunkError(f"chunk at {offset}: its records run past its end")
     if compression not in ("zstd", ""):
         raise ChunkError(f"chunk at {offset}: compression {compression!r} is not read here")
+    # The header's size is checked before a buffer of that size is taken: a damaged size field would otherwise
+    # ask for terabytes (MemoryError) or more than an index holds (OverflowError).
+    if compression == "" and records_length != size:
+        raise ChunkError(f"chunk at {offset}: {records_length} bytes stored, its header says {size}")
+    if compression == "zstd":
+        try:
+            framed = zstandard.frame_content_size(records)
+        except zstandard.ZstdError as err:
+            raise ChunkError(f"chunk at {offset}: not a zstd frame ({err})") from None
+        if framed >= 0 and framed != size:
+            raise ChunkError(f"chunk at {offset}: its zstd frame holds {framed} bytes uncompressed, its header says {size}")
     buffer = buffers.take(size)
     data = memoryview(buffer)[:size]
     if compression == "zstd":
         reader = buffers.decompressor().stream_reader(records, read_size=max(1, records_length))
         got = 0
-        while got < size:
-            n = reader.readinto(data[got:])
-            if n == 0:
-                break
-            got += n
-        if got != size or reader.read(1):
+        try:
+            while got < size:
+                n = reader.readinto(data[got:])
+                if n == 0:
+                    break
+                got += n
+            more = reader.read(1) if got == size else b""
+        except zstandard.ZstdError as err:
+            buffers.give(buffer)
+            raise ChunkError(f"chunk at {offset}: {err}") from None
+        if got != size or more:
             raise ChunkError(f"chunk at {offset}: {'more than' if got == size else got} bytes uncompressed, its header says {size}")
     else:
-        if records_length != size:
-            raise ChunkError(f"chunk at {offset}: {records_length} bytes stored, its header says {size}")
         data[:] = records
     if validate_crc and crc != 0 and crc32(data) != crc:
         buffers.give(buffer)
@@ -303,6 +320,25 @@ def stream_messages(file: IO[bytes], start: int, end: int, topics: list[str] | N
                 if isinstance(item, Future):
                     item.cancel()
             pool.shutdown(wait=True)
+
+
+def first_chunk_error(file: IO[bytes], start: int, end: int) -> str | None:
+    """Why the first whole chunk between byte `start` and `end` cannot be read (``"chunk at <offset>: ..."``), or
+    None when it reads or there is none: `stream_messages` stops quietly there, and a record it yields nothing
+    from was either cut before its first chunk or damaged in it."""
+    fd = file.fileno()
+    for opcode, offset, length in _top_level(fd, start, end):
+        if opcode != Opcode.CHUNK:
+            continue
+        try:
+            _, data = _read_chunk(fd, offset, length, True, _Buffers())
+            for _ in _records_of(data):
+                pass
+        except (ChunkError, zstandard.ZstdError, struct.error, UnicodeDecodeError) as err:
+            text = str(err) if isinstance(err, ChunkError) else f"{type(err).__name__}: {err}"
+            return text if text.startswith(("chunk at", "no chunk record")) else f"chunk at {offset}: {text}"
+        return None
+    return None
 
 
 def _records_of(data: bytes) -> Iterator[tuple[int, memoryview]]:

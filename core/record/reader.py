@@ -30,7 +30,7 @@ from mcap.summary import Summary
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 
 from biggrasp.errors import RecordError
-from biggrasp.record.indexed import ChunkError, indexed_messages, stream_messages, supported
+from biggrasp.record.indexed import ChunkError, first_chunk_error, indexed_messages, stream_messages, supported
 from biggrasp.record.wire import raw_image_view
 
 __all__ = ["DamagedRecordError", "RunRecord", "TopicInfo", "RecordMessage", "RecordedImage", "image_to_array"]
@@ -48,7 +48,13 @@ _TAIL_ERRORS = (McapError, ValueError, struct.error, zstandard.ZstdError, Unicod
 
 class DamagedRecordError(RecordError):
     """A complete record (valid footer) whose chunk, index or message cannot be read: the file was damaged
-    after it was written. The messages before the damage were returned."""
+    after it was written. The messages before the damage were returned: `messages` of them; `reason` says what
+    could not be read (``"chunk at 57: CRC mismatch ..."``)."""
+
+    def __init__(self, path: Path, messages: int, reason: str) -> None:
+        super().__init__(f"{path}: damaged after {messages} messages ({reason})")
+        self.messages = messages
+        self.reason = reason
 
 
 @dataclass(frozen=True)
@@ -203,6 +209,12 @@ class RunRecord:
         """True when the file has no valid footer (the run crashed or the file was cut)."""
         return self._truncated
 
+    def first_chunk_damage(self) -> str | None:
+        """Why the record's first whole chunk (in file order) cannot be read, or None when it reads or the file
+        holds no whole chunk: tells a record damaged in its first chunk from one cut before it."""
+        with open(self._path, "rb") as file:
+            return first_chunk_error(file, len(MAGIC), self._prefix_length)
+
     def _decoders(self) -> list[DecoderFactory]:
         return [ProtobufDecoderFactory(), _JsonDecoderFactory()]
 
@@ -220,7 +232,7 @@ class RunRecord:
                     yield item
                     count += 1
             except ChunkError as err:
-                raise DamagedRecordError(f"{self._path}: damaged after {count} messages ({err})") from None
+                raise DamagedRecordError(self._path, count, str(err)) from None
             return
         if self._summary is not None:
             count = 0
@@ -229,7 +241,7 @@ class RunRecord:
                     yield item
                     count += 1
             except _TAIL_ERRORS as err:
-                raise DamagedRecordError(f"{self._path}: damaged after {count} messages ({type(err).__name__}: {err})") from None
+                raise DamagedRecordError(self._path, count, f"{type(err).__name__}: {err}") from None
             return
         yield from stream_messages(file, len(MAGIC), self._prefix_length, topics, reuse=True)
 

@@ -498,23 +498,24 @@ class Replay:
             yield from _steps_of_instant(instant)
 
 
-def _run_messages(record: RunRecord) -> tuple[dict[str, Any] | None, int | None, dict[str, Any] | None, int | None, list[TopicInfo]]:
-    """(run info, its log time, run end, the last log time of a JSON message, topics) of a record.
+def _run_messages(record: RunRecord) -> tuple[dict[str, Any] | None, int | None, dict[str, Any] | None, int | None, list[TopicInfo], DamagedRecordError | None]:
+    """(run info, its log time, run end, the last log time of a JSON message, topics, the damage that stopped
+    the read or None) of a record.
 
     A complete file answers from its index and summary; a cut one takes two passes over its chunks (the topic
-    scan, then the JSON messages), however many images it holds. Stops quietly at damage.
+    scan, then the JSON messages), however many images it holds. Stops at damage, and returns it.
     """
-    info = start = end = last = None
+    info = start = end = last = damage = None
     try:
         topics = record.topics()
-    except DamagedRecordError:
-        topics = []
+    except DamagedRecordError as err:
+        topics, damage = [], err
     if record.truncated:
         wanted = [t.topic for t in topics if t.message_encoding == "json"]
     else:
         wanted = [t for t in (RUN_INFO, RUN_END) if any(i.topic == t for i in topics)]
     if not wanted:
-        return None, None, None, None, topics
+        return None, None, None, None, topics, damage
     try:
         for message in record.messages(wanted):
             if not isinstance(message.data, dict):
@@ -524,9 +525,9 @@ def _run_messages(record: RunRecord) -> tuple[dict[str, Any] | None, int | None,
             elif message.topic == RUN_END and end is None:
                 end = message.data
             last = message.log_time_ns if last is None else max(last, message.log_time_ns)
-    except DamagedRecordError:
-        pass
-    return info, start, end, last, topics
+    except DamagedRecordError as err:
+        damage = err
+    return info, start, end, last, topics, damage
 
 
 def open_replay(path: str | Path) -> Replay:
@@ -567,6 +568,9 @@ def open_replay(path: str | Path) -> Replay:
     record = RunRecord(path)
     summary = _summary(path, size, library, record, truncated=record.truncated)
     if summary.message_count == 0:  # a complete file always holds /run/info (`_summary` refuses one without)
+        damage = record.first_chunk_damage() if library is not None else None
+        if damage is not None:  # a whole first chunk that does not read, not a run stopped before writing it
+            raise RecordError(_first_chunk_unreadable(path, size, damage))
         where = ("only the MCAP magic" if size == len(MAGIC) else "cut inside its MCAP header" if library is None
                  else "no whole, readable chunk after its header")
         raise RecordError(_nothing_to_replay(path, size, where))
@@ -577,13 +581,20 @@ def open_replay(path: str | Path) -> Replay:
     return Replay(path, record, summary)
 
 
+def _first_chunk_unreadable(path: Path, size: int, reason: str) -> str:
+    return (f"{path}: its first chunk cannot be read ({reason}), so the record holds no complete message ({size} bytes); "
+            "nothing to replay (the file was damaged after it was written)")
+
+
 def _nothing_to_replay(path: Path, size: int, where: str) -> str:
     return (f"{path}: a run record with no complete message ({size} bytes, {where}); nothing to replay (the run stopped "
             "before its first chunk was written, or the copy is partial)")
 
 
 def _summary(path: Path, size: int, library: str | None, record: RunRecord, *, truncated: bool) -> RunSummary:
-    info, start_ns, end, last_ns, topics = _run_messages(record)
+    info, start_ns, end, last_ns, topics, damage = _run_messages(record)
+    if info is None and damage is not None and damage.messages == 0:
+        raise RecordError(_first_chunk_unreadable(path, size, damage.reason))
     if info is None and library is not None and not truncated:
         raise RecordError(f"{path}: a complete MCAP file without /run/info, not a biggrasp run record")
     info = info or {}
