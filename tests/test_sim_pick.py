@@ -206,3 +206,45 @@ def test_grasps_the_arm_cannot_make_are_turned_down_and_the_planner_asked_again(
     # a planner that finds nothing after a turned-down grasp: no grasp
     planned = choose_planned(_Script([unreachable, None]), view, scene, executor.model, executor, rng, sim, PileMemory(), replans=3)
     assert planned.choice.grasp is None and planned.plan is None and len(planned.rejected) == 1
+
+
+def test_a_planner_asked_again_reads_back_the_labels_of_the_same_view(cache):
+    """The oracle labels the whole view at every ask; after a turned-down grasp the pile is the same, so
+    `choose_planned` makes those labels once; another view is labelled anew."""
+    import dataclasses
+
+    from biggrasp.render.camera import CameraConfig, overhead_camera
+    from biggrasp.render.raycast import MeshBank
+    from biggrasp.render.view import render_view
+    from biggrasp.sim.rounds import LabelledOnce, PileMemory, choose_planned
+
+    scene, parts = can_scene(cache)
+    executor = ChameleonExecutor(ChameleonSpec())
+    sim = PickSimulation(scene, parts, executor)
+    view = render_view(scene.geometry(MeshBank("cpu")), overhead_camera(CameraConfig(), scene.table_size_m))
+    calls = []
+
+    class Counting:
+        name = "counting"
+
+        def label(self, view, scene):
+            calls.append(view)
+            return executor.model.label(view, scene)
+
+    class LabellingScript(_Script):  # labels the whole view at every ask, as the oracle does
+        def choose(self, view, scene, model, executor, rng, exclude=None):
+            self.seen = [*getattr(self, "seen", []), model.label(view, scene)]
+            return super().choose(view, scene, model, executor, rng, exclude)
+
+    unreachable = Grasp(point=np.array([0.0, 0.0, CAN_HEIGHT_M]), approach=np.array([1.0, 0.0, 0.05]), depth_m=0.0, object_id=1)
+    script = LabellingScript([unreachable, top_grasp(0.045, 0.0, 0.0, object_id=1), top_grasp()])
+    planned = choose_planned(script, view, scene, Counting(), executor, np.random.default_rng(0), sim, PileMemory(), replans=3)
+    assert len(planned.rejected) == 2 and len(script.seen) == 3
+    assert len(calls) == 1 and all(labels is script.seen[0] for labels in script.seen)
+    np.testing.assert_array_equal(script.seen[0].maps["quality"], executor.model.label(view, scene).maps["quality"])
+    once = LabelledOnce(Counting())
+    first = once.label(view, scene)
+    assert once.label(view, scene) is first and len(calls) == 2
+    other = dataclasses.replace(view)  # equal arrays, another view: no reading back by value
+    assert once.label(other, scene) is not first and len(calls) == 3
+    assert once.name == "counting"  # everything but label is the model's

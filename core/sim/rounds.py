@@ -162,6 +162,27 @@ class Planned:
     planning_s: float
 
 
+class LabelledOnce:
+    """`model` whose `label(view, scene)` of the same view and scene objects is made once and then returned
+    as made (labels depend on nothing else). Everything else is `model`'s. It lives for one `choose_planned`
+    call, in which nothing moves: a planner that labels the whole view (the oracle) and is asked again after a
+    turned-down grasp reads its first labels back instead of making them again."""
+
+    def __init__(self, model) -> None:
+        self.model = model
+        self._seen: tuple | None = None  # (view, scene, labels)
+
+    def label(self, view, scene):
+        if self._seen is not None and self._seen[0] is view and self._seen[1] is scene:
+            return self._seen[2]
+        labels = self.model.label(view, scene)
+        self._seen = (view, scene, labels)
+        return labels
+
+    def __getattr__(self, name: str):
+        return getattr(self.model, name)
+
+
 def choose_planned(planner: Planner, view, scene: Scene, model, executor: Executor, rng: np.random.Generator, sim: PickSimulation,
                    memory: PileMemory, replans: int) -> Planned:
     """The planner's grasp for the pile as `view` shows it, kept off what `memory` excludes, whose motions
@@ -172,6 +193,7 @@ def choose_planned(planner: Planner, view, scene: Scene, model, executor: Execut
     rejected: list[Rejected] = []
     labelled = 0
     choosing = planning = 0.0
+    model = LabelledOnce(model)  # the planner asked again sees the same pile: its full labels are made once
     while True:
         t0 = time.perf_counter()
         choice = planner.choose(view, scene, model, executor, rng, exclude=memory.exclusion(view, rejected))
