@@ -97,20 +97,25 @@ def write_atomic(path: str | Path, write: Callable[[Path], Any], mode: int | Non
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    _fsync_folder(target.parent)
+    fsync_folder(target.parent)
     return path
 
 
-def _fsync_folder(folder: Path) -> None:
-    """Make a rename in `folder` durable (where the platform can open a folder: not on Windows)."""
+def fsync_folder(folder: Path, *, required: bool = False) -> None:
+    """Make the renames in `folder` durable. Where the platform cannot open a folder (Windows) or the file
+    system refuses fsync on one, the renames are done all the same and that is ignored, unless `required`
+    (a dataset's manifest commit: then the OSError is raised)."""
     try:
         fd = os.open(folder, os.O_RDONLY)
     except OSError:
+        if required:
+            raise
         return
     try:
         os.fsync(fd)
     except OSError:
-        pass  # some file systems refuse fsync on a folder; the rename itself is done
+        if required:
+            raise
     finally:
         os.close(fd)
 

@@ -91,3 +91,16 @@ def test_cache_entries_are_readable_by_every_user_whatever_the_umask(tmp_path):
     finally:
         os.umask(old)
     assert {p.name: p.stat().st_mode & 0o777 for p in tmp_path.iterdir()} == {"new.npz": 0o644, "old.npz": 0o644}
+
+
+def test_a_folder_that_cannot_be_synced_stops_a_required_sync_only(tmp_path):
+    """`write_atomic`'s rename is done where a folder cannot be synced; a dataset's manifest commit
+    (`required`) is not durable then and says so."""
+    from biggrasp.files import fsync_folder
+
+    fsync_folder(tmp_path)  # a folder that exists: synced either way
+    fsync_folder(tmp_path, required=True)
+    gone = tmp_path / "gone"
+    fsync_folder(gone)  # nothing to sync: ignored
+    with pytest.raises(FileNotFoundError):
+        fsync_folder(gone, required=True)

@@ -10,7 +10,6 @@ added later to the existing scenes (``biggrasp generate --append-gripper``) are 
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -196,10 +195,3 @@ def write_json_atomic(path: Path, data: Any) -> None:
 
     write_atomic(path, write)
 
-
-def fsync_dir(directory: Path) -> None:
-    fd = os.open(directory, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)

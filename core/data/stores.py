@@ -34,7 +34,6 @@ from biggrasp.data.layout import (
     DatasetLayout,
     GripperEntry,
     MapSchema,
-    fsync_dir,
     layout_fingerprints,
     read_layout,
     write_json_atomic,
@@ -42,6 +41,7 @@ from biggrasp.data.layout import (
 from biggrasp.data.lock import BREAK_FILE, LOCK_FILE
 from biggrasp.data.manifest import entry_path, read_entry, record_shard, records_dir
 from biggrasp.errors import DatasetError
+from biggrasp.files import fsync_folder
 
 ZSTD_LEVEL = 3  # zstd's default: ~3x faster to write than level 9 for a few % more bytes on depth images
 _UINT16_MAX = np.iinfo(np.uint16).max
@@ -194,7 +194,7 @@ def append_grippers(directory: str | Path, layout: DatasetLayout) -> DatasetLayo
         folder.mkdir(exist_ok=True)
         for stale in folder.iterdir():  # only possible from an interrupted append
             stale.unlink()
-    fsync_dir(directory / MANIFEST_DIR)
+    fsync_folder(directory / MANIFEST_DIR, required=True)
     write_json_atomic(directory / LAYOUT_FILE, result.model_dump(mode="json"))
     return result
 
@@ -308,7 +308,7 @@ def write_shard(directory: str | Path, shard: int, scenes: Sequence[ShardScene],
     old_entry = entry_path(directory, shard)
     if old_entry.exists():
         old_entry.unlink()
-        fsync_dir(old_entry.parent)
+        fsync_folder(old_entry.parent, required=True)
     files = _write_arrays(directory, shard, scene_range, data)
     record_shard(directory, shard, scene_range, files, grippers=layout.base_grippers, layout=fingerprints)
 
@@ -340,7 +340,7 @@ def write_labels(directory: str | Path, shard: int, gripper: str, labels: Sequen
     old_entry = entry_path(directory, shard, gripper)
     if old_entry.exists():
         old_entry.unlink()
-        fsync_dir(old_entry.parent)
+        fsync_folder(old_entry.parent, required=True)
     files = _write_arrays(directory, shard, scene_range, data)
     record_shard(directory, shard, scene_range, files, gripper=gripper, layout=fingerprints)
 
@@ -437,7 +437,7 @@ def _sync_and_hash(directory: Path, rel: str) -> str:
         os.fsync(f.fileno())
     folder = path.parent
     while folder != directory:
-        fsync_dir(folder)
+        fsync_folder(folder, required=True)
         folder = folder.parent
     return digest
 
