@@ -88,6 +88,48 @@ def test_label_planners_share_the_interface(files, capsys):
         assert set(g) == set(oracle["grasps"][0]) and g["world"]["p"][2] > 0.0  # on an object, above the table
 
 
+def test_a_jaws_grasps_carry_the_axis_its_fingers_close_along_and_the_opening(files, capsys):
+    """The jaw's yaw and width are part of its grasp: the oracle's and the baselines' at the labels' values there,
+    the network's at its maps' peak; a pad's grasp has neither (its rotation about d is free)."""
+    from biggrasp.plugin_manager import load_registry
+
+    scene = ["--scene", str(files["scene"])]
+    results = {planner: _plan(capsys, *scene, "--planner", planner, "--gripper", "jaw", "--top", "3", "--seed", "4")
+               for planner in ("oracle", "random", "centroid")}
+    results["network"] = _plan(capsys, *scene, "--checkpoint", str(files["jaw"]), "--top", "3")
+    T_wc = np.array(results["oracle"]["T_world_camera"])
+    registry = load_registry()
+    definition = registry.gripper("jaw")
+    spec = definition.spec_model.parse({})
+    for planner, result in results.items():
+        assert result["grasps"], planner
+        for g in result["grasps"]:
+            x_w, x_c, x_r = (np.array(g[f]["x"]) for f in ("world", "camera", "robot"))
+            d_w = np.array(g["world"]["d"])
+            assert np.linalg.norm(x_w) == pytest.approx(1.0, abs=1e-5) and abs(float(x_w @ d_w)) < 1e-5
+            assert np.allclose(T_wc[:3, :3] @ x_c, x_w, atol=1e-5) and np.allclose(x_r, x_w, atol=1e-6)  # the base is unrotated
+            assert 0.0 <= g["width_m"] <= spec.max_opening_m + 1e-6
+    # the oracle's yaw and width are the labels' at its pixels: x = (cos phi, sin phi, 0) for the top-down approach
+    from biggrasp.labelling import label_view, make_contact_model
+    from biggrasp.pipeline import PipelineConfig, ScenePipeline
+    from biggrasp.scene.document import SceneDocument
+
+    document = SceneDocument.load(files["scene"])
+    pipeline = ScenePipeline(PipelineConfig.parse({"objects": document.object_set, "clutter": {**document.generator_config},
+                                                   "camera": document.camera_config().model_dump(), "settle": {"engine": "none"}}), registry)
+    sc = pipeline.resolve(document)
+    view = pipeline.render(sc)
+    labels = label_view(definition, make_contact_model(definition, spec, "cpu"), view, sc, None)
+    for g in results["oracle"]["grasps"]:
+        u, v = g["image"]["u"], g["image"]["v"]
+        phi = 0.5 * np.arctan2(labels.maps["sin2phi"][v, u], labels.maps["cos2phi"][v, u])
+        x = np.array(g["world"]["x"])
+        assert abs(abs(float(x @ [np.cos(phi), np.sin(phi), 0.0])) - 1.0) < 1e-4  # either sense: the jaw is symmetric
+        assert g["width_m"] == pytest.approx(float(labels.maps["width"][v, u]), abs=1e-6)
+    pad = _plan(capsys, *scene, "--planner", "oracle", "--gripper", GRIPPER, "--top", "2")
+    assert all("x" not in g["world"] and "width_m" not in g for g in pad["grasps"])
+
+
 def test_an_empty_table_gives_no_grasp(files, registry, capsys):
     camera = overhead_camera(CameraConfig(), 0.35)
     table = np.full((240, 240), camera.T_world_camera[2, 3], np.float32)  # every pixel on the table plane

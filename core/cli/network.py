@@ -305,4 +305,5 @@ def plan(
         return
     for g in grasps:
         w, r = g.to_json()["world"], g.to_json()["robot"]
-        out.print(f"#{g.rank}: pixel ({g.pixel[0]}, {g.pixel[1]}) q {g.quality:.3f} s {1000 * g.step_m:.1f} mm; world p {w['p']} d {w['d']}; robot p {r['p']}")
+        jaw = "" if g.closing_axis_world is None else f" closing along x {w['x']}" + ("" if g.width_m is None else f", opening {1000 * g.width_m:.1f} mm")
+        out.print(f"#{g.rank}: pixel ({g.pixel[0]}, {g.pixel[1]}) q {g.quality:.3f} s {1000 * g.step_m:.1f} mm; world p {w['p']} d {w['d']}{jaw}; robot p {r['p']}")

@@ -52,18 +52,29 @@ class PlannedGrasp:
     direction_robot: np.ndarray
     holds: float | None = None
     network_direction_world: np.ndarray | None = None  # the network's predicted axis, where d is another (the depth image's)
+    # where the decoding has a yaw (a parallel jaw): the grasp frame's x, the axis the fingers close along
+    # (either way: the jaw is symmetric), unit, perpendicular to d; and the opening width where it has a width map
+    closing_axis_world: np.ndarray | None = None
+    closing_axis_camera: np.ndarray | None = None
+    closing_axis_robot: np.ndarray | None = None
+    width_m: float | None = None
 
     def to_json(self) -> dict[str, Any]:
         r = lambda a: [round(float(x), 6) for x in a]  # noqa: E731
         world = {"p": r(self.point_world), "d": r(self.direction_world)}
         if self.network_direction_world is not None:
             world["d_network"] = r(self.network_direction_world)
+        camera = {"p": r(self.point_camera), "d": r(self.direction_camera)}
+        robot = {"p": r(self.point_robot), "d": r(self.direction_robot)}
+        if self.closing_axis_world is not None:
+            world["x"], camera["x"], robot["x"] = r(self.closing_axis_world), r(self.closing_axis_camera), r(self.closing_axis_robot)
         return {
             "rank": self.rank, "q": self.quality, "score": self.score, "s_m": self.step_m, "holds": self.holds,
+            **({} if self.width_m is None else {"width_m": self.width_m}),
             "image": {"u": self.pixel[0], "v": self.pixel[1], "depth_m": self.depth_m, "d": r(self.direction_camera)},
-            "camera": {"p": r(self.point_camera), "d": r(self.direction_camera)},
+            "camera": camera,
             "world": world,
-            "robot": {"p": r(self.point_robot), "d": r(self.direction_robot)},
+            "robot": robot,
         }
 
 
@@ -141,16 +152,29 @@ def _frames(view: RenderedView, T_world_robot: np.ndarray, points: np.ndarray, d
 
 def _planned(view: RenderedView, T_world_robot: np.ndarray, pixels: np.ndarray, points: np.ndarray, directions: np.ndarray,
              quality: np.ndarray, score: np.ndarray, step: np.ndarray, holds: np.ndarray | None = None,
-             network_directions: np.ndarray | None = None) -> list[PlannedGrasp]:
+             network_directions: np.ndarray | None = None, closing: np.ndarray | None = None,
+             width: np.ndarray | None = None) -> list[PlannedGrasp]:
     (pc, dc), (pr, dr) = _frames(view, T_world_robot, points, directions)
+    xc = xr = None
+    if closing is not None:
+        closing = np.asarray(closing, dtype=np.float64)
+        (_, xc), (_, xr) = _frames(view, T_world_robot, points, closing)
     return [
         PlannedGrasp(rank=k, pixel=(int(pixels[k, 0]), int(pixels[k, 1])), depth_m=float(view.depth[pixels[k, 1], pixels[k, 0]]),
                      quality=float(quality[k]), score=float(score[k]), step_m=float(step[k]), point_world=points[k], direction_world=directions[k],
                      point_camera=pc[k], direction_camera=dc[k], point_robot=pr[k], direction_robot=dr[k],
                      holds=None if holds is None else float(holds[k]),
-                     network_direction_world=None if network_directions is None else network_directions[k])
+                     network_direction_world=None if network_directions is None else network_directions[k],
+                     closing_axis_world=None if closing is None else closing[k], closing_axis_camera=None if xc is None else xc[k],
+                     closing_axis_robot=None if xr is None else xr[k], width_m=None if width is None else float(width[k]))
         for k in range(len(pixels))
     ]
+
+
+def _closing(decoding, poses) -> np.ndarray | None:
+    """The poses' closing axes (frame x, (G, 3)) where `decoding` has a yaw (angle maps), else None: the
+    rotation of an axisymmetric pad or cup about its approach is no part of its grasp."""
+    return poses.closing_axis if decoding is not None and decoding.angle_maps is not None else None
 
 
 def _holds_at(maps, decoding, vs: np.ndarray, us: np.ndarray) -> np.ndarray | None:
@@ -173,7 +197,7 @@ def planned_grasps(ranked, view: RenderedView, decoding, T_world_robot: np.ndarr
     step = values[STEP_MAP] if STEP_MAP in values else np.zeros(len(ranked.pixels))
     holds = values.get(decoding.holds_map) if decoding.holds_map is not None else None
     return _planned(view, T_world_robot, ranked.pixels, ranked.poses.position, ranked.poses.approach, ranked.quality, ranked.scores, step, holds,
-                    network_directions)
+                    network_directions, _closing(decoding, ranked.poses), ranked.width_m)
 
 
 def decode(maps: dict[str, Any], mask: np.ndarray, view: RenderedView, decoding, T_world_robot: np.ndarray, top: int,
@@ -306,5 +330,8 @@ def plan_labels(planner: str, labels, view: RenderedView, scene, decoding, T_wor
     poses = labels.results.poses
     q = float(labels.maps["quality"][v, u]) if "quality" in labels.maps else float("nan")
     step = float(labels.maps[STEP_MAP][v, u]) if STEP_MAP in labels.maps else 0.0
+    closing = _closing(decoding, poses)
+    width = None if decoding.width_map is None or decoding.width_map not in labels.maps else np.array([labels.maps[decoding.width_map][v, u]])
     return _planned(view, T_world_robot, np.array([[int(u), int(v)]]), poses.position[index][None], poses.approach[index][None],
-                    np.array([q]), np.array([q]), np.array([step]), _holds_at(labels.maps, decoding, np.array([v]), np.array([u])))
+                    np.array([q]), np.array([q]), np.array([step]), _holds_at(labels.maps, decoding, np.array([v]), np.array([u])),
+                    closing=None if closing is None else closing[index][None], width=width)
