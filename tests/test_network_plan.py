@@ -130,6 +130,50 @@ def test_a_jaws_grasps_carry_the_axis_its_fingers_close_along_and_the_opening(fi
     assert all("x" not in g["world"] and "width_m" not in g for g in pad["grasps"])
 
 
+def test_reach_checks_each_grasp_as_the_picking_simulation_plans_it(files, capsys):
+    """`plan --reach`: with --scene the motions of an attempt on that pile (`PickSimulation.plan`, the same
+    answer for every grasp), with --depth the kinematics alone; a point beyond the arm is unreachable."""
+    from biggrasp.executor import Grasp
+    from biggrasp.pipeline import PipelineConfig, ScenePipeline
+    from biggrasp.plugin_manager import load_registry
+    from biggrasp.robots.motion import UNREACHABLE, MotionFailure
+    from biggrasp.scene.document import SceneDocument
+    from biggrasp.sim.benchmark import make_executor
+    from biggrasp.sim.pick import PickSimulation
+    from biggrasp.sim.reach import ArmReach
+
+    registry = load_registry()
+    document = SceneDocument.load(files["scene"])
+    pipeline = ScenePipeline(PipelineConfig.parse({"objects": document.object_set, "clutter": {**document.generator_config},
+                                                   "camera": document.camera_config().model_dump(), "settle": {"engine": "none"}}), registry)
+    sc = pipeline.resolve(document)
+    for gripper in ("jaw", GRIPPER):
+        result = _plan(capsys, "--scene", str(files["scene"]), "--planner", "oracle", "--gripper", gripper, "--top", "6", "--reach")
+        assert result["reach"] == "kinematics and collisions" and result["grasps"]
+        definition = registry.gripper(gripper)
+        executor = make_executor(definition, definition.spec_model.parse({}))
+        sim = PickSimulation(sc, pipeline.collision_parts, executor)
+        view = pipeline.render(sc)
+        for g in result["grasps"]:
+            u, v = g["image"]["u"], g["image"]["v"]
+            closing = np.array(g["world"]["x"]) if "x" in g["world"] else None
+            grasp = Grasp(point=np.array(g["world"]["p"]), approach=np.array(g["world"]["d"]), depth_m=g["s_m"],
+                          object_id=int(view.object_ids[v, u]), closing_axis=closing)
+            planned = sim.plan(grasp)
+            expected = {"reachable": not isinstance(planned, MotionFailure), **({"reason": planned.reason, "stage": planned.stage, "detail": planned.detail}
+                        if isinstance(planned, MotionFailure) else {"reason": None, "stage": None, "detail": None})}
+            assert g["motion"] == expected
+    # a depth image alone: the kinematics
+    np.save(files["dir"] / "scene_depth.npy", view.depth)
+    result = _plan(capsys, "--depth", str(files["dir"] / "scene_depth.npy"), "--checkpoint", str(files["checkpoint"]),
+                   "--config", str(files["config"]), "--reach")
+    assert result["reach"] == "kinematics" and all(isinstance(g["motion"]["reachable"], bool) for g in result["grasps"])
+    far = ArmReach(executor.tool).check(np.array([1.2, 0.0, 0.05]), np.array([0.0, 0.0, 1.0]))  # 1.8 m from the base
+    assert isinstance(far, MotionFailure) and far.reason == UNREACHABLE and far.stage == "pre-grasp"
+    near = ArmReach(executor.tool).check(np.array([0.0, 0.0, 0.05]), np.array([0.0, 0.0, 1.0]))
+    assert not isinstance(near, MotionFailure)
+
+
 def test_an_empty_table_gives_no_grasp(files, registry, capsys):
     camera = overhead_camera(CameraConfig(), 0.35)
     table = np.full((240, 240), camera.T_world_camera[2, 3], np.float32)  # every pixel on the table plane

@@ -225,6 +225,7 @@ def plan(
     seed: Annotated[int, typer.Option("--seed", help="depth noise of --scene and the random planner's choice", min=0, max=MAX_SEED)] = 0,
     config: Annotated[Optional[Path], typer.Option("--config", help="YAML/JSON PipelineConfig whose camera and table take --depth (default: scenario s1)")] = None,
     approach: Annotated[Optional[str], typer.Option("--approach", help="planner network: the direction from the network's map ('network') or the input depth's surface normal at the pixel ('depth', the network's direction then given as world d_network; the default for heads that predict a direction and no yaw)")] = None,
+    reach: Annotated[bool, typer.Option("--reach", help="check the arm's motions to each grasp from its home posture (IK of the pre-grasp, the straight approach; with --scene also collisions with its objects and the table)")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
 ) -> None:
     """Ranked grasps from one depth image: pixel, direction, quality and step in image, camera, world and robot frames."""
@@ -283,27 +284,35 @@ def plan(
         noisy = None  # a camera's depth is noisy already
     if model is not None and (view.depth.shape[0] % model.config.stride or view.depth.shape[1] % model.config.stride):
         raise ConfigError(f"images of {view.depth.shape[0]} x {view.depth.shape[1]} px; the network needs multiples of {model.config.stride}")
+    spec = definition.spec_model.parse(model.spec) if model is not None and model.spec is not None else definition.spec_model.parse({})
     if planner == "network":
         grasps = plan_network(model, view, T_world_robot, top=top, depth=noisy, scene=sc if scene is not None else None,
                               approach=approach_config)
     else:
         from biggrasp.labelling import label_view, make_contact_model
 
-        spec = definition.spec_model.parse(model.spec) if model is not None and model.spec is not None else definition.spec_model.parse({})
         labels = label_view(definition, make_contact_model(definition, spec, "cpu"), view, sc, None)
         head = definition.network_head(spec) if definition.network_head is not None else None
         if head is None:
             raise ConfigError(f"gripper {gripper!r} declares no network head, whose decoding the planners use")
         grasps = plan_labels(planner, labels, view, sc, head.decoding, T_world_robot, top=top, seed=seed)
+    motions = None
+    if reach:
+        from biggrasp.network.plan import arm_motions
+
+        motions = arm_motions(grasps, definition, spec, view, sc if scene is not None else None, pipeline.collision_parts if scene is not None else None)
     result = {"planner": planner, "gripper": gripper, **({"approach": approach_config.resolve(model.head.decoding)} if planner == "network" else {}), "image": list(view.depth.shape), "foreground_pixels": int(view.mask.sum()),
-              "grasps": [g.to_json() for g in grasps], "T_world_camera": view.camera.T_world_camera.tolist(), "T_world_robot": T_world_robot.tolist()}
+              **({} if motions is None else {"reach": "kinematics and collisions" if scene is not None else "kinematics"}),
+              "grasps": [{**g.to_json(), **({} if motions is None else {"motion": m})} for g, m in zip(grasps, motions or [None] * len(grasps))],
+              "T_world_camera": view.camera.T_world_camera.tolist(), "T_world_robot": T_world_robot.tolist()}
     if as_json:
         print(json.dumps(result))
         return
     if not grasps:
         out.print("no grasp: nothing in view stands above the table" if not view.mask.any() else "no grasp: no quality peak above the threshold")
         return
-    for g in grasps:
+    for g, m in zip(grasps, motions or [None] * len(grasps)):
         w, r = g.to_json()["world"], g.to_json()["robot"]
         jaw = "" if g.closing_axis_world is None else f" closing along x {w['x']}" + ("" if g.width_m is None else f", opening {1000 * g.width_m:.1f} mm")
-        out.print(f"#{g.rank}: pixel ({g.pixel[0]}, {g.pixel[1]}) q {g.quality:.3f} s {1000 * g.step_m:.1f} mm; world p {w['p']} d {w['d']}{jaw}; robot p {r['p']}")
+        arm = "" if m is None else ("; the arm can make it" if m["reachable"] else f"; the arm cannot: {m['reason']} ({m['stage']}: {m['detail']})")
+        out.print(f"#{g.rank}: pixel ({g.pixel[0]}, {g.pixel[1]}) q {g.quality:.3f} s {1000 * g.step_m:.1f} mm; world p {w['p']} d {w['d']}{jaw}; robot p {r['p']}{arm}")

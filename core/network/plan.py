@@ -335,3 +335,26 @@ def plan_labels(planner: str, labels, view: RenderedView, scene, decoding, T_wor
     return _planned(view, T_world_robot, np.array([[int(u), int(v)]]), poses.position[index][None], poses.approach[index][None],
                     np.array([q]), np.array([q]), np.array([step]), _holds_at(labels.maps, decoding, np.array([v]), np.array([u])),
                     closing=None if closing is None else closing[index][None], width=width)
+
+
+def arm_motions(grasps: list[PlannedGrasp], definition, spec, view: RenderedView, scene=None, parts_of=None) -> list[dict[str, Any]]:
+    """Whether the arm, with the gripper's tool (its executor's), can make each grasp from its home posture
+    (`biggrasp.sim.reach.ArmReach`): the TCP `step_m` past the grasp point along -d, a jaw's fingers closing
+    along its `closing_axis_world`; with `scene` (the pile the view shows, `parts_of` its objects' convex
+    pieces) also collision-checked, the object seen at the grasp's pixel being the one gripped. Per grasp
+    ``{"reachable", "reason", "stage", "detail"}`` (the last three None where it is reachable)."""
+    from biggrasp.robots.motion import MotionFailure
+    from biggrasp.sim.benchmark import make_executor
+    from biggrasp.sim.reach import ArmReach
+
+    if not grasps:
+        return []
+    reach = ArmReach(make_executor(definition, spec).tool, scene=scene, parts_of=parts_of)
+    out = []
+    for g in grasps:
+        target = int(view.object_ids[g.pixel[1], g.pixel[0]]) if scene is not None else 0
+        plan = reach.check(g.point_world, g.direction_world, g.step_m, target, g.closing_axis_world)
+        failed = isinstance(plan, MotionFailure)
+        out.append({"reachable": not failed, "reason": plan.reason if failed else None, "stage": plan.stage if failed else None,
+                    "detail": plan.detail if failed else None})
+    return out

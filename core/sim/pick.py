@@ -32,7 +32,7 @@ from biggrasp.objects.model import ObjectModel
 from biggrasp.robots.collision import SceneCollision
 from biggrasp.robots.iiwa14 import RobotPlacement, ToolConfig
 from biggrasp.robots.kinematics import ArmKinematics, IKConfig
-from biggrasp.robots.motion import COLLISION, UNREACHABLE, ApproachPlan, MotionConfig, MotionFailure, plan_approach, plan_lift, tool_pose
+from biggrasp.robots.motion import COLLISION, UNREACHABLE, ApproachPlan, MotionConfig, MotionFailure, plan_approach, plan_lift
 from biggrasp.scene.scene import Scene
 from biggrasp.scene.settle import TABLE_THICKNESS_M
 from biggrasp.sim.executor import reached_pose
@@ -154,10 +154,9 @@ class PickSimulation:
         self.tool = cfg.tool if cfg.tool is not None else executor.tool
         self.kinematics = ArmKinematics(self.tool, cfg.ik)
         self.base_T = cfg.placement.base_T()
-        home = self.kinematics.solve(np.linalg.inv(self.base_T) @ tool_pose(np.array(cfg.home_tcp_m), np.array([0.0, 0.0, -1.0])), axis_only=True)
-        if not home.success:
-            raise ValueError(f"the home TCP position {cfg.home_tcp_m} is out of reach: {home.reason}")
-        self.q_home = home.q
+        from biggrasp.sim.reach import home_configuration
+
+        self.q_home = home_configuration(self.kinematics, self.base_T, cfg.home_tcp_m)
         self.world = SimWorld(scene, parts_of, self.tool, cfg.placement, self.q_home, cfg.sim)
         self.collision = SceneCollision(self.kinematics, self.base_T, scene.table_size_m, TABLE_THICKNESS_M, cfg.collision_margin_m)
         executor.prepare(self.world)
