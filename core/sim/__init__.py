@@ -8,6 +8,7 @@
 - `pick`: `PickSimulation` / `pick_once`: plan, approach, grip, lift, hold, with a reason for every failure.
 - `planners`: random, centroid and oracle grasp choices, labelling only the pixels they need.
 - `rounds`: clutter-removal rounds; `benchmark`: rounds in worker processes, rates with Wilson intervals.
+- `reach`: `ArmReach`, the motions an attempt starts with, without physics (`biggrasp plan --reach`).
 
 Heavy modules (SAPIEN, Pinocchio, Warp) are imported where they are used.
 """
