@@ -273,12 +273,15 @@ def test_objects_prepare_decomposes_each_mesh_once_into_the_cache(tmp_path, regi
 
     objects = registry.object_set("folder").factory(ObjectSetConfig.parse({"kind": "folder", "path": str(l_block_folder), "cache_dir": str(tmp_path / "cache")}))
     assert missing_decompositions(objects, DecompositionConfig()) == ["l_block"]
+    halves = [objects.model(key, 0.5) for key in objects.keys()] * 2  # a scene's models: scaled, one twice
+    assert missing_decompositions(objects, DecompositionConfig(), halves) == ["l_block"]
     env = {**os.environ, "BIGGRASP_CACHE_DIR": str(tmp_path / "cache")}
     first = _cli("objects", "prepare", "--objects", str(l_block_folder), "--workers", "1", env=env)
     assert first.returncode == 0, first.stderr
     assert "1 meshes, 1 decomposed, 0 already cached" in " ".join(first.stdout.split())
     entries = list((tmp_path / "cache" / "collision").glob("*.npz"))
     assert len(entries) == 1 and missing_decompositions(objects, DecompositionConfig()) == []
+    assert missing_decompositions(objects, DecompositionConfig(), halves) == []  # cached at scale 1, used at any
     again = _cli("objects", "prepare", "--objects", str(l_block_folder), "--workers", "1", env=env)
     assert again.returncode == 0 and "0 decomposed, 1 already cached" in " ".join(again.stdout.split())
     builtin = _cli("objects", "prepare", "--objects", "builtin", env=env)

@@ -300,6 +300,15 @@ def plan(
     if reach:
         from biggrasp.network.plan import arm_motions
 
+        if scene is not None:
+            from biggrasp.objects.collision import missing_decompositions
+
+            missing = missing_decompositions(pipeline.object_set, cfg.settle.decomposition, sc.models)
+            if missing:
+                err.print(f"note: {len(missing)} of the scene's meshes have no cached convex decomposition yet ({', '.join(missing[:3])}"
+                          f"{', ...' if len(missing) > 3 else ''}); the collision checks decompose them first (about a minute each); "
+                          "'biggrasp objects prepare' does it beforehand", highlight=False, soft_wrap=True)
+
         motions = arm_motions(grasps, definition, spec, view, sc if scene is not None else None, pipeline.collision_parts if scene is not None else None)
     result = {"planner": planner, "gripper": gripper, **({"approach": approach_config.resolve(model.head.decoding)} if planner == "network" else {}), "image": list(view.depth.shape), "foreground_pixels": int(view.mask.sum()),
               **({} if motions is None else {"reach": "kinematics and collisions" if scene is not None else "kinematics"}),

@@ -228,11 +228,13 @@ def builtin_pieces(model: ObjectModel, config: DecompositionConfig, cache_dir: P
     return pieces
 
 
-def missing_decompositions(object_set, config: DecompositionConfig) -> list[str]:
-    """Names of the objects of `object_set` whose convex decomposition is not in its cache (none for built-ins)."""
+def missing_decompositions(object_set, config: DecompositionConfig, models=None) -> list[str]:
+    """Names of the objects of `object_set` (or of `models`, objects of that set, e.g. a scene's) whose convex
+    decomposition is not in the set's cache (none for built-ins, whose convex pieces come with them)."""
     missing = []
-    for key in object_set.keys():
-        model = object_set.model(key, 1.0)
-        if not model.convex_parts and not cache_path(model.mesh, config, object_set.cache_dir).is_file():
+    # decompositions are cached at scale 1 (`collision_parts`), whatever the scale an object is used at
+    units = (object_set.model(key, 1.0) for key in object_set.keys()) if models is None else (object_set.load(m.source, 1.0) for m in models)
+    for model in units:
+        if not model.convex_parts and model.name not in missing and not cache_path(model.mesh, config, object_set.cache_dir).is_file():
             missing.append(model.name)
     return missing
