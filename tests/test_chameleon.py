@@ -160,7 +160,9 @@ def test_split_and_fused_layouts_give_the_same_labels_bit_for_bit(scene_field) -
     assert split.reached.any() and not split.reached.all()
     assert (split.force_z_n != 0).any() and split.sealed.any()
     # nor do they depend on the grasps per launch (a chunk of 7 grasps, 5 fused threads striding over them)
-    for other in (evaluate_grasps(field, points, axes, spec, layout="split", chunk=7), evaluate_grasps(field, points, axes, spec, layout="fused", chunk=5), split):
+    # nor on the order they are computed in (sorted along the field's grid, put back)
+    spatial = [evaluate_grasps(field, points, axes, spec, layout=layout, order="spatial") for layout in ("split", "fused")]
+    for other in (evaluate_grasps(field, points, axes, spec, layout="split", chunk=7), evaluate_grasps(field, points, axes, spec, layout="fused", chunk=5), split, *spatial):
         for name, value in vars(fused).items():
             np.testing.assert_array_equal(getattr(other, name), value, err_msg=name)
 
@@ -207,6 +209,8 @@ def test_unknown_layout_and_empty_chunks_are_refused() -> None:
         evaluate_grasps(field, np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), ChameleonSpec(), layout="tiles")
     with pytest.raises(ValueError, match="chunk"):
         evaluate_grasps(field, np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), ChameleonSpec(), chunk=0)
+    with pytest.raises(ValueError, match="order"):
+        evaluate_grasps(field, np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), ChameleonSpec(), order="random")
 
 
 def test_poses_must_be_g_by_3_unit_and_pointing_up() -> None:

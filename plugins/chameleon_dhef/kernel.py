@@ -55,6 +55,7 @@ from biggrasp.plugins.chameleon_dhef.rules import (
     ray_directions,
 )
 from biggrasp.plugins.chameleon_dhef.spec import MAX_VERTICES_PER_RAY, ChameleonSpec
+from biggrasp.grasp_order import gather, scatter, spatial_order
 from biggrasp.render.heightfield import FieldArrays, HeightField, sample_field, sample_field_slope
 
 Layout = Literal["split", "fused"]
@@ -62,6 +63,11 @@ LAYOUTS: tuple[str, ...] = ("split", "fused")
 # The CPU runs a launch's threads one after another: there one thread per grasp keeping its chains in cache
 # is fastest. CUDA needs many small threads: one per grasp and ray (see the module docstring).
 DEFAULT_LAYOUT: dict[str, Layout] = {"cpu": "fused", "cuda": "split"}
+# The order grasps are computed in (`biggrasp.grasp_order`): as given, or sorted so that neighbours run side by
+# side in a CUDA warp. The results are the same bit for bit; only the time differs.
+Order = Literal["given", "spatial"]
+ORDERS: tuple[str, ...] = ("given", "spatial")
+DEFAULT_ORDER: dict[str, Order] = {"cpu": "given", "cuda": "spatial"}
 
 # No fused multiply-add: CPU and CUDA then round every operation the same way, so labels agree
 # across devices to float32 rounding instead of differing where a rule sits on a threshold.
@@ -1202,6 +1208,9 @@ def _force_struct(spec: ChameleonSpec) -> _Force:
     return force
 
 
+_OUTPUT_NAMES = ("vac", "wrap", "infl", "fz", "q", "dir", "step", "sealed", "area", "target", "point", "reached", "lift")
+
+
 def _struct_of_arrays(struct, count: int, device: str, **dtypes):
     """`struct` with a new (count,) array of each named dtype (contents undefined)."""
     for name, dtype in dtypes.items():
@@ -1217,6 +1226,7 @@ def evaluate_grasps(
     device: str = "cpu",
     layout: Layout | None = None,
     chunk: int | None = None,
+    order: Order | None = None,
 ) -> GraspForces:
     """Evaluate chameleon grasps at world poses over a height field.
 
@@ -1232,6 +1242,9 @@ def evaluate_grasps(
         the same results bit for bit.
     chunk : grasps per launch: of a chunk of the split layout, or threads of the fused one; None picks
         the device's (CPU_CHUNK / `cuda_chunk`, CPU_THREADS / CUDA_THREADS). The results do not depend on it.
+    order : ``"given"`` (the grasps computed in the order given) or ``"spatial"`` (in the Z-order of their
+        points on the height field's grid, `biggrasp.grasp_order`, the results put back in the order given);
+        None picks the device's `DEFAULT_ORDER`. The results do not depend on it.
     """
     points, approach = _check_poses(points, approach)
     wp.init()
@@ -1241,6 +1254,10 @@ def evaluate_grasps(
         raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
     if chunk is not None and chunk < 1:
         raise ValueError(f"chunk must be at least 1, got {chunk}")
+    if order is None:
+        order = DEFAULT_ORDER["cpu" if wp.get_device(device).is_cpu else "cuda"]
+    if order not in ORDERS:
+        raise ValueError(f"order must be one of {ORDERS}, got {order!r}")
     n = len(points)
     out = _struct_of_arrays(
         _Outputs(), n, device, vac=float, wrap=float, infl=float, fz=float, q=float, dir=wp.vec3, step=float, sealed=wp.int32,
@@ -1254,10 +1271,17 @@ def evaluate_grasps(
         wp_approach = wp.array(approach, dtype=wp.vec3, device=device)
         dirs = wp.array(ray_directions(spec.rays, spec.rotation_step_rad), dtype=wp.vec2, device=device)
         cpu = wp.get_device(device).is_cpu
+        sorted_by = None
+        if order == "spatial":
+            sorted_by = spatial_order(wp_points, heightfield.origin_xy, heightfield.cell_m, heightfield.height.shape)
+            wp_points, wp_approach = gather(wp_points, sorted_by), gather(wp_approach, sorted_by)
         if layout == "fused":
             _launch_fused(field, pad, wp_points, wp_approach, dirs, force, out, spec, device, chunk or (CPU_THREADS if cpu else CUDA_THREADS))
         else:
             _launch_split(field, pad, wp_points, wp_approach, dirs, force, out, spec, device, chunk or (CPU_CHUNK if cpu else cuda_chunk(spec, device)))
+        if sorted_by is not None:
+            for name in _OUTPUT_NAMES:
+                setattr(out, name, scatter(getattr(out, name), sorted_by))
     return GraspForces(
         force_vac_n=out.vac.numpy(),
         force_wrap_n=out.wrap.numpy(),
