@@ -3,10 +3,12 @@ order and drawn at random.
 
     python benchmarks/bench_grasp_order.py --device cuda [--grasps 1000000] [--repeats 5] [--seed 0]
 
-One unsettled s1 scene's foreground pixels, along the smoothed normal and straight down, in three batches of
-`--grasps`: ``pixels`` (image order, repeated, as labels take them), ``drawn`` (pixels drawn at random with
-replacement, so a batch repeats each pixel about grasps / pixels times) and ``jittered`` (drawn, each point
-then moved by up to half a pixel's spacing in x and y: no two grasps alike). Each batch is evaluated with
+One unsettled s1 scene's foreground pixels, along the smoothed normal and straight down: ``scene`` (each pixel
+once, in image order: what labelling the scene evaluates), and three batches of `--grasps`: ``pixels`` (image
+order, repeated), ``drawn`` (pixels drawn at random with replacement, so a batch repeats each pixel about
+grasps / pixels times, and sorted copies of one pixel run side by side) and ``jittered`` (drawn, each point
+then moved by up to half a pixel's spacing in x and y: no two grasps alike, though a million of them on one
+scene lie far closer together than its pixels). Each batch is evaluated with
 ``order="given"`` and ``order="spatial"`` (`biggrasp.grasp_order`: sorted by the Z-order of the points' cells
 on the height field, results put back), alternately. Printed per batch and mode: grasps/s of the kernels
 alone (CUDA events of every Warp kernel, the spatial order's own kernels included, plus the key sort, timed
@@ -66,11 +68,12 @@ def main() -> None:
     spacing = float(np.median(np.linalg.norm(np.diff(inputs.points[:, :2], axis=0), axis=1)))  # neighbours along a row
     jitter = np.zeros((args.grasps, 3), np.float32)
     jitter[:, :2] = rng.uniform(-0.5 * spacing, 0.5 * spacing, (args.grasps, 2))
-    batches = {"pixels": (np.arange(args.grasps) % n, None), "drawn": (drawn, None), "jittered": (drawn, jitter)}
+    batches = {"scene": (np.arange(n), None), "pixels": (np.arange(args.grasps) % n, None), "drawn": (drawn, None), "jittered": (drawn, jitter)}
     print(f"# warp {wp.__version__}, {wp.get_device(args.device).name}; {args.grasps:,} grasps of an unsettled s1 scene (seed {args.seed}, "
           f"{n:,} pixels, {1000 * spacing:.2f} mm apart); medians of {args.repeats}, orders alternating")
     print(f"{'batch':<9} {'mode':<9} {'order':<8} {'kernels grasps/s' if cuda else '':>18} {'whole call grasps/s':>20}  same")
     for batch, (index, shift) in batches.items():
+        count = len(index)
         points = inputs.points[index] + (0.0 if shift is None else shift)
         for mode, axes in (("normal", inputs.normal[index]), ("vertical", inputs.vertical[index])):
             run = {order: (lambda o=order: evaluate_grasps(field, points, axes, spec, args.device, order=o)) for order in ("given", "spatial")}
@@ -87,8 +90,8 @@ def main() -> None:
             for order in run:
                 k = ""
                 if cuda:
-                    k = f"{args.grasps / (statistics.median(kernels[order]) + (sort if order == 'spatial' else 0.0)):,.0f}"
-                print(f"{batch:<9} {mode:<9} {order:<8} {k:>18} {args.grasps / statistics.median(whole[order]):>20,.0f}  {'yes' if same else 'NO'}",
+                    k = f"{count / (statistics.median(kernels[order]) + (sort if order == 'spatial' else 0.0)):,.0f}"
+                print(f"{batch:<9} {mode:<9} {order:<8} {k:>18} {count / statistics.median(whole[order]):>20,.0f}  {'yes' if same else 'NO'}",
                       flush=True)
         if cuda:
             print(f"{'':<9} key sort alone: {1000 * sort:.3f} ms", flush=True)
