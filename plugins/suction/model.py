@@ -72,6 +72,18 @@ def scene_heightfield(scene, spec: SuctionSpec, bank: MeshBank) -> HeightField:
     return render_heightfield(scene.geometry(bank), (-half, -half), (half, half), spec.heightfield_cell_m)
 
 
+def lip_frames(poses: GraspPoses) -> GraspPoses:
+    """`poses` with each frame's x axis the one `GraspPoses.from_approach` gives its approach (no yaw).
+
+    A cup is axisymmetric, but its model's lip is a ring of n vertices at angles θ_i from the frame's x axis,
+    so turning the frame about the approach moves where the ring samples the surface, and on a lip near an
+    edge or at the strain limit that decides the seal. Labels pose their cups with `from_approach`; the arm
+    reaches a grasp with its tool turned however the IK left it (the rotation about the axis is free), and
+    the executor evaluates that pose. With the frame set by the axis alone, a label and the executor's
+    evaluation at the same position and axis are the same cup."""
+    return GraspPoses.from_approach(poses.position, poses.approach)
+
+
 class SuctionContactModel:
     """Labels every foreground pixel of a view with the cup's approach axis, seal and wrench resistance.
 
@@ -91,9 +103,11 @@ class SuctionContactModel:
         return approach_rule(view, points, objects, self.spec.approach, self.spec.approach_radius_m, self.spec.max_tilt_rad, self.device)
 
     def evaluate(self, scene, poses: GraspPoses, field: HeightField | None = None) -> GraspResults:
-        """Cups at world poses on `scene` (the cup is axisymmetric: the frame's x axis plays no part)."""
+        """Cups at world poses on `scene`, each set by its position and approach alone (`lip_frames`): the
+        results' poses are those frames."""
         if field is None:
             field = scene_heightfield(scene, self.spec, self.bank)
+        poses = lip_frames(poses)
         return cup_results(evaluate_cups(field, poses.position, poses.rotation, self.spec, self.device), poses, self.spec)
 
     def label(self, view: RenderedView, scene) -> LabelMaps:
