@@ -7,19 +7,25 @@ poses, as the executor does). Every "no seal" attempt is then put in one class:
 
 - ``label/evaluate differ``: the label's own pose on the labelled pile does not seal (or hold) when evaluated again
   (a disagreement between the labels and the executor's model at one pose: a bug);
-- ``pile moved``: the planned pose no longer seals on the pile as the arm found it (the approach pushed it);
+- ``the TCP target differs from the label's pose``: the executor's conditions fail on the labelled pile at the TCP
+  pose the arm was sent to (a pad's: its gripping step S past the surface point, where the label's pose is the
+  pixel's surface point);
+- ``pile moved``: the planned pose no longer seals on the pile as the arm found it; split by whether any robot
+  link touched an object on the way (a contact in PhysX since the choice: the approach pushed the pile) or not
+  (the pile was still moving);
 - ``tracking``: the planned pose still seals there, the reached one does not (the arm's pose error);
 - ``gap``: the reached pose seals but its face rests farther than the executor's contact tolerance from the
   surface (the executor's own check);
 - ``other``.
 
-For each it prints the reached pose's distance from the planned one (position along and across the approach, and the
+For each it also evaluates the reached axis at the label's point (the reached TCP moved back along it by the grasp's
+depth: the pad's gripping step S; 0 for a cup). For each it prints the reached pose's distance from the planned one (position along and across the approach, and the
 angle between the axes), the failure bits at both poses, how far the chosen pixel lies inside its object's holding
 region of the label map (pixels and millimetres, Euclidean distance transform), and the seal's robustness at the
 planned pose: the fraction of poses moved 1, 2, 4 mm across the approach (8 directions) or tilted 1, 2, 4 degrees
 (8 directions) that still seal on the labelled pile.
 
-    python benchmarks/seal_failures.py --gripper suction --objects household --layout stacked --rounds 10 [--json out.json]
+    python benchmarks/seal_failures.py --gripper suction --objects household --layout stacked --rounds 10 [--json out.json] [--lip-frame pose]
 """
 
 from __future__ import annotations
@@ -44,7 +50,12 @@ def seal_bits(result, gripper: str) -> str:
 
         bits = int(result.extras["failure"][0])
         return "+".join(name for bit, name in FAILURES.items() if bits & bit) or "sealed"
-    return "contact" if bool(result.contact[0]) else "no contact"
+    return f"contact F {float(result.force_n[0]):.1f} N" if bool(result.contact[0]) else "no contact"
+
+
+def engages(result) -> bool:
+    """The model's mechanism engages an object with a holding force (a seal; the pad's F_z > 0)."""
+    return bool(result.contact[0]) and int(result.target[0]) >= 1 and float(result.force_n[0]) > 0.0
 
 
 def holds_at(result, executor, tcp_T: np.ndarray | None, world_bodies) -> tuple[bool, float]:
@@ -99,6 +110,10 @@ class Watch:
         self.executor = executor
         self.gripper = gripper
         self.labels = self.view = self.scene = self.grasp = None
+        self.touched: dict[int, float] = {}
+        self.approaching = False
+        self.world = None
+        self.speeds: dict[int, float] = {}
         self.records: list[dict] = []
 
     # the planner's model
@@ -112,11 +127,16 @@ class Watch:
 
     def chose(self, grasp) -> None:
         self.grasp = grasp
+        self.touched: dict[int, float] = {}  # object id -> the simulated time the arm first touched it
+        self.approaching: bool | str = "chosen"
+        bodies = self.world.bodies if self.world is not None else {}
+        self.speeds = {oid: float(np.linalg.norm(b.body.linear_velocity)) for oid, b in bodies.items()}  # m/s, as the view was labelled
 
     def at_grip(self, world, pose) -> dict:
         """Evaluations at the planned and reached poses, on the labelled pile and the pile now."""
         from scipy.ndimage import distance_transform_edt
 
+        from biggrasp.grasps import GraspPoses
         from biggrasp.sim.executor import reached_pose
 
         labels, grasp = self.labels, self.grasp
@@ -131,23 +151,28 @@ class Watch:
         bodies = world.bodies
         out: dict = {"pixel": [u, v], "object_id": grasp.object_id, "quality": grasp.quality}
         planned_tcp = tcp_of(grasp.point - grasp.depth_m * grasp.approach, grasp.approach)  # where the arm was sent
+        # the pose the executor would evaluate had the arm reached its target exactly: the planned TCP (a pad's
+        # gripping step S past O along the axis), the label's own pose being the pixel's surface point
+        sent = GraspPoses(planned_tcp[:3, 3][None], planned.rotation.copy())
         for scene_name, scene in (("labelled", self.scene), ("now", now)):
-            for pose_name, p, T in (("planned", planned, planned_tcp), ("reached", reached, tcp)):
+            for pose_name, p, T in (("planned", planned, planned_tcp), ("sent", sent, planned_tcp), ("reached", reached, tcp)):
                 r = model.evaluate(scene, p)
                 ok, gap = holds_at(r, self.executor, T, bodies)
-                out[f"{pose_name}@{scene_name}"] = {"seals": bool(r.contact[0]) and int(r.target[0]) >= 1, "grips": ok, "gap_mm": 1e3 * gap,
+                out[f"{pose_name}@{scene_name}"] = {"seals": engages(r), "grips": ok, "gap_mm": 1e3 * gap, "force_n": float(r.force_n[0]),
                                                    "bits": seal_bits(r, self.gripper), "target": int(r.target[0])}
+        # the reached axis at the point the label was posed at: the reached TCP moved back by the grasp's depth
+        back = GraspPoses(reached.position + grasp.depth_m * reached.approach, reached.rotation.copy())
+        r = model.evaluate(now, back)
+        out["reached+S@now"] = {"seals": engages(r), "grips": holds_at(r, self.executor, tcp, bodies)[0], "bits": seal_bits(r, self.gripper)}
         # the same positions and axes with the other pose's frame x (the ring's yaw about the axis)
-        from biggrasp.grasps import GraspPoses
-
         swapped = {"planned, reached yaw": GraspPoses(planned.position, reached.rotation.copy()),
                    "reached, label yaw": GraspPoses.from_approach(reached.position, reached.approach)}
         for name, p in swapped.items():
             r = model.evaluate(self.scene, p)
-            out[name] = {"seals": bool(r.contact[0]) and int(r.target[0]) >= 1, "bits": seal_bits(r, self.gripper)}
+            out[name] = {"seals": engages(r), "bits": seal_bits(r, self.gripper)}
         x_label, x_reached = planned.rotation[0][:, 0], reached.rotation[0][:, 0]
         out["yaw_deg"] = math.degrees(math.atan2(float(np.dot(np.cross(x_label, x_reached), a_planned := planned.approach[0])), float(np.dot(x_label, x_reached))))
-        label_sealed = float(labels.maps["sealed"][v, u]) > 0.5 if "sealed" in labels.maps else None
+        label_sealed = float(labels.maps["sealed"][v, u]) > 0.5 if self.gripper == "suction" else None
         out["label_sealed"] = label_sealed
         out["label_holds"] = float(labels.maps["holds"][v, u]) > 0.5 if "holds" in labels.maps else None
         d = reached.position[0] - planned_tcp[:3, 3]
@@ -164,7 +189,7 @@ class Watch:
             out["inside_mm"] = 1e3 * float(inside) * depth / fx
         poses, kinds = perturbed(planned)
         r = model.evaluate(self.scene, poses)
-        sealed = np.asarray(r.contact) & (np.asarray(r.target) >= 1)
+        sealed = np.asarray(r.contact) & (np.asarray(r.target) >= 1) & (np.asarray(r.force_n) > 0.0)
         robust = {}
         for (kind, size), s in zip(kinds, sealed):
             robust.setdefault(f"{kind} {size:g}", []).append(bool(s))
@@ -173,16 +198,45 @@ class Watch:
 
 
 class WatchedExecutor:
-    """`executor` whose grip first records `Watch.at_grip`."""
+    """`executor` whose grip first records `Watch.at_grip`, and which logs, every physics step, the objects the
+    arm touches (contacts between a robot link and an object) since the planner's last choice."""
 
     def __init__(self, executor, watch: Watch) -> None:
         self._executor = executor
         self._watch = watch
 
+    def prepare(self, world) -> None:
+        self._executor.prepare(world)
+        self._watch.world = world
+        links = {link.entity for link in world.robot.links}
+        system = world.world.physx_system
+
+        def contacts() -> None:
+            # only between a choice and its grip, from its second step on: the contacts PhysX reports before the
+            # first step after an object was removed (picked, fallen off) still name its freed body, and reading
+            # them crashes SAPIEN
+            if not self._watch.approaching:
+                return
+            if self._watch.approaching == "chosen":
+                self._watch.approaching = True
+                return
+            by_entity = {b.entity: oid for oid, b in world.bodies.items()}
+            for contact in system.get_contacts():
+                a, b = (body.entity for body in contact.bodies)
+                for link, other in ((a, b), (b, a)):
+                    if link in links and other in by_entity:
+                        self._watch.touched.setdefault(by_entity[other], world.time_s)
+
+        world.before_step.append(contacts)
+
     def grip(self, world, pose=None):
+        self._watch.approaching = False
         record = self._watch.at_grip(world, pose)
         grip = self._executor.grip(world, pose)
         record["reason"] = grip.reason or "held"
+        record["arm_touched"] = sorted(self._watch.touched)
+        record["target_speed_mm_s"] = 1e3 * self._watch.speeds.get(record["object_id"], float("nan"))
+        record["max_speed_mm_s"] = 1e3 * max(self._watch.speeds.values(), default=float("nan"))
         self._watch.records.append(record)
         return grip
 
@@ -216,10 +270,13 @@ def target_moves(states: list[dict], oid: int) -> dict:
 
 
 def classify(r: dict) -> str:
+    """The first of the module docstring's classes that explains a failed grip."""
     if not r["planned@labelled"]["seals"] or (r["label_sealed"] is not None and r["label_sealed"] != r["planned@labelled"]["seals"]):
         return "label/evaluate differ"
-    if not r["planned@now"]["seals"]:
-        return "pile moved"
+    if not r["sent@labelled"]["grips"]:
+        return "the TCP target differs from the label's pose"
+    if not r["sent@now"]["grips"]:
+        return "pile moved, the arm touched it" if r.get("arm_touched") else "pile moved, the arm did not touch it"
     if not r["reached@now"]["seals"]:
         return "tracking"
     if not r["reached@now"]["grips"]:
@@ -236,7 +293,13 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="write every grip's record here")
+    parser.add_argument("--lip-frame", choices=("approach", "pose"), default="approach",
+                        help="suction: the lip ring in the frame the approach sets (the model's) or in the pose's own frame, turned with the tool (as before)")
     args = parser.parse_args()
+    if args.lip_frame == "pose":
+        import biggrasp.plugins.suction.model as cup_model
+
+        cup_model.lip_frames = lambda poses: poses  # noqa: E731 - the model as it was: the ring turned with the frame's x axis
 
     from biggrasp.labelling import make_contact_model
     from biggrasp.pipeline import ScenePipeline
@@ -250,6 +313,7 @@ def main() -> None:
     registry, definition, spec = check_benchmark(config)
     pipeline = ScenePipeline(config.pipeline_config(), registry)
     records = []
+    totals = Counter()
     t0 = time.perf_counter()
     for index in range(args.rounds):
         seed = args.seed + index
@@ -258,6 +322,8 @@ def main() -> None:
         watch = Watch(make_contact_model(definition, spec, config.device), executor, args.gripper)
         planner = WatchedPlanner(make_planner(config.planner, config.gripper, registry), watch)
         result = declutter_round(pipeline, scene, watch, WatchedExecutor(executor, watch), planner, seed, PickConfig(sample_s=None))
+        totals.update({"attempts": len(result.attempts), "successes": result.successes, "removed": result.removed, "objects": result.objects})
+        totals.update(a.result.reason for a in result.attempts)
         gripped = [a.result for a in result.attempts if a.result.grip is not None]
         for record, attempt in zip(watch.records, gripped, strict=True):
             record["round"] = index
@@ -265,10 +331,14 @@ def main() -> None:
             records.append(record)
         print(f"round {index}: {result.successes}/{len(result.attempts)} {Counter(a.result.reason for a in result.attempts)}", flush=True)
     fails = [r for r in records if r["reason"] == "no seal"]
-    print(f"\n{args.gripper}/{args.planner} {args.objects} {args.layout}, {args.rounds} rounds: {len(records)} grips, {len(fails)} no seal "
+    print(f"\n{args.gripper}/{args.planner} {args.objects} {args.layout}, {args.rounds} rounds, lip frame {args.lip_frame}: {len(records)} grips, "
+          f"{sum(r['reason'] == 'held' for r in records)} held, {len(fails)} no seal "
           f"({time.perf_counter() - t0:.0f} s)")
+    print("totals:", dict(totals))
     classes = Counter(classify(r) for r in fails)
     print("classes:", dict(classes))
+    print("of which the reached axis at the label's point (the reached TCP moved back by the grasp's depth) grips:",
+          dict(Counter(classify(r) for r in fails if r["reached+S@now"]["grips"])))
     keys = ("error_along_mm", "error_across_mm", "error_deg")
     for group, rows in (("no seal", fails), ("held", [r for r in records if r["reason"] == "held"])):
         if rows:
@@ -280,11 +350,12 @@ def main() -> None:
             for k in rows[0]["robust"]:
                 print(f"  still sealed {k}: mean {np.mean([r['robust'][k] for r in rows]):.2f}", end="")
             print()
-    print("\nround pixel cls | err along/across mm, deg | planned@lab planned@now reached@lab reached@now (bits, gap mm) | inside px/mm | robust")
+    print("\nround pixel cls | err along/across mm, deg | planned@lab sent@lab planned@now reached@lab reached@now (bits, gap mm, grips, target) | inside px/mm | robust")
     for r in fails:
-        cells = " | ".join(f"{r[k]['bits']} {r[k]['gap_mm']:.1f}" for k in ("planned@labelled", "planned@now", "reached@labelled", "reached@now"))
+        cells = " | ".join(f"{r[k]['bits']} {r[k]['gap_mm']:.1f} {'T' if r[k]['grips'] else 'F'}{r[k]['target']}" for k in ("planned@labelled", "sent@labelled", "planned@now", "reached@labelled", "reached@now"))
         rob = " ".join(f"{k}:{v:.2f}" for k, v in r["robust"].items())
-        moved = " ".join(f"{k}:{d:.1f}mm/{t:.1f}deg" for k, (d, t) in r["moved"].items())
+        cells += f" | reached axis at the label's point: {r['reached+S@now']['bits']} {'T' if r['reached+S@now']['grips'] else 'F'}"
+        moved = " ".join(f"{k}:{d:.1f}mm/{t:.1f}deg" for k, (d, t) in r["moved"].items()) + f" arm touched {r['arm_touched']}, speeds at labelling: target {r['target_speed_mm_s']:.1f}, max {r['max_speed_mm_s']:.1f} mm/s"
         yaw = f"yaw {r['yaw_deg']:.1f}: planned pos/reached yaw {r['planned, reached yaw']['bits']}, reached pos/label yaw {r['reached, label yaw']['bits']}"
         print(f"{r['round']} {r['pixel']} {classify(r)} [{moved}] {yaw} | {r['error_along_mm']:.2f}/{r['error_across_mm']:.2f}, {r['error_deg']:.2f} | {cells} | "
               f"{r.get('inside_px', float('nan')):.1f}/{r.get('inside_mm', float('nan')):.1f} | {rob}")
