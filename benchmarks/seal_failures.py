@@ -18,14 +18,15 @@ poses, as the executor does). Every "no seal" attempt is then put in one class:
   surface (the executor's own check);
 - ``other``.
 
-For each it also evaluates the reached axis at the label's point (the reached TCP moved back along it by the grasp's
-depth: the pad's gripping step S; 0 for a cup). For each it prints the reached pose's distance from the planned one (position along and across the approach, and the
+A TCP pose is evaluated as the executor does, along its axis at the grasp's depth back from the TCP (where the label
+was posed: the pad's gripping step S; 0 for a cup); the reached TCP itself is evaluated too. For each it prints the reached pose's distance from the planned one (position along and across the approach, and the
 angle between the axes), the failure bits at both poses, how far the chosen pixel lies inside its object's holding
 region of the label map (pixels and millimetres, Euclidean distance transform), and the seal's robustness at the
 planned pose: the fraction of poses moved 1, 2, 4 mm across the approach (8 directions) or tilted 1, 2, 4 degrees
 (8 directions) that still seal on the labelled pile.
 
     python benchmarks/seal_failures.py --gripper suction --objects household --layout stacked --rounds 10 [--json out.json] [--lip-frame pose]
+    python benchmarks/seal_failures.py --gripper chameleon_dhef --objects adversarial --layout stacked --rounds 20 [--grip-at tcp]
 """
 
 from __future__ import annotations
@@ -136,6 +137,7 @@ class Watch:
         """Evaluations at the planned and reached poses, on the labelled pile and the pile now."""
         from scipy.ndimage import distance_transform_edt
 
+        import biggrasp.sim.executor as executor_module
         from biggrasp.grasps import GraspPoses
         from biggrasp.sim.executor import reached_pose
 
@@ -156,14 +158,14 @@ class Watch:
         sent = GraspPoses(planned_tcp[:3, 3][None], planned.rotation.copy())
         for scene_name, scene in (("labelled", self.scene), ("now", now)):
             for pose_name, p, T in (("planned", planned, planned_tcp), ("sent", sent, planned_tcp), ("reached", reached, tcp)):
-                r = model.evaluate(scene, p)
+                # a TCP pose as the executor evaluates it (`AttachmentExecutor.grip`: the grasp's depth back along its axis)
+                r = model.evaluate(scene, p if pose_name == "planned" else executor_module.grasp_point_pose(p, grasp.depth_m))
                 ok, gap = holds_at(r, self.executor, T, bodies)
                 out[f"{pose_name}@{scene_name}"] = {"seals": engages(r), "grips": ok, "gap_mm": 1e3 * gap, "force_n": float(r.force_n[0]),
                                                    "bits": seal_bits(r, self.gripper), "target": int(r.target[0])}
-        # the reached axis at the point the label was posed at: the reached TCP moved back by the grasp's depth
-        back = GraspPoses(reached.position + grasp.depth_m * reached.approach, reached.rotation.copy())
-        r = model.evaluate(now, back)
-        out["reached+S@now"] = {"seals": engages(r), "grips": holds_at(r, self.executor, tcp, bodies)[0], "bits": seal_bits(r, self.gripper)}
+        # the reached TCP itself (where the executor evaluated a pad before it was told the grasp's depth)
+        r = model.evaluate(now, reached)
+        out["reached TCP@now"] = {"seals": engages(r), "grips": holds_at(r, self.executor, tcp, bodies)[0], "bits": seal_bits(r, self.gripper)}
         # the same positions and axes with the other pose's frame x (the ring's yaw about the axis)
         swapped = {"planned, reached yaw": GraspPoses(planned.position, reached.rotation.copy()),
                    "reached, label yaw": GraspPoses.from_approach(reached.position, reached.approach)}
@@ -197,17 +199,16 @@ class Watch:
         return out
 
 
-class WatchedExecutor:
-    """`executor` whose grip first records `Watch.at_grip`, and which logs, every physics step, the objects the
-    arm touches (contacts between a robot link and an object) since the planner's last choice."""
+def watch_executor(executor, watch: Watch) -> None:
+    """Wrap `executor`'s own `grip` (it stays the executor it is: `grip_reached` tells an attachment its grasp's
+    depth) so that it first records `Watch.at_grip`, and its `prepare` so that the world logs, every physics
+    step, the objects the arm touches (contacts between a robot link and an object) since the planner's last
+    choice."""
+    grip, prepare = executor.grip, executor.prepare
 
-    def __init__(self, executor, watch: Watch) -> None:
-        self._executor = executor
-        self._watch = watch
-
-    def prepare(self, world) -> None:
-        self._executor.prepare(world)
-        self._watch.world = world
+    def watched_prepare(world) -> None:
+        prepare(world)
+        watch.world = world
         links = {link.entity for link in world.robot.links}
         system = world.world.physx_system
 
@@ -215,33 +216,32 @@ class WatchedExecutor:
             # only between a choice and its grip, from its second step on: the contacts PhysX reports before the
             # first step after an object was removed (picked, fallen off) still name its freed body, and reading
             # them crashes SAPIEN
-            if not self._watch.approaching:
+            if not watch.approaching:
                 return
-            if self._watch.approaching == "chosen":
-                self._watch.approaching = True
+            if watch.approaching == "chosen":
+                watch.approaching = True
                 return
             by_entity = {b.entity: oid for oid, b in world.bodies.items()}
             for contact in system.get_contacts():
                 a, b = (body.entity for body in contact.bodies)
                 for link, other in ((a, b), (b, a)):
                     if link in links and other in by_entity:
-                        self._watch.touched.setdefault(by_entity[other], world.time_s)
+                        watch.touched.setdefault(by_entity[other], world.time_s)
 
         world.before_step.append(contacts)
 
-    def grip(self, world, pose=None):
-        self._watch.approaching = False
-        record = self._watch.at_grip(world, pose)
-        grip = self._executor.grip(world, pose)
-        record["reason"] = grip.reason or "held"
-        record["arm_touched"] = sorted(self._watch.touched)
-        record["target_speed_mm_s"] = 1e3 * self._watch.speeds.get(record["object_id"], float("nan"))
-        record["max_speed_mm_s"] = 1e3 * max(self._watch.speeds.values(), default=float("nan"))
-        self._watch.records.append(record)
-        return grip
+    def watched_grip(world, pose=None, **kwargs):
+        watch.approaching = False
+        record = watch.at_grip(world, pose)
+        result = grip(world, pose, **kwargs)
+        record["reason"] = result.reason or "held"
+        record["arm_touched"] = sorted(watch.touched)
+        record["target_speed_mm_s"] = 1e3 * watch.speeds.get(record["object_id"], float("nan"))
+        record["max_speed_mm_s"] = 1e3 * max(watch.speeds.values(), default=float("nan"))
+        watch.records.append(record)
+        return result
 
-    def __getattr__(self, name):
-        return getattr(self._executor, name)
+    executor.prepare, executor.grip = watched_prepare, watched_grip
 
 
 class WatchedPlanner:
@@ -295,7 +295,13 @@ def main() -> None:
     parser.add_argument("--json", default=None, help="write every grip's record here")
     parser.add_argument("--lip-frame", choices=("approach", "pose"), default="approach",
                         help="suction: the lip ring in the frame the approach sets (the model's) or in the pose's own frame, turned with the tool (as before)")
+    parser.add_argument("--grip-at", choices=("label", "tcp"), default="label",
+                        help="attachment executors: the model along the reached axis at the label's point (the grasp's depth back from the TCP) or at the TCP itself (as before)")
     args = parser.parse_args()
+    if args.grip_at == "tcp":
+        import biggrasp.sim.executor as executor_module
+
+        executor_module.grasp_point_pose = lambda pose, depth_m: pose  # noqa: E731 - the executor as it was: the model at the TCP
     if args.lip_frame == "pose":
         import biggrasp.plugins.suction.model as cup_model
 
@@ -321,7 +327,8 @@ def main() -> None:
         executor = make_executor(definition, spec)
         watch = Watch(make_contact_model(definition, spec, config.device), executor, args.gripper)
         planner = WatchedPlanner(make_planner(config.planner, config.gripper, registry), watch)
-        result = declutter_round(pipeline, scene, watch, WatchedExecutor(executor, watch), planner, seed, PickConfig(sample_s=None))
+        watch_executor(executor, watch)
+        result = declutter_round(pipeline, scene, watch, executor, planner, seed, PickConfig(sample_s=None))
         totals.update({"attempts": len(result.attempts), "successes": result.successes, "removed": result.removed, "objects": result.objects})
         totals.update(a.result.reason for a in result.attempts)
         gripped = [a.result for a in result.attempts if a.result.grip is not None]
@@ -331,14 +338,14 @@ def main() -> None:
             records.append(record)
         print(f"round {index}: {result.successes}/{len(result.attempts)} {Counter(a.result.reason for a in result.attempts)}", flush=True)
     fails = [r for r in records if r["reason"] == "no seal"]
-    print(f"\n{args.gripper}/{args.planner} {args.objects} {args.layout}, {args.rounds} rounds, lip frame {args.lip_frame}: {len(records)} grips, "
+    print(f"\n{args.gripper}/{args.planner} {args.objects} {args.layout}, {args.rounds} rounds, lip frame {args.lip_frame}, grip at {args.grip_at}: {len(records)} grips, "
           f"{sum(r['reason'] == 'held' for r in records)} held, {len(fails)} no seal "
           f"({time.perf_counter() - t0:.0f} s)")
     print("totals:", dict(totals))
     classes = Counter(classify(r) for r in fails)
     print("classes:", dict(classes))
-    print("of which the reached axis at the label's point (the reached TCP moved back by the grasp's depth) grips:",
-          dict(Counter(classify(r) for r in fails if r["reached+S@now"]["grips"])))
+    print("of which the model at the reached TCP itself (not moved back by the grasp's depth) grips:",
+          dict(Counter(classify(r) for r in fails if r["reached TCP@now"]["grips"])))
     keys = ("error_along_mm", "error_across_mm", "error_deg")
     for group, rows in (("no seal", fails), ("held", [r for r in records if r["reason"] == "held"])):
         if rows:
@@ -354,7 +361,7 @@ def main() -> None:
     for r in fails:
         cells = " | ".join(f"{r[k]['bits']} {r[k]['gap_mm']:.1f} {'T' if r[k]['grips'] else 'F'}{r[k]['target']}" for k in ("planned@labelled", "sent@labelled", "planned@now", "reached@labelled", "reached@now"))
         rob = " ".join(f"{k}:{v:.2f}" for k, v in r["robust"].items())
-        cells += f" | reached axis at the label's point: {r['reached+S@now']['bits']} {'T' if r['reached+S@now']['grips'] else 'F'}"
+        cells += f" | at the reached TCP itself: {r['reached TCP@now']['bits']} {'T' if r['reached TCP@now']['grips'] else 'F'}"
         moved = " ".join(f"{k}:{d:.1f}mm/{t:.1f}deg" for k, (d, t) in r["moved"].items()) + f" arm touched {r['arm_touched']}, speeds at labelling: target {r['target_speed_mm_s']:.1f}, max {r['max_speed_mm_s']:.1f} mm/s"
         yaw = f"yaw {r['yaw_deg']:.1f}: planned pos/reached yaw {r['planned, reached yaw']['bits']}, reached pos/label yaw {r['reached, label yaw']['bits']}"
         print(f"{r['round']} {r['pixel']} {classify(r)} [{moved}] {yaw} | {r['error_along_mm']:.2f}/{r['error_across_mm']:.2f}, {r['error_deg']:.2f} | {cells} | "

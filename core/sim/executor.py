@@ -1,8 +1,9 @@
 """Executors that hold through a force-limited attachment: the shared part of a soft pad's and a cup's executor.
 
 An `AttachmentExecutor` is asked to grip once the arm has reached the grip pose: it evaluates its gripper's
-contact model (`ContactModel.evaluate`) at the TCP pose actually reached, on the scene rebuilt from the
-simulated object poses, and holds the object the model says the gripper rests on through a
+contact model (`ContactModel.evaluate`) along the TCP pose actually reached, at the grasp's depth back from
+the TCP (where its label was posed: the surface point the TCP was sent that far past), on the scene rebuilt
+from the simulated object poses, and holds the object the model says the gripper rests on through a
 `ForceLimitedAttachment` whose force limit is the model's holding force there (``GraspResults.force_n``)
 and whose torque limit is that force times the gripper's `lever_m`. While the arm moves it is asked, every
 physics step, whether it still holds (`holding`); the object has slipped once it lags more than the
@@ -31,6 +32,16 @@ def reached_pose(tcp_T: np.ndarray) -> GraspPoses:
     R = np.asarray(tcp_T, dtype=np.float64)[:3, :3]
     frame = np.stack([R[:, 0], -R[:, 1], -R[:, 2]], axis=-1)  # x kept, z = -z, y = z x x (right-handed)
     return GraspPoses(np.asarray(tcp_T, dtype=np.float64)[:3, 3][None], frame[None])
+
+
+def grasp_point_pose(pose: GraspPoses, depth_m: float) -> GraspPoses:
+    """A reached TCP pose (G = 1) moved back along its approach by `depth_m` (>= 0): where the grasp's label was
+    posed when the TCP was sent `depth_m` past the label's surface point."""
+    if not (np.isfinite(depth_m) and depth_m >= 0.0):
+        raise ValueError(f"depth_m must be >= 0, got {depth_m}")
+    if depth_m == 0.0:
+        return pose
+    return GraspPoses(pose.position + float(depth_m) * pose.approach, pose.rotation)
 
 
 class AttachmentExecutor(ABC):
@@ -68,12 +79,17 @@ class AttachmentExecutor(ABC):
     def prepare(self, world) -> None:
         """Nothing to add: the pad or cup is the tool body's end and the attachment."""
 
-    def grip(self, world, pose: GraspPoses | None = None) -> Grip:
+    def grip(self, world, pose: GraspPoses | None = None, depth_m: float = 0.0) -> Grip:
+        """Engage at the reached pose `pose` (None: the TCP's). `depth_m`: how far past its surface point the
+        TCP was sent (the grasp's depth, `Grasp.depth_m`): the model is evaluated along the reached axis that
+        far back from the TCP, at the point the grasp's label was posed at. Evaluated at the TCP itself, up to
+        30 mm inside the object for a pad, the model's search for the surface along a tilted axis may meet the
+        height field elsewhere or not at all, and find no contact where the label along the same axis did."""
         tcp = world.tcp_T()
         pose = reached_pose(tcp) if pose is None else pose
         if pose.approach[0, 2] <= 0.0:
             return Grip(0, pose, None, reason=NO_SEAL, evaluation={"note": "the tool points upwards"})
-        result = self.model.evaluate(world.scene(), pose)
+        result = self.model.evaluate(world.scene(), grasp_point_pose(pose, depth_m))
         row = result.row(0)
         gap = self.gap_m(result, tcp)
         row["gap_m"] = gap

@@ -8,7 +8,8 @@ sequence of `pick` calls on one world; `pick_once` is one attempt on a fresh wor
    attempt before anything moves;
 2. follows the move to the pre-grasp and the straight approach to the grip with the PD drives;
 3. asks the executor to grip at the TCP pose actually reached (the chameleon: its contact model on the
-   scene re-built from the simulated poses, F_z as the attachment's force limit);
+   scene re-built from the simulated poses, along the reached axis at the grasp's surface point, the TCP
+   moved back by the gripping step; F_z as the attachment's force limit);
 4. lifts by `lift_height_m` along world +z and holds `hold_s`, the executor watching for slip;
 5. succeeds when the planned object is held, its mass centre risen by at least `lift_height_m` -
    `lift_tolerance_m`; the held object is then removed from the world, the arm set back to its home
@@ -35,7 +36,7 @@ from biggrasp.robots.kinematics import ArmKinematics, IKConfig
 from biggrasp.robots.motion import COLLISION, UNREACHABLE, ApproachPlan, MotionConfig, MotionFailure, plan_approach, plan_lift
 from biggrasp.scene.scene import Scene
 from biggrasp.scene.settle import TABLE_THICKNESS_M
-from biggrasp.sim.executor import reached_pose
+from biggrasp.sim.executor import AttachmentExecutor, reached_pose
 from biggrasp.sim.world import SimConfig, SimWorld
 
 SUCCESS = "success"
@@ -262,7 +263,7 @@ class PickSimulation:
         tcp_error = float(np.linalg.norm(reached[:3, 3] - planned_grip[:3, 3]))
         t1 = time.perf_counter()
         physics_before = world.physics_s
-        grip = executor.grip(world, reached_pose(reached))
+        grip = grip_reached(executor, world, reached_pose(reached), grasp.depth_m)
         timings["gripper"] += time.perf_counter() - t1 - (world.physics_s - physics_before)  # a jaw's closing is physics
         states.append(self._state("grip", start_sim))
         common = {"grip": grip, "reached_tcp_T": reached, "tcp_error_m": tcp_error}
@@ -324,6 +325,14 @@ class PickSimulation:
             if abs(com[0]) > half or abs(com[1]) > half or com[2] < 0.0:
                 self.world.remove(oid)
                 self._fell_off.append(oid)
+
+
+def grip_reached(executor: Executor, world: SimWorld, pose, depth_m: float) -> Grip:
+    """`executor.grip` at the reached `pose`; an `AttachmentExecutor` is told the grasp's depth too (its model
+    is evaluated where the grasp's label was posed, `AttachmentExecutor.grip`)."""
+    if isinstance(executor, AttachmentExecutor):
+        return executor.grip(world, pose, depth_m=depth_m)
+    return executor.grip(world, pose)
 
 
 def _json_ready(value):
