@@ -1,7 +1,8 @@
 """The chameleon pad in the picking simulation: a force-limited attachment whose limit is F_z at the reached pose.
 
-At the grip, the pad is evaluated with `ChameleonContactModel.evaluate` at the TCP the arm reached (point
-= the TCP, approach = -TCP z) on the scene rebuilt from the simulated poses. If the face rests more than
+At the grip, the pad is evaluated with `ChameleonContactModel.evaluate` along the axis the arm reached
+(approach = -TCP z) at the grasp's gripping step S back from the TCP (the surface point its label was posed
+at; `AttachmentExecutor.grip`), on the scene rebuilt from the simulated poses. If the face rests more than
 3 mm short of the surface the model finds along that axis, or the target is the table, or F_z <= 0,
 nothing is held ("no seal"); otherwise the target hangs on a D6 drive at the pad's centre whose force
 limit is F_z on each linear axis and F_z x R_G as torque (`biggrasp.sim.executor.AttachmentExecutor`).
@@ -49,7 +50,7 @@ class ChameleonExecutor(AttachmentExecutor):
         )
 
     def gap_m(self, result: GraspResults, tcp_T: np.ndarray) -> float:
-        # The model finds the surface along the axis through the TCP, wherever the TCP is; the pad's face
+        # The model finds the surface along the reached axis (from the grasp's surface point); the pad's face
         # rests `lift_m` above the point it found when it cannot go deeper.
         approach = result.poses.approach[0]
         point = np.asarray(result.extras["grasp_point_m"][0], dtype=np.float64)
