@@ -13,14 +13,17 @@ poses, as the executor does). Every "no seal" attempt is then put in one class:
 - ``pile moved``: the planned pose no longer seals on the pile as the arm found it; split by whether any robot
   link touched an object on the way (a contact in PhysX since the choice: the approach pushed the pile) or not
   (the pile was still moving);
-- ``tracking``: the planned pose still seals there, the reached one does not (the arm's pose error);
+- ``reached pose``: the planned pose still seals there, the reached one does not: the arm's tracking error, or the
+  tool's turn about its axis, which the IK leaves free (each row says whether the reached position seals with the
+  label's frame, and the planned position with the reached frame);
 - ``gap``: the reached pose seals but its face rests farther than the executor's contact tolerance from the
   surface (the executor's own check);
 - ``other``.
 
 A TCP pose is evaluated as the executor does, along its axis at the grasp's depth back from the TCP (where the label
-was posed: the pad's gripping step S; 0 for a cup); the reached TCP itself is evaluated too. For each it prints the reached pose's distance from the planned one (position along and across the approach, and the
-angle between the axes), the failure bits at both poses, how far the chosen pixel lies inside its object's holding
+was posed: the pad's gripping step S; 0 for a cup); the reached TCP itself is evaluated too. For each it prints the
+reached pose's distance from the planned one (position along and across the approach, and the angle between the
+axes), the failure bits at both poses, how far the chosen pixel lies inside its object's holding
 region of the label map (pixels and millimetres, Euclidean distance transform), and the seal's robustness at the
 planned pose: the fraction of poses moved 1, 2, 4 mm across the approach (8 directions) or tilted 1, 2, 4 degrees
 (8 directions) that still seal on the labelled pile.
@@ -32,7 +35,6 @@ planned pose: the fraction of poses moved 1, 2, 4 mm across the approach (8 dire
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import time
@@ -278,7 +280,7 @@ def classify(r: dict) -> str:
     if not r["sent@now"]["grips"]:
         return "pile moved, the arm touched it" if r.get("arm_touched") else "pile moved, the arm did not touch it"
     if not r["reached@now"]["seals"]:
-        return "tracking"
+        return "reached pose"
     if not r["reached@now"]["grips"]:
         return "gap"
     return "other"
