@@ -224,3 +224,43 @@ def test_only_a_light_object_squeezed_by_the_fingers_is_damped_and_only_until_re
     off = PickSimulation(scene, parts, JawExecutor(JawSpec(), FingerConfig(held_angular_damping_per_s=None)))
     off.executor.damp(off.world, 1)
     assert float(off.world.bodies[1].body.angular_damping) == pytest.approx(own)
+
+
+def _held_world(centre_of_mass: np.ndarray, object_T: np.ndarray):
+    """A stand-in world for `JawExecutor.holding`: the TCP at the origin, one object (id 1) whose model's mass
+    centre is `centre_of_mass` (its mesh frame) and whose pose is now `object_T`."""
+    from types import SimpleNamespace
+
+    body = SimpleNamespace(model=SimpleNamespace(centre_of_mass=np.asarray(centre_of_mass, dtype=np.float64)))
+    return SimpleNamespace(bodies={1: body}, tcp_T=lambda: np.eye(4), object_T=lambda oid: object_T)
+
+
+def _turned_about(point: np.ndarray, angle: float) -> np.ndarray:
+    """(4, 4) a turn by `angle` about the approach axis (z) through `point`."""
+    c, s = np.cos(angle), np.sin(angle)
+    T = np.eye(4)
+    T[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    T[:3, 3] = point - T[:3, :3] @ point
+    return T
+
+
+def test_the_slip_is_measured_at_the_mass_centre_not_at_the_meshs_origin():
+    # A box whose mesh origin lies 88 mm from its mass centre (the YCB sugar box's) turned 6.4 degrees in the fingers,
+    # about its mass centre, re-seating itself flat against them: its origin moved 9.8 mm, the mass centre not at all.
+    # Measured at the origin, a turn of 7 degrees (10.7 mm there) was a drop; at the mass centre it is held, and a
+    # mass centre that lags 11 mm is a slip either way.
+    from biggrasp.executor import Grip
+
+    centre = np.array([0.0, 0.088, 0.0])  # in the mesh frame; the object frame is the TCP's at the grip (handle = I)
+    grip = Grip(1, None, None, force_limit_n=40.0, weight_n=3.0, evaluation={}, handle=np.eye(4))
+    now, before = JawExecutor(JawSpec()), JawExecutor(JawSpec(), FingerConfig(slip_at_mass_centre=False))
+    turned = _turned_about(centre, np.radians(7.0))
+    assert np.linalg.norm(turned[:3, 3]) == pytest.approx(0.0107, abs=2e-4)  # the origin's move
+    assert now.holding(_held_world(centre, turned), grip)
+    assert not before.holding(_held_world(centre, turned), grip)
+    lagging = np.eye(4)
+    lagging[2, 3] = -0.011  # the whole object 11 mm below where the fingers hold it
+    assert not now.holding(_held_world(centre, lagging), grip)
+    assert not before.holding(_held_world(centre, lagging), grip)
+    # a turn past the tolerance is a slip wherever it is measured
+    assert not now.holding(_held_world(centre, _turned_about(centre, FingerConfig().slip_tolerance_rad + 0.01)), grip)

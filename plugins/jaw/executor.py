@@ -72,6 +72,13 @@ class FingerConfig(Config):
     closing_force_n: float | None = Field(5.0, gt=0.0, le=1.0e4, description="force cap of the closing drive before the squeeze, newtons (None: the squeeze F)")
     squeeze_settle_s: float = Field(0.1, ge=0.0, le=2.0, description="simulated time the springs are given to settle after that, seconds")
     squeeze_m: float = Field(0.002, gt=0.0, le=0.05, description="once closed, each finger's spring aims this far past where it rests, reaching F there, metres")
+    # In household clutter 8 of 16 drops of label grasps (10 isolated piles) were objects whose sides slope inward
+    # above the fingertips (cans and balls gripped above their widest line): lifted, the fingertips slid up the
+    # narrowing surface, each finger followed it inward and its spring, anchored where the finger first rested,
+    # ran out of travel: its force fell from 37 N to 0 within 7 mm of lift (docs/picking.md). A real jaw's motor
+    # keeps its set force as the fingers close further on a yielding or narrowing object (a 2F-85 keeps closing
+    # towards its target on slippage), so the springs' targets follow the opening.
+    squeeze_follows: bool = Field(True, description="while squeezing, the springs' targets follow the fingers' opening (squeeze_m inside it, about where they first rested), so each finger keeps pressing with F however far it closes; False: anchored where they first rested")
     finger_density_kg_m3: float = Field(10000.0, gt=0.0, le=20000.0, description="density of the finger boxes (48 g each at the defaults; lighter fingers tunnel through thin walls)")
     # Under a few grams the fingers still ended inside the object (61 of 65 label grasps of 0.2-2 g built-ins,
     # benchmarks/jaw_light_objects.py): the solver cannot balance two 5-40 N pushes on a body that light (F dt^2 / m
@@ -92,6 +99,11 @@ class FingerConfig(Config):
     # offsets, a slower depenetration, a shorter step nor weaker forces ended it; angular damping of the held object,
     # the rolling resistance real finger pads give and PhysX lacks, does (docs/picking.md).
     held_angular_damping_per_s: float | None = Field(20.0, ge=0.0, le=1000.0, description="angular damping of an object lighter than scale_below_kg while the fingers squeeze it, 1/s (None: the pile's own)")
+    # The meshes' own origins lie 30-114 mm from their mass centres for a third of the household and adversarial objects
+    # (a baseball's 30 mm from the centre of a 37 mm ball): measured there, a 6 degree turn of a sugar box re-seating
+    # itself flat against the fingers moved its origin 10.5 mm and was called a drop, though it was then lifted and held
+    # (docs/picking.md). The mass centre is where the object is, whatever its mesh's frame.
+    slip_at_mass_centre: bool = Field(True, description="measure the slip (slip_tolerance_m) at the object's mass centre; False: at its mesh's origin")
     slip_tolerance_m: float = Field(0.01, gt=0.0, le=0.2, description="the object has slipped once it lags this far from its gripped pose, metres")
     slip_tolerance_rad: float = Field(0.35, gt=0.0, le=math.pi, description="... or has turned this far, radians")
 
@@ -177,6 +189,7 @@ class JawFingers:
         self.mass_kg = float(self.bodies[0].mass)
         self.inertia = np.asarray(self.bodies[0].inertia, dtype=np.float32).copy()
         self.scale = 1.0
+        self.centre_m: float | None = None  # while squeezing: the fingers' midpoint along the TCP's x where they first rested
         self.command(close=False)
 
     def set_scale(self, scale: float) -> None:
@@ -209,11 +222,16 @@ class JawFingers:
         """Closed on something: each finger becomes a spring aiming `squeeze_m` past where it rests, reaching F
         there. The two fingers then press with F each and, unlike two free force-limited sliders, keep the
         object centred between them the way a real jaw's linkage does (a pair that drifts by d along the
-        closing axis is pushed back by F d / squeeze_m)."""
+        closing axis is pushed back by F d / squeeze_m). With `FingerConfig.squeeze_follows` the targets then
+        follow the opening before every step (`follow`): squeeze_m inside each finger's face, symmetric about the
+        midpoint where the fingers first rested, so the force stays F as an object narrows or settles between
+        them, as a force-controlled jaw's does, and the centring is the same."""
         from biggrasp.scene.settle import _sapien_pose
 
         force = self.spec.grip_force_n * self.scale
         k = force / self.config.squeeze_m
+        x = [self._finger_x(sign) + float(self.open_T(sign)[0, 3]) for sign in self.signs]  # finger centres along the TCP's x
+        self.centre_m = 0.5 * (x[0] + x[1]) if self.config.squeeze_follows else None
         for sign, drive in zip(self.signs, self.drives):
             target = np.eye(4)
             target[0, 3] = self._finger_x(sign) - sign * self.config.squeeze_m
@@ -221,16 +239,32 @@ class JawFingers:
             drive.set_drive_target(_sapien_pose(target))
             drive.set_drive_velocity_target(np.zeros(3, dtype=np.float32), np.zeros(3, dtype=np.float32))
 
+    def _follow_opening(self) -> None:
+        """The squeezing springs' targets at the opening now: each finger's squeeze_m inside half the current
+        distance between the finger centres, about the midpoint where they first rested."""
+        from biggrasp.scene.settle import _sapien_pose
+
+        x = [self._finger_x(sign) + float(self.open_T(sign)[0, 3]) for sign in self.signs]
+        half = 0.5 * (x[0] - x[1]) - self.config.squeeze_m
+        for sign, drive in zip(self.signs, self.drives):
+            target = np.eye(4)
+            target[0, 3] = self.centre_m + sign * half - float(self.open_T(sign)[0, 3])
+            drive.set_drive_target(_sapien_pose(target))
+
     def follow(self) -> None:
-        """Move the hand to the TCP's pose over the next step (one step behind the arm: 0.4 mm at 0.1 m/s)."""
+        """Move the hand to the TCP's pose over the next step (one step behind the arm: 0.4 mm at 0.1 m/s); while
+        squeezing with `FingerConfig.squeeze_follows`, the springs' targets follow the opening."""
         from biggrasp.scene.settle import _sapien_pose
 
         self.hand.kinematic_target = _sapien_pose(self.world.tcp_T())
+        if self.centre_m is not None:
+            self._follow_opening()
 
     def command(self, close: bool) -> None:
         """Drive both fingers towards the centre (close) or against their open stops."""
         from biggrasp.scene.settle import _sapien_pose
 
+        self.centre_m = None
         speed = self.config.closing_speed_m_s
         force = self.spec.grip_force_n if self.config.closing_force_n is None else min(self.spec.grip_force_n, self.config.closing_force_n)
         force *= self.scale
@@ -451,7 +485,11 @@ class JawExecutor:
         actual = world.object_T(grip.target)
         turn = expected[:3, :3].T @ actual[:3, :3]
         angle = math.acos(max(-1.0, min(1.0, (float(np.trace(turn)) - 1.0) / 2.0)))
-        distance = float(np.linalg.norm(actual[:3, 3] - expected[:3, 3]))
+        if self.config.slip_at_mass_centre:
+            centre = world.bodies[grip.target].model.centre_of_mass
+            distance = float(np.linalg.norm((actual[:3, :3] - expected[:3, :3]) @ centre + actual[:3, 3] - expected[:3, 3]))
+        else:
+            distance = float(np.linalg.norm(actual[:3, 3] - expected[:3, 3]))
         return distance <= self.config.slip_tolerance_m and angle <= self.config.slip_tolerance_rad
 
     def release(self, world, grip: Grip | None) -> None:
