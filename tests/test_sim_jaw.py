@@ -10,7 +10,7 @@ from biggrasp.plugins.jaw.executor import FingerConfig, JawExecutor
 from biggrasp.plugins.jaw.spec import JawSpec
 from biggrasp.quality import STANDARD_GRAVITY_M_S2
 from biggrasp.sim import Grasp, PickSimulation, pick_once
-from biggrasp.sim.pick import NO_GRIP, SUCCESS, TOO_WEAK
+from biggrasp.sim.pick import DROPPED, NO_GRIP, SUCCESS, TOO_WEAK
 from biggrasp.sim.scenes import builtin_objects_scene
 
 UP = np.array([0.0, 0.0, 1.0])
@@ -264,3 +264,28 @@ def test_the_slip_is_measured_at_the_mass_centre_not_at_the_meshs_origin():
     assert not before.holding(_held_world(centre, lagging), grip)
     # a turn past the tolerance is a slip wherever it is measured
     assert not now.holding(_held_world(centre, _turned_about(centre, FingerConfig().slip_tolerance_rad + 0.01)), grip)
+
+
+@pytest.mark.parametrize("friction, reason", [(0.5, SUCCESS), (0.4, DROPPED)])
+def test_sloped_faces_are_held_or_slide_out_as_coulombs_cone_says(cache, friction, reason):
+    # The built-in pyramid (42 g) squeezed 20 mm below its apex on two opposite faces: their normals lie 23.2 degrees
+    # from the closing axis. Lifting needs friction of tan 23.2 = 0.43 of the normal force at each finger: inside
+    # mu = 0.5's cone (Coulomb leaves 2 F (mu - tan) / (1 + mu tan), about 4.7 N, against m g = 0.41 N), outside mu = 0.4's
+    # (no squeeze lifts it). Solved with the closing's 32 position iterations while held, the fingers slid up the faces
+    # at mu = 0.5 as well (friction near the edge of its cone, docs/picking.md); with 128 PhysX lands on the closed form.
+    scene, objects = builtin_objects_scene([("pyramid", (0.0, 0.0))], cache_dir=cache)
+    parts = lambda model: collision_parts(objects, model, DecompositionConfig())  # noqa: E731
+    pyramid = scene.models[0]
+    sides = pyramid.mesh.face_normals[np.abs(pyramid.mesh.face_normals[:, 2]) < 0.9]
+    slope = float(np.arctan2(sides[0, 2], np.linalg.norm(sides[0, :2])))
+    assert np.degrees(slope) == pytest.approx(23.2, abs=0.1)
+    assert (np.tan(slope) < friction) == (reason == SUCCESS)
+    top = float(np.max(pyramid.vertices[:, 2] + np.asarray(scene.document.objects[0].pose)[2, 3]))
+    grasp = Grasp(point=np.array([0.0, 0.0, top]), approach=UP, depth_m=0.02, object_id=1, closing_axis=np.array([1.0, 0.0, 0.0]))
+    result = pick_once(scene, grasp, JawExecutor(JawSpec(friction=friction), FingerConfig(held_position_iterations=128)), parts)
+    assert result.grip.evaluation["finger_contacts"] == [[1], [1]]
+    assert result.reason == reason, result.detail
+    if reason == SUCCESS:
+        assert result.lifted_m > 0.08
+    else:
+        assert result.lifted_m < 0.02

@@ -11,7 +11,9 @@ between fully open (its inner face at W / 2 from the centre) and the centre, dri
 the closing speed with a small force (``FingerConfig.closing_force_n``; PhysX caps drives by an impulse per
 step, so the cap is that force times dt). Once both fingers have stopped on one object each becomes a spring
 reaching F (the spec's ``grip_force_n``) where it rests: each presses the object with F, so the fingers hold
-at most 2 μ F along the approach.
+at most 2 μ F along the approach. The springs' targets then follow the opening (``squeeze_follows``), so the
+force stays F as the object settles or narrows between the fingers, as a force-controlled jaw's does.
+Whether the object has slipped is measured at its mass centre.
 The fingers have gravity off (the gripper's own drive carries them), do not collide with the robot or each
 other, and touch the objects with the spec's friction μ: PhysX averages the two materials' coefficients, so
 the finger material's is 2 μ - μ_object.
@@ -56,6 +58,12 @@ class FingerConfig(Config):
     # With the pile's 8 TGS position iterations, 40 N fingers closed straight through 10 g YCB shells (4 attempts of
     # 2 household piles); 32 held them (2 lifted). PhysX solves an island with the most iterations of its bodies.
     solver_position_iterations: int = Field(32, ge=1, le=255, description="TGS position iterations of the fingers (and of the island they touch)")
+    # Near the edge of its cone friction needed more: a 42 g pyramid squeezed on faces 23.2 degrees from the closing axis
+    # (inside mu = 0.5's 26.6: Coulomb holds it with 4.7 N to spare against 0.41 N) slid out with 32 position iterations
+    # and was lifted with 64, 96, 128 or 255. But with 48 or more a 0.37 kg cube squeezed by 2 x 5 N on vertical faces
+    # (72 % of 2 mu F) crept 10-14 mm down the fingers during the lift, where 32 held it (docs/picking.md): neither
+    # count lands on the closed form everywhere, so the default keeps the closing's.
+    held_position_iterations: int | None = Field(None, ge=1, le=255, description="TGS position iterations of the fingers (and of their island) from the squeeze until they let go (None: solver_position_iterations)")
     turn_stiffness_nm_rad: float = Field(1.0e4, gt=0.0, le=1e8, description="angular spring that keeps each finger square to the hand, N m / rad")
     # Closing through light objects (1.7-5 g YCB markers, screwdrivers, scissors at scale 0.5): the closing velocity
     # drive pushed each finger with up to F (40 N) however far it had sunk in, and against a few grams between two
@@ -78,7 +86,7 @@ class FingerConfig(Config):
     # ran out of travel: its force fell from 37 N to 0 within 7 mm of lift (docs/picking.md). A real jaw's motor
     # keeps its set force as the fingers close further on a yielding or narrowing object (a 2F-85 keeps closing
     # towards its target on slippage), so the springs' targets follow the opening.
-    squeeze_follows: bool = Field(True, description="while squeezing, the springs' targets follow the fingers' opening (squeeze_m inside it, about where they first rested), so each finger keeps pressing with F however far it closes; False: anchored where they first rested")
+    squeeze_follows: bool = Field(True, description="while squeezing an object of at least scale_below_kg, the springs' targets follow the fingers' opening (squeeze_m inside it, about where they first rested), so each finger keeps pressing with F however far it closes; False: anchored where they first rested")
     finger_density_kg_m3: float = Field(10000.0, gt=0.0, le=20000.0, description="density of the finger boxes (48 g each at the defaults; lighter fingers tunnel through thin walls)")
     # Under a few grams the fingers still ended inside the object (61 of 65 label grasps of 0.2-2 g built-ins,
     # benchmarks/jaw_light_objects.py): the solver cannot balance two 5-40 N pushes on a body that light (F dt^2 / m
@@ -231,7 +239,12 @@ class JawFingers:
         force = self.spec.grip_force_n * self.scale
         k = force / self.config.squeeze_m
         x = [self._finger_x(sign) + float(self.open_T(sign)[0, 3]) for sign in self.signs]  # finger centres along the TCP's x
-        self.centre_m = 0.5 * (x[0] + x[1]) if self.config.squeeze_follows else None
+        # Scaled fingers (objects under scale_below_kg) hold some 200 times their object's weight and keep their
+        # anchored springs: following, they sank 0.5 mm into each side of a 0.6 g ball.
+        self.centre_m = 0.5 * (x[0] + x[1]) if self.config.squeeze_follows and self.scale == 1.0 else None
+        held = self.config.held_position_iterations
+        for body in self.bodies:
+            body.solver_position_iterations = self.config.solver_position_iterations if held is None else held
         for sign, drive in zip(self.signs, self.drives):
             target = np.eye(4)
             target[0, 3] = self._finger_x(sign) - sign * self.config.squeeze_m
@@ -265,6 +278,8 @@ class JawFingers:
         from biggrasp.scene.settle import _sapien_pose
 
         self.centre_m = None
+        for body in self.bodies:
+            body.solver_position_iterations = self.config.solver_position_iterations
         speed = self.config.closing_speed_m_s
         force = self.spec.grip_force_n if self.config.closing_force_n is None else min(self.spec.grip_force_n, self.config.closing_force_n)
         force *= self.scale
