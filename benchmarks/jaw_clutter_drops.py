@@ -11,14 +11,18 @@ is classified, first match:
 1. ``quality 0``: the planner attempted a grasp its labels reject (quality 0; the centroid planner takes the
    best grasp near the mass centre whatever its quality), with the label's failure at the reached pose;
 2. ``neighbour``: another object pressed on it during the lift harder than its weight;
-3. ``squeeze lost``: the fingers' normal forces fell below a quarter of those at the grip before the slip;
-4. ``outside the friction cone``: the closed form says friction cannot hold it: with the contacts PhysX
-   reports, the most friction can carry along the approach, sum_i N_i (mu sqrt(1 - n_iz^2) - n_iz) (n_i the
-   object's outward normal at contact i in the world frame: a contact on a surface facing up pushes the object
-   down), fell below m (g + a) at some step before the slip, or a finger's contact normal lay more than
+3. ``outside the friction cone at the grip``: Coulomb's closed form on the contacts PhysX reports once the
+   fingers squeeze says friction cannot hold it: a finger's force-weighted contact normal lies more than
    atan(mu) from the closing axis (its squeeze slides the contact: a face turned against the finger, a
-   fingertip edge on a sloped surface);
-5. ``held by the closed form``: none of these: a simulation artefact to look at.
+   fingertip edge on a steep slope), or the most friction can carry along the approach,
+   sum_i N_i (mu sqrt(1 - n_iz^2) - n_iz) (n_i the object's outward normal at contact i, world frame: a
+   contact on a surface facing up pushes the object down), is below m g: physics;
+4. ``squeeze lost``: the closed form held at the grip, but the fingers' normal forces fell below a quarter of
+   the grip's before the slip (an anchored squeeze spring running out of travel);
+5. ``slid from inside the cone``: the closed form held at the grip, yet the contacts slid (later outside the
+   cone, or friction's capacity along the approach below m (g + a)): the solver did not give the friction the
+   closed form allows;
+6. ``held by the closed form``: none of these.
 
 With ``--verbose`` every drop is printed with its numbers (mass, m g, 2 mu F, the label's quality and depth,
 the fingers' contacts at the grip: count, normal forces, tilt from the closing axis, height above the
@@ -39,7 +43,7 @@ import time
 
 import numpy as np
 
-CLASSES = ("quality 0", "neighbour", "squeeze lost", "outside the friction cone", "held by the closed form")
+CLASSES = ("quality 0", "neighbour", "outside the friction cone at the grip", "squeeze lost", "slid from inside the cone", "held by the closed form")
 
 
 def contacts_of(world, fingers, target: int) -> dict:
@@ -181,18 +185,26 @@ def describe(log: dict, model_obj, spec, result) -> dict:
         out.update({"worst": {k: worst[k] for k in ("t", "rise", "load", "capacity", "N", "tilt")}, "cone_deg": cone, "grip_cone_deg": cone0})
     if final is not None:
         out.update({"t_s": final["t"], "rise_mm": 1000 * final["rise"], "turn_deg": final["turn"], "slide_mm": 1000 * final["slide"]})
-    if out["quality"] is not None and out["quality"] <= 0.0:
-        cls = "quality 0"
-    elif neighbour > max(grip.weight_n, 0.05):
-        cls = "neighbour"
-    elif before and sum(before[-1]["N"]) < 0.25 * sum(normal0):
-        cls = "squeeze lost"
-    elif worst is not None and (worst["capacity"] < worst["load"] or max(cone, cone0) > math.degrees(math.atan(spec.friction))):
-        cls = "outside the friction cone"
-    else:
-        cls = "held by the closed form"
+    out["last_N"] = before[-1]["N"] if before else [0.0, 0.0]
+    cls = classify(out, spec.friction)
     out["class"] = cls
     return out
+
+
+def classify(d: dict, mu: float) -> str:
+    """A drop's class from its numbers (`describe`), first match of `CLASSES` (see the module docstring)."""
+    cone = math.degrees(math.atan(mu))
+    if d["quality"] is not None and d["quality"] <= 0.0:
+        return "quality 0"
+    if d["neighbour_n"] > max(d["mg_n"], 0.05):
+        return "neighbour"
+    if d.get("grip_cone_deg", 0.0) > cone or d["grip_capacity_n"] < d["mg_n"]:
+        return "outside the friction cone at the grip"
+    if sum(d["last_N"]) < 0.25 * sum(d["grip_N"]):
+        return "squeeze lost"
+    if d.get("cone_deg", 0.0) > cone or ("worst" in d and d["worst"]["capacity"] < d["worst"]["load"]):
+        return "slid from inside the cone"
+    return "held by the closed form"
 
 
 def format_drop(d: dict) -> str:
