@@ -60,9 +60,10 @@ class FingerConfig(Config):
     solver_position_iterations: int = Field(32, ge=1, le=255, description="TGS position iterations of the fingers (and of the island they touch)")
     # Near the edge of its cone friction needed more: a 42 g pyramid squeezed on faces 23.2 degrees from the closing axis
     # (inside mu = 0.5's 26.6: Coulomb holds it with 4.7 N to spare against 0.41 N) slid out with 32 position iterations
-    # and was lifted with 64, 96, 128 or 255. But with 48 or more a 0.37 kg cube squeezed by 2 x 5 N on vertical faces
-    # (72 % of 2 mu F) crept 10-14 mm down the fingers during the lift, where 32 held it (docs/picking.md): neither
-    # count lands on the closed form everywhere, so the default keeps the closing's.
+    # and was lifted with 64, 96, 128 or 255; in clutter 128 held 22 of 34 household and 28 of 43 adversarial grasps
+    # where 32 held 17 and 22. But a 0.37 kg cube squeezed by 2 x 5 N on vertical faces (72 % of 2 mu F) crept down the
+    # fingers by 9 mm over the lift with 32 and by 10-12 mm, past the slip tolerance, with 48 to 255 (docs/picking.md):
+    # neither count lands on the closed form everywhere, so the default keeps the closing's.
     held_position_iterations: int | None = Field(None, ge=1, le=255, description="TGS position iterations of the fingers (and of their island) from the squeeze until they let go (None: solver_position_iterations)")
     turn_stiffness_nm_rad: float = Field(1.0e4, gt=0.0, le=1e8, description="angular spring that keeps each finger square to the hand, N m / rad")
     # Closing through light objects (1.7-5 g YCB markers, screwdrivers, scissors at scale 0.5): the closing velocity
@@ -80,12 +81,12 @@ class FingerConfig(Config):
     closing_force_n: float | None = Field(5.0, gt=0.0, le=1.0e4, description="force cap of the closing drive before the squeeze, newtons (None: the squeeze F)")
     squeeze_settle_s: float = Field(0.1, ge=0.0, le=2.0, description="simulated time the springs are given to settle after that, seconds")
     squeeze_m: float = Field(0.002, gt=0.0, le=0.05, description="once closed, each finger's spring aims this far past where it rests, reaching F there, metres")
-    # In household clutter 8 of 16 drops of label grasps (10 isolated piles) were objects whose sides slope inward
-    # above the fingertips (cans and balls gripped above their widest line): lifted, the fingertips slid up the
-    # narrowing surface, each finger followed it inward and its spring, anchored where the finger first rested,
-    # ran out of travel: its force fell from 37 N to 0 within 7 mm of lift (docs/picking.md). A real jaw's motor
-    # keeps its set force as the fingers close further on a yielding or narrowing object (a 2F-85 keeps closing
-    # towards its target on slippage), so the springs' targets follow the opening.
+    # Of 69 drops of 147 centroid-planner grasps in household and adversarial clutter (10 isolated and 10 stacked piles
+    # each, benchmarks/jaw_clutter_drops.py), 13 held by Coulomb's closed form at the grip and lost the squeeze before
+    # they slipped: a tuna can's fingertip edges slid up its rounded side, each finger followed it inward and the
+    # spring, anchored where the finger first rested, ran out of travel (37 N to 0 within 7 mm of lift). A real jaw's
+    # motor keeps its set force as the fingers close further on a yielding or narrowing object (a 2F-85 keeps closing
+    # towards its target when the object slips), so the springs' targets follow the opening (docs/picking.md).
     squeeze_follows: bool = Field(True, description="while squeezing an object of at least scale_below_kg, the springs' targets follow the fingers' opening (squeeze_m inside it, about where they first rested), so each finger keeps pressing with F however far it closes; False: anchored where they first rested")
     finger_density_kg_m3: float = Field(10000.0, gt=0.0, le=20000.0, description="density of the finger boxes (48 g each at the defaults; lighter fingers tunnel through thin walls)")
     # Under a few grams the fingers still ended inside the object (61 of 65 label grasps of 0.2-2 g built-ins,
@@ -107,10 +108,10 @@ class FingerConfig(Config):
     # offsets, a slower depenetration, a shorter step nor weaker forces ended it; angular damping of the held object,
     # the rolling resistance real finger pads give and PhysX lacks, does (docs/picking.md).
     held_angular_damping_per_s: float | None = Field(20.0, ge=0.0, le=1000.0, description="angular damping of an object lighter than scale_below_kg while the fingers squeeze it, 1/s (None: the pile's own)")
-    # The meshes' own origins lie 30-114 mm from their mass centres for a third of the household and adversarial objects
-    # (a baseball's 30 mm from the centre of a 37 mm ball): measured there, a 6 degree turn of a sugar box re-seating
-    # itself flat against the fingers moved its origin 10.5 mm and was called a drop, though it was then lifted and held
-    # (docs/picking.md). The mass centre is where the object is, whatever its mesh's frame.
+    # The meshes' own origins lie 30-114 mm from their mass centres for 23 of the 38 household and adversarial objects of
+    # these piles (a baseball's 30 mm from the centre of a 37 mm ball): measured there, a 6.4 degree turn of a sugar box
+    # settling flat against the fingers moved its origin 10.5 mm and was called a drop, though with the tolerance
+    # raised it was lifted and held (docs/picking.md). The mass centre is where the object is, whatever its mesh's frame.
     slip_at_mass_centre: bool = Field(True, description="measure the slip (slip_tolerance_m) at the object's mass centre; False: at its mesh's origin")
     slip_tolerance_m: float = Field(0.01, gt=0.0, le=0.2, description="the object has slipped once it lags this far from its gripped pose, metres")
     slip_tolerance_rad: float = Field(0.35, gt=0.0, le=math.pi, description="... or has turned this far, radians")
