@@ -29,6 +29,10 @@ this with the same functions and give the same results bit for bit:
   the second exists; it keeps three chains (the first, the previous and the current ray's), so they stay in
   cache, and on the CPU the samples under the head, which the walks read back instead of searching again.
 
+Either layout computes the grasps in the order given or, the default on CUDA, in spatial order
+(`biggrasp.grasp_order`: sorted by the Z-order of their points on the height field's grid, the results put
+back), so that the 32 threads of a warp take nearly the same paths; the results are the same bit for bit.
+
 `reference.py` is the NumPy version the tests compare with.
 """
 
@@ -39,6 +43,7 @@ from typing import Literal
 import numpy as np
 import warp as wp
 
+from biggrasp.grasp_order import gather, scatter, spatial_order
 from biggrasp.plugins.chameleon_dhef.result import GraspForces
 from biggrasp.plugins.chameleon_dhef.rules import (
     CAP_ARC_SLACK_M,
@@ -55,7 +60,6 @@ from biggrasp.plugins.chameleon_dhef.rules import (
     ray_directions,
 )
 from biggrasp.plugins.chameleon_dhef.spec import MAX_VERTICES_PER_RAY, ChameleonSpec
-from biggrasp.grasp_order import gather, scatter, spatial_order
 from biggrasp.render.heightfield import FieldArrays, HeightField, sample_field, sample_field_slope
 
 Layout = Literal["split", "fused"]
