@@ -37,6 +37,16 @@ class AttachmentConfig(Config):
     slip_tolerance_rad: float = Field(0.35, gt=0.0, le=math.pi, description="... or has turned this far, radians")
 
 
+def pose_lag(expected_T: np.ndarray, actual_T: np.ndarray, point: np.ndarray | None = None) -> tuple[float, float]:
+    """(metres, radians) how far a body at (4, 4) `actual_T` lags behind where it should be, `expected_T`: the
+    distance its frame's `point` (3,) (None: its origin) moved, and the angle it turned."""
+    turn = expected_T[:3, :3].T @ actual_T[:3, :3]
+    angle = math.acos(max(-1.0, min(1.0, (float(np.trace(turn)) - 1.0) / 2.0)))
+    if point is None:
+        return float(np.linalg.norm(actual_T[:3, 3] - expected_T[:3, 3])), angle
+    return float(np.linalg.norm((actual_T[:3, :3] - expected_T[:3, :3]) @ point + actual_T[:3, 3] - expected_T[:3, 3])), angle
+
+
 class ForceLimitedAttachment:
     """A D6 drive between the TCP link and an object body, at the TCP, its pull capped at `force_limit_n`
     per axis and its torque at `torque_limit_nm`."""
@@ -75,11 +85,7 @@ class ForceLimitedAttachment:
 
     def offset(self) -> tuple[float, float]:
         """(metres, radians) the object lags behind its gripped pose (its frame's origin, its rotation)."""
-        expected = self.world.tcp_T() @ self.relative
-        actual = self.world.object_T(self.object_id)
-        turn = expected[:3, :3].T @ actual[:3, :3]
-        angle = math.acos(max(-1.0, min(1.0, (float(np.trace(turn)) - 1.0) / 2.0)))
-        return float(np.linalg.norm(actual[:3, 3] - expected[:3, 3])), angle
+        return pose_lag(self.world.tcp_T() @ self.relative, self.world.object_T(self.object_id))
 
     def remove(self) -> None:
         body = self.world.bodies.get(self.object_id)

@@ -1212,7 +1212,9 @@ def _force_struct(spec: ChameleonSpec) -> _Force:
     return force
 
 
-_OUTPUT_NAMES = ("vac", "wrap", "infl", "fz", "q", "dir", "step", "sealed", "area", "target", "point", "reached", "lift")
+# `_Outputs`' arrays and their dtypes: allocated per call, and put back in the caller's order after a spatial order
+_OUTPUT_DTYPES = {"vac": float, "wrap": float, "infl": float, "fz": float, "q": float, "dir": wp.vec3, "step": float, "sealed": wp.int32,
+                  "area": float, "target": wp.int32, "point": wp.vec3, "reached": wp.int32, "lift": float}
 
 
 def _struct_of_arrays(struct, count: int, device: str, **dtypes):
@@ -1263,10 +1265,7 @@ def evaluate_grasps(
     if order not in ORDERS:
         raise ValueError(f"order must be one of {ORDERS}, got {order!r}")
     n = len(points)
-    out = _struct_of_arrays(
-        _Outputs(), n, device, vac=float, wrap=float, infl=float, fz=float, q=float, dir=wp.vec3, step=float, sealed=wp.int32,
-        area=float, target=wp.int32, point=wp.vec3, reached=wp.int32, lift=float,
-    )
+    out = _struct_of_arrays(_Outputs(), n, device, **_OUTPUT_DTYPES)
     if n:
         field = heightfield.kernel_arrays(device)
         pad = _pad_struct(spec)
@@ -1284,7 +1283,7 @@ def evaluate_grasps(
         else:
             _launch_split(field, pad, wp_points, wp_approach, dirs, force, out, spec, device, chunk or (CPU_CHUNK if cpu else cuda_chunk(spec, device)))
         if sorted_by is not None:
-            for name in _OUTPUT_NAMES:
+            for name in _OUTPUT_DTYPES:
                 setattr(out, name, scatter(getattr(out, name), sorted_by))
     return GraspForces(
         force_vac_n=out.vac.numpy(),

@@ -45,6 +45,7 @@ from biggrasp.objects.collision import import_sapien
 from biggrasp.plugins.jaw.spec import JawSpec
 from biggrasp.quality import STANDARD_GRAVITY_M_S2
 from biggrasp.robots.iiwa14 import ToolConfig
+from biggrasp.sim.attachment import pose_lag
 
 NO_GRIP = "no grip"
 
@@ -239,7 +240,7 @@ class JawFingers:
 
         force = self.spec.grip_force_n * self.scale
         k = force / self.config.squeeze_m
-        x = [self._finger_x(sign) + float(self.open_T(sign)[0, 3]) for sign in self.signs]  # finger centres along the TCP's x
+        x = self._finger_centres()
         # Scaled fingers (objects under scale_below_kg) hold some 200 times their object's weight and keep their
         # anchored springs: following, they sank 0.5 mm into each side of a 0.6 g ball.
         self.centre_m = 0.5 * (x[0] + x[1]) if self.config.squeeze_follows and self.scale == 1.0 else None
@@ -253,12 +254,16 @@ class JawFingers:
             drive.set_drive_target(_sapien_pose(target))
             drive.set_drive_velocity_target(np.zeros(3, dtype=np.float32), np.zeros(3, dtype=np.float32))
 
+    def _finger_centres(self) -> list[float]:
+        """Each finger's centre along the TCP's x, metres, in the order of `signs`."""
+        return [self._finger_x(sign) + float(self.open_T(sign)[0, 3]) for sign in self.signs]
+
     def _follow_opening(self) -> None:
         """The squeezing springs' targets at the opening now: each finger's squeeze_m inside half the current
         distance between the finger centres, about the midpoint where they first rested."""
         from biggrasp.scene.settle import _sapien_pose
 
-        x = [self._finger_x(sign) + float(self.open_T(sign)[0, 3]) for sign in self.signs]
+        x = self._finger_centres()
         half = 0.5 * (x[0] - x[1]) - self.config.squeeze_m
         for sign, drive in zip(self.signs, self.drives):
             target = np.eye(4)
@@ -497,15 +502,8 @@ class JawExecutor:
     def holding(self, world, grip: Grip) -> bool:
         if grip.target not in world.bodies:
             return False
-        expected = world.tcp_T() @ grip.handle
-        actual = world.object_T(grip.target)
-        turn = expected[:3, :3].T @ actual[:3, :3]
-        angle = math.acos(max(-1.0, min(1.0, (float(np.trace(turn)) - 1.0) / 2.0)))
-        if self.config.slip_at_mass_centre:
-            centre = world.bodies[grip.target].model.centre_of_mass
-            distance = float(np.linalg.norm((actual[:3, :3] - expected[:3, :3]) @ centre + actual[:3, 3] - expected[:3, 3]))
-        else:
-            distance = float(np.linalg.norm(actual[:3, 3] - expected[:3, 3]))
+        centre = world.bodies[grip.target].model.centre_of_mass if self.config.slip_at_mass_centre else None
+        distance, angle = pose_lag(world.tcp_T() @ grip.handle, world.object_T(grip.target), centre)
         return distance <= self.config.slip_tolerance_m and angle <= self.config.slip_tolerance_rad
 
     def release(self, world, grip: Grip | None) -> None:
