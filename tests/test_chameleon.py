@@ -187,7 +187,9 @@ def test_cuda_chunk_fits_a_quarter_of_the_free_memory(scene_field, monkeypatch) 
     monkeypatch.setattr(kernel.wp, "empty", counting_empty)
     kernel.evaluate_grasps(field, points, axes, spec, layout="split", chunk=len(points))
     outputs = (11 * 4 + 2 * 12) * len(points)  # _Outputs: 11 scalars and 2 vec3 a grasp
-    per_grasp = (sum(allocated) - outputs) / len(points)
+    ny, nx = field.shape
+    quads = (ny - 1) * (nx - 1) * (16 + 1)  # the field's cell quads and steep flags (once, not per grasp)
+    per_grasp = (sum(allocated) - outputs - quads) / len(points)
     assert per_grasp == kernel.split_scratch_bytes(spec)
     monkeypatch.undo()
 

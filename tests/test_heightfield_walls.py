@@ -111,6 +111,25 @@ def test_warp_sampler_equals_numpy_bit_for_bit(seed: int) -> None:
         assert np.array_equal(mine, theirs.numpy()), name
 
 
+@pytest.mark.parametrize("shape", [(1, 1), (1, 7), (7, 1), (2, 2), (3, 9)])
+def test_warp_sampler_equals_numpy_on_grids_one_or_two_cells_wide(shape: tuple[int, int]) -> None:
+    """The kernel reads each cell's four heights as one quad, with indices clamped at the grid's last row and
+    column; a grid of one row or column has quads that repeat a sample, and must still sample as NumPy does."""
+    rng = np.random.default_rng(sum(shape))
+    ny, nx = shape
+    height = rng.choice(np.float32([0.0, 0.001, 0.02]), size=shape).astype(np.float32)
+    owner = rng.integers(0, 4, size=shape).astype(np.int32)
+    wall_x = rng.random((ny, nx - 1)).astype(np.float32)
+    wall_y = rng.random((ny - 1, nx)).astype(np.float32)
+    field = HeightField(height, owner, np.array([0.0, 0.0]), CELL_M, wall_x, wall_y)
+    points = rng.uniform(-0.2 * CELL_M, (np.array([nx, ny]) - 0.8) * CELL_M, (5_000, 2)).astype(np.float32)
+    ref = field.sample_slope(points)
+    outs = [wp.zeros(len(points), dtype=float), wp.zeros(len(points), dtype=wp.int32), wp.zeros(len(points), dtype=float), wp.zeros(len(points), dtype=float)]
+    wp.launch(_sample_kernel, dim=len(points), inputs=[field.kernel_arrays("cpu"), wp.array(points, dtype=wp.vec2)], outputs=outs, device="cpu")
+    for name, mine, theirs in zip(("height", "owner", "dh/dx", "dh/dy"), ref, outs):
+        assert np.array_equal(mine, theirs.numpy()), name
+
+
 def test_outside_the_grid_reads_the_table_plane_and_no_owner() -> None:
     field = field_of([standing(trimesh.creation.box((0.01, 0.01, 0.01)))], half_m=0.01)
     h, owner = field.sample(np.array([[0.02, 0.0], [0.0, -0.05]]))

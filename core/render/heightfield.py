@@ -94,8 +94,11 @@ class HeightField:
         f = FieldArrays()
         f.height = wp.array(self.height, dtype=wp.float32, device=device, copy=False)
         f.owner = wp.array(self.owner, dtype=wp.int32, device=device, copy=False)
-        wall_x = self.wall_x if self.wall_x is not None else np.full((ny, max(nx - 1, 1)), np.nan, np.float32)
-        wall_y = self.wall_y if self.wall_y is not None else np.full((max(ny - 1, 1), nx), np.nan, np.float32)
+        f.quad, f.steep = cell_quads(f.height, self.wall_rise_m)
+        # A grid one sample wide has no edges that way; the sampler still reads one crossing there (of an
+        # edge whose ends are the same sample, so never crossed), which must lie inside the array.
+        wall_x = self.wall_x if self.wall_x is not None and self.wall_x.size else np.full((ny, max(nx - 1, 1)), np.nan, np.float32)
+        wall_y = self.wall_y if self.wall_y is not None and self.wall_y.size else np.full((max(ny - 1, 1), nx), np.nan, np.float32)
         f.wall_x = wp.array(np.ascontiguousarray(wall_x), dtype=wp.float32, device=device, copy=False)
         f.wall_y = wp.array(np.ascontiguousarray(wall_y), dtype=wp.float32, device=device, copy=False)
         f.ox = float(np.float32(self.origin_xy[0]))
@@ -176,7 +179,7 @@ def _sample_numpy(field: HeightField, x: np.ndarray, y: np.ndarray) -> tuple[np.
     if np.any(wall):
         w = np.nonzero(wall)[0]
         hw, ow, gxw, gyw = _wall_quads(
-            field, ix0[w], iy0[w], tx[w], ty[w], (h00[w], h10[w], h01[w], h11[w]), (o00[w], o10[w], o01[w], o11[w]), hi_[w], lo_[w], inv
+            field, ix0[w], iy0[w], ix1[w], iy1[w], tx[w], ty[w], (h00[w], h10[w], h01[w], h11[w]), (o00[w], o10[w], o01[w], o11[w]), hi_[w], lo_[w], inv
         )
         height[w], owner[w], gx[w], gy[w] = hw, ow, gxw, gyw
     height = np.where(inside, height, _F32(0)).astype(_F32)
@@ -219,7 +222,7 @@ def _side(ax, ay, bx, by, px, py):
     return (bx - ax) * (py - ay) - (by - ay) * (px - ax)
 
 
-def _wall_quads(field, ix0, iy0, tx, ty, h, o, hi_, lo_, inv_cell):
+def _wall_quads(field, ix0, iy0, ix1, iy1, tx, ty, h, o, hi_, lo_, inv_cell):
     """Height and owner in quads that hold a wall (the marching-squares rule of `HeightField.sample`)."""
     h00, h10, h01, h11 = h
     o00, o10, o01, o11 = o
@@ -229,9 +232,9 @@ def _wall_quads(field, ix0, iy0, tx, ty, h, o, hi_, lo_, inv_cell):
     # Crossings on the four edges (used only where the edge's ends differ): bottom (y = 0), top (y = 1),
     # left (x = 0), right (x = 1), each as a position along its edge.
     e_b = _edge_fraction(field.wall_x, iy0, ix0, h00, h10, mid)
-    e_t = _edge_fraction(field.wall_x, iy0 + 1, ix0, h01, h11, mid)
+    e_t = _edge_fraction(field.wall_x, iy1, ix0, h01, h11, mid)
     e_l = _edge_fraction(field.wall_y, iy0, ix0, h00, h01, mid)
-    e_r = _edge_fraction(field.wall_y, iy0, ix0 + 1, h10, h11, mid)
+    e_r = _edge_fraction(field.wall_y, iy0, ix1, h10, h11, mid)
     cross_b, cross_t, cross_l, cross_r = b00 != b10, b01 != b11, b00 != b01, b10 != b11
     saddle = cross_b & cross_t & cross_l & cross_r
     # Two crossings (no saddle): the segment between them, in the order bottom, right, top, left.
@@ -298,6 +301,8 @@ class FieldArrays:
 
     height: wp.array2d(dtype=wp.float32)
     owner: wp.array2d(dtype=wp.int32)
+    quad: wp.array2d(dtype=wp.vec4)
+    steep: wp.array2d(dtype=wp.uint8)
     wall_x: wp.array2d(dtype=wp.float32)
     wall_y: wp.array2d(dtype=wp.float32)
     ox: float
@@ -305,6 +310,49 @@ class FieldArrays:
     cell: float
     inv_cell: float
     wall_rise: float
+
+
+@wp.kernel
+def _quad_kernel(height: wp.array2d(dtype=wp.float32), wall_rise: float, quad: wp.array2d(dtype=wp.vec4), steep: wp.array2d(dtype=wp.uint8)):
+    iy0, ix0 = wp.tid()
+    iy1 = wp.min(iy0 + 1, height.shape[0] - 1)
+    ix1 = wp.min(ix0 + 1, height.shape[1] - 1)
+    h00 = height[iy0, ix0]
+    h10 = height[iy0, ix1]
+    h01 = height[iy1, ix0]
+    h11 = height[iy1, ix1]
+    quad[iy0, ix0] = wp.vec4(h00, h10, h01, h11)
+    hi = wp.max(wp.max(h00, h10), wp.max(h01, h11))
+    lo = wp.min(wp.min(h00, h10), wp.min(h01, h11))
+    steep[iy0, ix0] = wp.uint8(0)
+    if hi - lo > wall_rise:
+        steep[iy0, ix0] = wp.uint8(1)
+
+
+def cell_quads(height: wp.array2d, wall_rise_m: float) -> tuple[wp.array2d, wp.array2d]:
+    """Each cell quad's four heights and whether a wall may cross it, on `height`'s device.
+
+    A look-up then reads one 16-byte quad instead of four heights from two rows, and tests one flag
+    instead of the quad's highest and lowest sample against `wall_rise_m`; the sampler's answers are the
+    same bit for bit (the flag is that test, in the same float32 operations).
+
+    Parameters
+    ----------
+    height : (ny, nx) float32 Warp array, the field's heights.
+    wall_rise_m : the field's `wall_rise_m`.
+
+    Returns
+    -------
+    quad : (max(ny - 1, 1), max(nx - 1, 1)) vec4, the heights at [iy, ix], [iy, ix + 1], [iy + 1, ix],
+        [iy + 1, ix + 1] (indices clamped to the grid).
+    steep : the same shape, uint8: 1 where the quad's heights span more than `wall_rise_m`.
+    """
+    ny, nx = height.shape
+    shape = (max(ny - 1, 1), max(nx - 1, 1))
+    quad = wp.empty(shape, dtype=wp.vec4, device=height.device)
+    steep = wp.empty(shape, dtype=wp.uint8, device=height.device)
+    wp.launch(_quad_kernel, dim=shape, inputs=[height, float(wall_rise_m)], outputs=[quad, steep], device=height.device)
+    return quad, steep
 
 
 @wp.func
@@ -414,21 +462,24 @@ def sample_field_slope(f: FieldArrays, x: float, y: float):
     nx = f.height.shape[1]
     fx = (x - f.ox) * f.inv_cell
     fy = (y - f.oy) * f.inv_cell
-    if fx < 0.0 or fy < 0.0 or fx > float(nx - 1) or fy > float(ny - 1):
+    # written so that NaN reads as off the grid, as in NumPy
+    if not (fx >= 0.0 and fy >= 0.0 and fx <= float(nx - 1) and fy <= float(ny - 1)):
         return 0.0, -1, 0.0, 0.0
-    ix0 = wp.clamp(int(wp.floor(fx)), 0, wp.max(nx - 2, 0))
-    iy0 = wp.clamp(int(wp.floor(fy)), 0, wp.max(ny - 2, 0))
+    # The steps below shorten every look-up's chain of dependent operations without changing a bit: fx, fy
+    # >= 0, so truncation is the floor (one conversion instead of a rounding and a conversion), and with
+    # ix0 <= fx <= ix0 + 1 (also at the clamped last cell) fx - ix0 is exact and within [0, 1] unclamped.
+    ix0 = wp.min(int(fx), wp.max(nx - 2, 0))
+    iy0 = wp.min(int(fy), wp.max(ny - 2, 0))
     ix1 = wp.min(ix0 + 1, nx - 1)
     iy1 = wp.min(iy0 + 1, ny - 1)
-    tx = wp.clamp(fx - float(ix0), 0.0, 1.0)
-    ty = wp.clamp(fy - float(iy0), 0.0, 1.0)
-    h00 = f.height[iy0, ix0]
-    h10 = f.height[iy0, ix1]
-    h01 = f.height[iy1, ix0]
-    h11 = f.height[iy1, ix1]
-    hi = wp.max(wp.max(h00, h10), wp.max(h01, h11))
-    lo = wp.min(wp.min(h00, h10), wp.min(h01, h11))
-    if not (hi - lo > f.wall_rise):
+    tx = fx - float(ix0)
+    ty = fy - float(iy0)
+    q = f.quad[iy0, ix0]
+    h00 = q[0]
+    h10 = q[1]
+    h01 = q[2]
+    h11 = q[3]
+    if f.steep[iy0, ix0] == wp.uint8(0):
         jx = ix0
         jy = iy0
         if tx >= 0.5:
@@ -441,6 +492,8 @@ def sample_field_slope(f: FieldArrays, x: float, y: float):
     o10 = f.owner[iy0, ix1]
     o01 = f.owner[iy1, ix0]
     o11 = f.owner[iy1, ix1]
+    hi = wp.max(wp.max(h00, h10), wp.max(h01, h11))
+    lo = wp.min(wp.min(h00, h10), wp.min(h01, h11))
     mid = (hi + lo) * 0.5
     b00 = int(h00 >= mid)
     b10 = int(h10 >= mid)
