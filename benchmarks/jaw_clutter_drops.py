@@ -119,8 +119,8 @@ def watched_executor(base_cls, spec, config, log: dict):
     mu = spec.friction
 
     class Watched(base_cls):
-        def grip(self, world, pose=None):
-            grip = super().grip(world, pose)
+        def grip(self, world, pose, depth_m):
+            grip = super().grip(world, pose, depth_m)
             log.clear()
             if grip.held:
                 tcp = world.tcp_T()

@@ -86,9 +86,9 @@ def probing_executor(spec, finger_config, oid: int, samples, box_samples):
 
             self.fingers.squeeze = measured_squeeze
 
-        def grip(self, world, pose=None):
+        def grip(self, world, pose, depth_m):
             self.at_stall = None
-            grip = super().grip(world, pose)
+            grip = super().grip(world, pose, depth_m)
             self.at_grip = measure(world, self.fingers, self.spec, oid, samples, box_samples)
             self.worst = dict(self.at_grip)
             self.steps = 0

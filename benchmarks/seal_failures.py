@@ -202,10 +202,9 @@ class Watch:
 
 
 def watch_executor(executor, watch: Watch) -> None:
-    """Wrap `executor`'s own `grip` (it stays the executor it is: `grip_reached` tells an attachment its grasp's
-    depth) so that it first records `Watch.at_grip`, and its `prepare` so that the world logs, every physics
-    step, the objects the arm touches (contacts between a robot link and an object) since the planner's last
-    choice."""
+    """Wrap `executor`'s own `grip` (it stays the executor it is) so that it first records `Watch.at_grip`, and
+    its `prepare` so that the world logs, every physics step, the objects the arm touches (contacts between a
+    robot link and an object) since the planner's last choice."""
     grip, prepare = executor.grip, executor.prepare
 
     def watched_prepare(world) -> None:
@@ -232,10 +231,10 @@ def watch_executor(executor, watch: Watch) -> None:
 
         world.before_step.append(contacts)
 
-    def watched_grip(world, pose=None, **kwargs):
+    def watched_grip(world, pose, depth_m):
         watch.approaching = False
         record = watch.at_grip(world, pose)
-        result = grip(world, pose, **kwargs)
+        result = grip(world, pose, depth_m)
         record["reason"] = result.reason or "held"
         record["arm_touched"] = sorted(watch.touched)
         record["target_speed_mm_s"] = 1e3 * watch.speeds.get(record["object_id"], float("nan"))

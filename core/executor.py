@@ -2,9 +2,9 @@
 
 The picking simulation (SAPIEN, with the KUKA iiwa; `biggrasp.sim`) asks a gripper's executor where the
 tool centre point (TCP) goes for a grasp its contact model found (`Executor.grasp`), moves the arm there,
-then asks it to grip at the pose actually reached (`Executor.grip`), checks after every physics step
-whether the grip still holds while the arm lifts and holds (`Executor.holding`), and lets go
-(`Executor.release`). Grippers that hold by suction or a soft pad grip through a force-limited
+then asks it to grip at the pose actually reached, telling it the grasp's depth (`Executor.grip`), checks
+after every physics step whether the grip still holds while the arm lifts and holds (`Executor.holding`),
+and lets go (`Executor.release`). Grippers that hold by suction or a soft pad grip through a force-limited
 attachment whose limits are their contact model's result at the pose reached, re-evaluated on the
 current scene; a parallel jaw grips with simulated fingers, contacts and friction.
 
@@ -13,6 +13,8 @@ A plugin provides its executor through ``GripperDefinition.executor``: ``(spec) 
 
 from __future__ import annotations
 
+import inspect
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -137,8 +139,22 @@ class Executor(Protocol):
         """Called once on a new world, before any motion: add the gripper's own bodies (fingers), open them."""
         ...
 
-    def grip(self, world: Any, pose: GraspPoses) -> Grip:
-        """Engage at the pose reached (G = 1); a `Grip` whose ``target`` is 0 when nothing is held."""
+    def grip(self, world: Any, pose: GraspPoses, depth_m: float) -> Grip:
+        """Engage at the pose reached; a `Grip` whose ``target`` is 0 when nothing is held.
+
+        Called once the arm has followed the approach, with
+
+        - ``pose``: the TCP pose actually reached (G = 1, approach a = -TCP z, world frame), which may differ
+          from the planned one by the arm's tracking error;
+        - ``depth_m``: the depth of the grasp attempted (its `Grasp.depth_m`: the one this executor's `grasp`
+          gave, or a planner's, such as a network's predicted step), metres, >= 0: how far past the grasp's
+          surface point, along -a, the TCP was sent. A gripper whose contact
+          model was evaluated at the surface point (a pad, a cup) evaluates it again ``depth_m`` back along
+          the reached approach from ``pose``, where the grasp's label was posed; a jaw whose simulated
+          fingers close where the arm brought them may ignore it.
+
+        It is passed positionally: ``grip(world, pose, depth_m)``.
+        """
         ...
 
     def holding(self, world: Any, grip: Grip) -> bool:
@@ -153,9 +169,49 @@ class Executor(Protocol):
 EXECUTOR_METHODS = ("grasp", "prepare", "grip", "holding", "release")
 
 
+GRIP_PARAMETERS = ("world", "pose", "depth_m")
+
+
 def executor_problems(executor: object) -> list[str]:
-    """What `executor` lacks of the `Executor` protocol ([] when it satisfies it)."""
+    """What `executor` lacks of the `Executor` protocol ([] when it satisfies it): a method missing, no
+    ``tool``, or a ``grip`` that cannot be called as ``grip(world, pose, depth_m)`` (`grip_problems`)."""
     problems = [f"no method {name}()" for name in EXECUTOR_METHODS if not callable(getattr(executor, name, None))]
     if not hasattr(executor, "tool"):
         problems.append("no attribute 'tool'")
+    if callable(getattr(executor, "grip", None)):
+        problems += grip_problems(executor.grip)
     return problems
+
+
+def executor_class_problems(cls: type) -> list[str]:
+    """What an executor class (a plugin's ``executor`` factory that is the class itself) lacks of the protocol,
+    checked without making one: its methods and `grip`'s signature (``tool`` is set on an instance)."""
+    problems = [f"no method {name}()" for name in EXECUTOR_METHODS if not callable(getattr(cls, name, None))]
+    if callable(getattr(cls, "grip", None)):
+        bound = isinstance(inspect.getattr_static(cls, "grip"), (staticmethod, classmethod))
+        problems += grip_problems(cls.grip, unbound=not bound)
+    return problems
+
+
+def grip_problems(grip: Callable[..., Any], *, unbound: bool = False) -> list[str]:
+    """Why `grip` cannot be called as the protocol calls it, ``grip(world, pose, depth_m)`` positionally ([]
+    when it can). `unbound`: `grip` is the function on an executor class, taking ``self`` first."""
+    try:
+        signature = inspect.signature(grip)
+    except (TypeError, ValueError):
+        return []  # a builtin without a signature: nothing to check here
+    taken = ("self",) * unbound + GRIP_PARAMETERS
+    try:
+        signature.bind(*taken)
+    except TypeError:
+        positional = [p for p in signature.parameters.values() if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+        varargs = any(p.kind == p.VAR_POSITIONAL for p in signature.parameters.values())
+        if len(positional) < len(taken) and not varargs:
+            missing = GRIP_PARAMETERS[max(0, len(positional) - unbound) :]
+            keyword_only = [name for name in missing if name in signature.parameters]
+            if keyword_only:
+                return [f"grip{signature} takes {', '.join(keyword_only)} by keyword only: the protocol calls grip(world, pose, depth_m) positionally"]
+            return [f"grip{signature} has no parameter for {', '.join(missing)}: the protocol calls grip(world, pose, depth_m) "
+                    "(depth_m: the grasp's depth, metres)"]
+        return [f"grip{signature} cannot be called as grip(world, pose, depth_m): it requires more arguments"]
+    return []

@@ -53,9 +53,11 @@ def biggrasp_grippers() -> list[GripperDefinition]:
       ``quality``;
     - ``network_head``: ``(spec) -> NetworkHeadSpec`` (`biggrasp.heads`): the outputs, activations, losses
       and grasp decoding of the gripper's head on the shared BIG-Net backbone, or None while it has none;
-    - ``executor``: ``(spec) -> Executor`` (`biggrasp.executor.Executor`) that holds objects in the picking
-      simulation, or None while the gripper cannot be simulated; stages that need a missing part refuse
-      the gripper by name;
+    - ``executor``: ``(spec) -> Executor`` (`biggrasp.executor.Executor`: ``tool``, ``grasp(results, i)``,
+      ``prepare(world)``, ``grip(world, pose, depth_m)``, ``holding(world, grip)``, ``release(world, grip)``)
+      that holds objects in the picking simulation, or None while the gripper cannot be simulated; an
+      executor class is checked against the protocol when the registry is built, what a factory function
+      returns when it is made; stages that need a missing part refuse the gripper by name;
     - ``dataset_maps``: the label maps a dataset stores (None: every declared map), so maps that can be
       derived from others cost no disk.
 

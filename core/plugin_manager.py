@@ -147,12 +147,15 @@ def gripper_problems(definition: Any, metrics: dict[str, QualityMetricDefinition
     Checks the types of its parts, that its spec model builds with its defaults, that its map specs (for
     that spec) are `MapSpec`s with unique names including a one-channel ``quality`` within [0, 1], that its
     default metric is registered, that ``dataset_maps`` names declared maps, that a contact-model class has
-    the protocol's methods, and that its network head (if any) fits its maps.
+    the protocol's methods, that an executor class has the `biggrasp.executor.Executor` methods with a
+    ``grip(world, pose, depth_m)``, and that its network head (if any) fits its maps. An executor factory
+    that is a function is checked on what it returns, when it is made (`biggrasp.sim.benchmark.make_executor`).
     """
     from pydantic import ValidationError
 
     from biggrasp.config import Config, format_validation_error
     from biggrasp.contact import CONTACT_MODEL_METHODS
+    from biggrasp.executor import executor_class_problems
     from biggrasp.heads import NetworkHeadSpec
     from biggrasp.maps import map_table
 
@@ -209,4 +212,6 @@ def gripper_problems(definition: Any, metrics: dict[str, QualityMetricDefinition
                 problems += [f"network head: {p}" for p in head.problems(maps)]
     if definition.executor is not None and not callable(definition.executor):
         problems.append("executor is not callable")
+    elif isinstance(definition.executor, type):
+        problems += [f"executor class {definition.executor.__name__}: {p} (biggrasp.executor.Executor)" for p in executor_class_problems(definition.executor)]
     return problems

@@ -184,10 +184,33 @@ def _quality_over_one(spec):
     return [MapSpec(name="quality", unit="1", bounds=(0.0, 2.0), precision=1e-3)]
 
 
+class _Executor:
+    """An executor class the registry can check without making one: the protocol's methods, nothing simulated."""
+
+    def grasp(self, results, index): ...
+
+    def prepare(self, world): ...
+
+    def grip(self, world, pose, depth_m): ...
+
+    def holding(self, world, grip): ...
+
+    def release(self, world, grip): ...
+
+
+class _TwoArgumentGripExecutor(_Executor):
+    """An executor written before the grasp's depth was part of ``grip``."""
+
+    def grip(self, world, pose=None): ...
+
+
 @pytest.mark.parametrize(
     "changes, message",
     [
         ({"spec_model": object}, "spec_model must be a biggrasp.config.Config subclass"),
+        ({"executor": _TwoArgumentGripExecutor}, "executor class _TwoArgumentGripExecutor: grip(self, world, pose=None) has no parameter for depth_m"),
+        ({"executor": type("NoRelease", (), {"grasp": _Executor.grasp, "prepare": _Executor.prepare, "grip": _Executor.grip, "holding": _Executor.holding})},
+         "executor class NoRelease: no method release()"),
         ({"contact_model": int}, "has no label(), evaluate(), grasp_at()"),
         ({"map_specs": _bad_maps}, "declares no 'quality' map"),
         ({"map_specs": _quality_over_one}, "bounds within [0, 1]"),
@@ -205,6 +228,11 @@ def test_a_gripper_that_breaks_the_contract_is_refused_by_name(changes, message)
         load_registry(extra_plugins=[("bad", bad)])
     assert "plugin 'bad': gripper 'broken_gripper' does not satisfy the contract" in str(err.value)
     assert message in str(err.value)
+
+
+def test_an_executor_class_with_the_protocols_grip_is_accepted():
+    module = _module("good", biggrasp_grippers=lambda: [_definition("executing", executor=_Executor)])
+    assert load_registry(extra_plugins=[("good", module)]).gripper("executing").executor is _Executor
 
 
 def test_a_network_head_that_predicts_undeclared_maps_is_refused():

@@ -7,6 +7,7 @@ import pytest
 
 from biggrasp.executor import Executor, Grasp, executor_problems
 from biggrasp.grasps import GraspPoses
+from biggrasp.labelling import GripperError
 from biggrasp.sim.benchmark import make_executor
 from biggrasp.sim.executor import reached_pose
 
@@ -53,3 +54,62 @@ def test_the_reached_pose_is_the_tcp_with_the_approach_reversed():
     np.testing.assert_allclose(pose.approach[0], [0.0, 0.0, 1.0])
     np.testing.assert_allclose(pose.closing_axis[0], [1.0, 0.0, 0.0])
     np.testing.assert_allclose(pose.position[0], [0.1, 0.2, 0.3])
+
+
+class Delegating:
+    """A third-party executor: not an `AttachmentExecutor`, it hands every call to one it holds and notes the
+    depths it is told."""
+
+    def __init__(self, inner) -> None:
+        self.inner = inner
+        self.tool = inner.tool
+        self.depths: list[float] = []
+
+    def grasp(self, results, index):
+        return self.inner.grasp(results, index)
+
+    def prepare(self, world) -> None:
+        self.inner.prepare(world)
+
+    def grip(self, world, pose, depth_m):
+        self.depths.append(depth_m)
+        return self.inner.grip(world, pose, depth_m)
+
+    def holding(self, world, grip) -> bool:
+        return self.inner.holding(world, grip)
+
+    def release(self, world, grip) -> None:
+        self.inner.release(world, grip)
+
+
+def test_the_simulation_tells_any_executor_the_grasps_depth(tmp_path):
+    from biggrasp.objects.collision import DecompositionConfig, collision_parts
+    from biggrasp.plugins.chameleon_dhef.executor import ChameleonExecutor
+    from biggrasp.plugins.chameleon_dhef.spec import ChameleonSpec
+    from biggrasp.sim import pick_once
+    from biggrasp.sim.scenes import builtin_objects_scene
+
+    scene, objects = builtin_objects_scene([("can", (0.0, 0.0))], cache_dir=tmp_path)
+    executor = Delegating(ChameleonExecutor(ChameleonSpec()))
+    assert executor_problems(executor) == []
+    grasp = Grasp(point=np.array([0.0, 0.0, 0.1]), approach=np.array([0.0, 0.0, 1.0]), depth_m=0.012, object_id=1)
+    result = pick_once(scene, grasp, executor, lambda model: collision_parts(objects, model, DecompositionConfig()))
+    assert executor.depths == [0.012]
+    assert result.success, result.detail
+    # the pad was evaluated where the label was posed: 12 mm back from the TCP along the approach, on the can's top
+    assert result.grip.evaluation["grasp_point_m"][2] == pytest.approx(0.1, abs=2e-3)
+
+
+def test_an_executor_whose_grip_takes_no_depth_is_refused_by_name(registry):
+    import dataclasses
+
+    definition = registry.gripper("suction")
+
+    class TwoArgumentGrip(Delegating):
+        def grip(self, world, pose=None):
+            return self.inner.grip(world, pose, 0.0)
+
+    old = dataclasses.replace(definition, name="old_suction", executor=lambda spec: TwoArgumentGrip(definition.executor(spec)))
+    with pytest.raises(GripperError, match=r"gripper 'old_suction': its executor TwoArgumentGrip does not satisfy biggrasp.executor.Executor: "
+                                           r"grip\(world, pose=None\) has no parameter for depth_m"):
+        make_executor(old, definition.spec_model())

@@ -153,8 +153,8 @@ def test_a_sub_gram_ball_is_squeezed_on_its_surface_not_inside_it(cache, yaw_ind
             centre = world.centre_of_mass(1)
             return max(sphere_box_penetration(centre, radius, _entity_T(e), half) for e in self.fingers.entities)
 
-        def grip(self, world, pose=None):
-            grip = super().grip(world, pose)
+        def grip(self, world, pose, depth_m):
+            grip = super().grip(world, pose, depth_m)
             deepest.append(self.penetration(world))
             return grip
 

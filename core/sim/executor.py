@@ -79,10 +79,10 @@ class AttachmentExecutor(ABC):
     def prepare(self, world) -> None:
         """Nothing to add: the pad or cup is the tool body's end and the attachment."""
 
-    def grip(self, world, pose: GraspPoses | None = None, depth_m: float = 0.0) -> Grip:
+    def grip(self, world, pose: GraspPoses | None, depth_m: float) -> Grip:
         """Engage at the reached pose `pose` (None: the TCP's). `depth_m`: how far past its surface point the
-        TCP was sent (the grasp's depth, `Grasp.depth_m`): the model is evaluated along the reached axis that
-        far back from the TCP, at the point the grasp's label was posed at. Evaluated at the TCP itself, up to
+        TCP was sent (the grasp's depth, `Grasp.depth_m`), metres: the model is evaluated along the reached axis
+        that far back from the TCP, at the point the grasp's label was posed at. Evaluated at the TCP itself, up to
         30 mm inside the object for a pad, the model's search for the surface along a tilted axis may meet the
         height field elsewhere or not at all, and find no contact where the label along the same axis did."""
         tcp = world.tcp_T()

@@ -36,7 +36,7 @@ from biggrasp.robots.kinematics import ArmKinematics, IKConfig
 from biggrasp.robots.motion import COLLISION, UNREACHABLE, ApproachPlan, MotionConfig, MotionFailure, plan_approach, plan_lift
 from biggrasp.scene.scene import Scene
 from biggrasp.scene.settle import TABLE_THICKNESS_M
-from biggrasp.sim.executor import AttachmentExecutor, reached_pose
+from biggrasp.sim.executor import reached_pose
 from biggrasp.sim.world import SimConfig, SimWorld
 
 SUCCESS = "success"
@@ -263,7 +263,7 @@ class PickSimulation:
         tcp_error = float(np.linalg.norm(reached[:3, 3] - planned_grip[:3, 3]))
         t1 = time.perf_counter()
         physics_before = world.physics_s
-        grip = grip_reached(executor, world, reached_pose(reached), grasp.depth_m)
+        grip = executor.grip(world, reached_pose(reached), grasp.depth_m)
         timings["gripper"] += time.perf_counter() - t1 - (world.physics_s - physics_before)  # a jaw's closing is physics
         states.append(self._state("grip", start_sim))
         common = {"grip": grip, "reached_tcp_T": reached, "tcp_error_m": tcp_error}
@@ -325,14 +325,6 @@ class PickSimulation:
             if abs(com[0]) > half or abs(com[1]) > half or com[2] < 0.0:
                 self.world.remove(oid)
                 self._fell_off.append(oid)
-
-
-def grip_reached(executor: Executor, world: SimWorld, pose, depth_m: float) -> Grip:
-    """`executor.grip` at the reached `pose`; an `AttachmentExecutor` is told the grasp's depth too (its model
-    is evaluated where the grasp's label was posed, `AttachmentExecutor.grip`)."""
-    if isinstance(executor, AttachmentExecutor):
-        return executor.grip(world, pose, depth_m=depth_m)
-    return executor.grip(world, pose)
 
 
 def _json_ready(value):

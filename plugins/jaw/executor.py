@@ -414,7 +414,10 @@ class JawExecutor:
             return 1.0
         return min(1.0, min(masses) / limit)
 
-    def grip(self, world, pose: GraspPoses | None = None) -> Grip:
+    def grip(self, world, pose: GraspPoses | None, depth_m: float) -> Grip:
+        """Close the fingers at the reached pose `pose` (None: the TCP's). `depth_m` is not used: the simulated
+        fingers close where the arm brought them, already `depth_m` past the grasp point (the contact model is
+        evaluated at `pose` for the record only)."""
         from biggrasp.sim.executor import reached_pose
 
         if self.fingers is None or self.fingers.world is not world:
