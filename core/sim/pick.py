@@ -3,13 +3,15 @@
 `PickSimulation` keeps a `SimWorld` (pile, table, arm) across attempts, so a clutter-removal round is a
 sequence of `pick` calls on one world; `pick_once` is one attempt on a fresh world. An attempt:
 
-1. plans the motions with the arm's kinematics and the scene's collision model at the objects' current
-   poses (`biggrasp.robots.motion.plan_approach`): an unreachable pose or a colliding approach ends the
-   attempt before anything moves;
+1. plans the motions through the simulation's `ArmReach` (`biggrasp.sim.reach`: the arm's kinematics and the
+   scene's collision model, `biggrasp.robots.motion.plan_approach`), the objects placed at their current poses,
+   from the arm's joints now: an unreachable pose or a colliding approach ends the attempt before anything
+   moves;
 2. follows the move to the pre-grasp and the straight approach to the grip with the PD drives;
-3. asks the executor to grip at the TCP pose actually reached (the chameleon: its contact model on the
-   scene re-built from the simulated poses, along the reached axis at the grasp's surface point, the TCP
-   moved back by the gripping step; F_z as the attachment's force limit);
+3. asks the executor to grip at the TCP pose actually reached, telling it the grasp's depth
+   (`Executor.grip(world, pose, depth_m)`; the chameleon: its contact model on the scene re-built from the
+   simulated poses, along the reached axis at the grasp's surface point, the TCP moved back by the gripping
+   step; F_z as the attachment's force limit);
 4. lifts by `lift_height_m` along world +z and holds `hold_s`, the executor watching for slip;
 5. succeeds when the planned object is held, its mass centre risen by at least `lift_height_m` -
    `lift_tolerance_m`; the held object is then removed from the world, the arm set back to its home
@@ -30,13 +32,12 @@ from pydantic import Field
 from biggrasp.config import Config
 from biggrasp.executor import Executor, Grasp, Grip
 from biggrasp.objects.model import ObjectModel
-from biggrasp.robots.collision import SceneCollision
 from biggrasp.robots.iiwa14 import RobotPlacement, ToolConfig
-from biggrasp.robots.kinematics import ArmKinematics, IKConfig
-from biggrasp.robots.motion import COLLISION, UNREACHABLE, ApproachPlan, MotionConfig, MotionFailure, plan_approach, plan_lift
+from biggrasp.robots.kinematics import IKConfig
+from biggrasp.robots.motion import COLLISION, UNREACHABLE, ApproachPlan, MotionConfig, MotionFailure, plan_lift
 from biggrasp.scene.scene import Scene
-from biggrasp.scene.settle import TABLE_THICKNESS_M
 from biggrasp.sim.executor import reached_pose
+from biggrasp.sim.reach import ArmReach
 from biggrasp.sim.world import SimConfig, SimWorld
 
 SUCCESS = "success"
@@ -145,21 +146,21 @@ class PickSimulation:
     parts_of : model -> convex pieces, the same the settle stage used (`ScenePipeline.collision_parts`).
     executor : the gripper in the simulation (a plugin's `biggrasp.executor.Executor`).
     config : robot, motions and physics.
+
+    Attributes
+    ----------
+    reach : the `ArmReach` every attempt is planned with (the arm's kinematics with the tool, the base
+        transform, the home posture the arm returns to, the collision model of the pile and the table).
+    world : the `SimWorld`.
     """
 
     def __init__(self, scene: Scene, parts_of: Callable[[ObjectModel], tuple[np.ndarray, ...]], executor: Executor, config: PickConfig | None = None) -> None:
         self.config = config or PickConfig()
         cfg = self.config
         self.executor = executor
-        self.parts_of = parts_of
         self.tool = cfg.tool if cfg.tool is not None else executor.tool
-        self.kinematics = ArmKinematics(self.tool, cfg.ik)
-        self.base_T = cfg.placement.base_T()
-        from biggrasp.sim.reach import home_configuration
-
-        self.q_home = home_configuration(self.kinematics, self.base_T, cfg.home_tcp_m)
-        self.world = SimWorld(scene, parts_of, self.tool, cfg.placement, self.q_home, cfg.sim)
-        self.collision = SceneCollision(self.kinematics, self.base_T, scene.table_size_m, TABLE_THICKNESS_M, cfg.collision_margin_m)
+        self.reach = ArmReach(self.tool, cfg, scene, parts_of)
+        self.world = SimWorld(scene, parts_of, self.tool, cfg.placement, self.reach.q_home, cfg.sim)
         executor.prepare(self.world)
 
     def scene(self) -> Scene:
@@ -196,9 +197,8 @@ class PickSimulation:
         collision checks, as an attempt starts with them); nothing moves. A `MotionFailure` says why the arm
         cannot make the grasp (`UNREACHABLE`, `COLLISION`)."""
         world = self.world
-        self.collision.set_objects({oid: self.parts_of(b.model) for oid, b in world.bodies.items()}, {oid: b.T() for oid, b in world.bodies.items()})
-        return plan_approach(self.kinematics, self.collision, world.q(), self.base_T, grasp.point, grasp.approach, grasp.depth_m, grasp.object_id,
-                             self.config.motion, closing_axis=grasp.closing_axis)
+        self.reach.place({oid: (b.model, b.T()) for oid, b in world.bodies.items()})
+        return self.reach.check(grasp.point, grasp.approach, grasp.depth_m, grasp.object_id, grasp.closing_axis, q_start=world.q())
 
     def pick(self, grasp: Grasp, plan: ApproachPlan | MotionFailure | None = None) -> PickResult:
         """Attempt `grasp` on the pile as it is now; the world is left ready for the next attempt.
@@ -259,7 +259,7 @@ class PickSimulation:
             tracking = max(tracking, done.max_tracking_error_rad)
             states.append(self._state(stage, start_sim))
         reached = world.tcp_T()
-        planned_grip = self.base_T @ plan.grip_T
+        planned_grip = self.reach.base_T @ plan.grip_T
         tcp_error = float(np.linalg.norm(reached[:3, 3] - planned_grip[:3, 3]))
         t1 = time.perf_counter()
         physics_before = world.physics_s
@@ -275,7 +275,7 @@ class PickSimulation:
         held = grip.target
         start_com = world.centre_of_mass(held)
         t2 = time.perf_counter()
-        lift = plan_lift(self.kinematics, world.q(), cfg.motion, self.base_T)
+        lift = plan_lift(self.reach.kinematics, world.q(), cfg.motion, self.reach.base_T)
         timings["planning"] += time.perf_counter() - t2
         if isinstance(lift, MotionFailure):
             self._reset(grip)
@@ -316,7 +316,7 @@ class PickSimulation:
     def _reset(self, grip: Grip | None) -> None:
         """The arm back at home (set, not simulated: it has lifted clear or never left), the gripper let go and
         opened, the pile given time to rest, objects that fell off the table removed."""
-        self.world.set_robot(self.q_home)
+        self.world.set_robot(self.reach.q_home)
         self.executor.release(self.world, grip)
         self.world.hold(self.config.settle_after_s)
         half = self.world.document.table_size_m / 2.0
