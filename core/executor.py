@@ -148,10 +148,10 @@ class Executor(Protocol):
           from the planned one by the arm's tracking error;
         - ``depth_m``: the depth of the grasp attempted (its `Grasp.depth_m`: the one this executor's `grasp`
           gave, or a planner's, such as a network's predicted step), metres, >= 0: how far past the grasp's
-          surface point, along -a, the TCP was sent. A gripper whose contact
-          model was evaluated at the surface point (a pad, a cup) evaluates it again ``depth_m`` back along
-          the reached approach from ``pose``, where the grasp's label was posed; a jaw whose simulated
-          fingers close where the arm brought them may ignore it.
+          surface point, along -a, the TCP was sent. A gripper whose contact model was evaluated at the
+          surface point (a pad, a cup) evaluates it again ``depth_m`` back along the reached approach from
+          ``pose``, where the grasp's label was posed; a jaw whose simulated fingers close where the arm
+          brought them may ignore it.
 
         It is passed positionally: ``grip(world, pose, depth_m)``.
         """
