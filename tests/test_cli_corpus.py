@@ -415,6 +415,7 @@ CASES: list[Case] = [
     c("plan", "--depth", "{d}/scene.json", "--gripper", "chameleon_dhef", contains="not a .npy file"),
     c("plan", "--scene", "{d}/no_such.json", "--planner", "oracle", "--gripper", "chameleon_dhef"),
     c("plan", "--scene", "{d}/scene.json", "--planner", "oracle", "--gripper", "bogus", contains="unknown gripper 'bogus'"),
+    c("plan", "--scene", "{d}/scene.json", "--gripper", "bogus", contains="unknown gripper 'bogus'"),
     c("plan", "--scene", "{d}/scene.json", "--planner", "oracle", "--gripper", "chameleon_dhef", "--top", "0"),
     c("plan", "--scene", "{d}/scene.json", "--planner", "random", "--gripper", "chameleon_dhef", "--seed", "-1"),
     # --- demo

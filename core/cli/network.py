@@ -244,6 +244,11 @@ def plan(
         raise ConfigError("give one input: --scene scene.json or --depth depth.npy")
     if planner in LABEL_PLANNERS and scene is None:
         raise ConfigError(f"--planner {planner} needs --scene (the simulator labels the scene)")
+    from biggrasp.plugin_manager import load_registry
+
+    registry = load_registry()
+    if gripper is not None:
+        registry.gripper(gripper)  # an unknown name is refused as such, not as a gripper without a shipped model
     if planner == "network" and checkpoint is None:
         from biggrasp.models import require_default_checkpoint
 
@@ -259,9 +264,6 @@ def plan(
     if gripper is None:
         raise ConfigError(f"--planner {planner} needs --gripper (or a --checkpoint)")
     T_world_robot = RobotPlacement().base_T()
-    from biggrasp.plugin_manager import load_registry
-
-    registry = load_registry()
     definition = registry.gripper(gripper)
     if scene is not None:
         from biggrasp.pipeline import PipelineConfig, ScenePipeline
