@@ -141,7 +141,7 @@ def test_planner_names():
         make_planner("bignet")
     with pytest.raises(NetworkError, match="no such checkpoint"):
         make_planner("bignet:no/such/model.safetensors")
-    with pytest.raises(ConfigError, match="unknown planner"):
+    with pytest.raises(ConfigError, match="unknown planner 'best'; choose from random, centroid, oracle, bignet \\(the gripper's shipped model\\) or bignet:CKPT"):
         make_planner("best")
 
 

@@ -36,7 +36,7 @@ def compare(
     pictures: Annotated[int, typer.Option("--pictures", help=f"side-by-side PNGs of the first N scenes (at most {MAX_PICTURES})", min=0, max=MAX_PICTURES)] = 3,
     device: Annotated[str, typer.Option("--device", help="Warp device: cpu or cuda")] = "cpu",
     pick: Annotated[bool, typer.Option("--pick", help="compare picking instead: every gripper x planner clears the same piles in the simulation")] = False,
-    planners: Annotated[str, typer.Option("--planners", help="with --pick: comma-separated planners (random, centroid, oracle)")] = "centroid",
+    planners: Annotated[str, typer.Option("--planners", help="with --pick: comma-separated planners (random, centroid, oracle, bignet or bignet:CKPT)")] = "centroid",
     layout: Annotated[str, typer.Option("--layout", help="with --pick: isolated or stacked")] = "stacked",
     rounds: Annotated[int, typer.Option("--rounds", help="with --pick: piles per cell; round r is scene seed --seed + r", min=1, max=100000)] = 5,
     objects_per_round: Annotated[int, typer.Option("--objects-per-round", help="with --pick: objects in each pile", min=1, max=20)] = 5,

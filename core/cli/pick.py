@@ -84,7 +84,7 @@ def run_cell(config, workers: int, recorder, status=None, label: str = "") -> tu
 def pick(
     gripper: Annotated[str, typer.Option("--gripper", help="registered gripper (see 'biggrasp plugins')")],
     out_dir: Annotated[Path, typer.Option("--out", help="output folder: pick.json (rates and every attempt) and pick.mcap (the run record)")],
-    planner: Annotated[str, typer.Option("--planner", help="random, centroid, oracle (the simulator's own labels) or bignet:CKPT (a trained checkpoint of the same gripper)")] = "centroid",
+    planner: Annotated[str, typer.Option("--planner", help="random, centroid, oracle (the simulator's own labels), bignet (the gripper's shipped model) or bignet:CKPT (a trained checkpoint of the same gripper)")] = "centroid",
     approach: Annotated[Optional[str], typer.Option("--approach", help="bignet only: the approach axis from the network's direction map ('network') or the depth image's surface normal at the chosen pixel ('depth'; the default for heads that predict a direction and no yaw)")] = None,
     objects: ObjectsPickOpt = "builtin",
     layout: LayoutOpt = "stacked",

@@ -276,4 +276,4 @@ def make_planner(spec: str, gripper: str | None = None, registry=None, approach:
         from biggrasp.render.depth_normals import ApproachConfig
 
         return BigNetPlanner(argument, gripper, ApproachConfig() if approach is None else ApproachConfig.parse({"source": approach}))
-    raise ConfigError(f"unknown planner {spec!r}; choose from random, centroid, oracle, bignet:CKPT")
+    raise ConfigError(f"unknown planner {spec!r}; choose from random, centroid, oracle, bignet (the gripper's shipped model) or bignet:CKPT")
