@@ -34,6 +34,9 @@ def init_warp() -> bool:
     """
     import warp as wp
 
+    # Warp's start-up banner ("Warp 1.20.1 initialized: ...") goes to stdout at the default log level; commands
+    # whose first Warp call comes before any kernel module is imported (generate) printed it in their output.
+    wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
     sys.stderr.flush()
     try:
         saved = os.dup(2)

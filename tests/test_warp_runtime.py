@@ -37,3 +37,15 @@ def test_pipeline_config_refuses_a_misspelt_device():
     with pytest.raises(ConfigError, match="PipelineConfig.device: device 'bogus': expected"):
         PipelineConfig.parse({"device": "bogus"})
     assert PipelineConfig.parse({"device": "cuda:1"}).device == "cuda:1"  # spelling only: a config may name another machine's GPU
+
+
+def test_starting_warp_prints_no_banner_on_stdout():
+    import subprocess
+    import sys
+
+    # A fresh process: the banner shows only when init_warp is the first Warp call, before any kernel module
+    # (which lowers Warp's log level on import) is loaded, as in `biggrasp generate`.
+    done = subprocess.run([sys.executable, "-c", "from biggrasp.warp_runtime import init_warp; init_warp(); print('done')"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout == "done\n"
