@@ -19,10 +19,11 @@ this with the same functions and give the same results bit for bit:
   per-ray results live in scratch arrays whose last index is the column j C + g (ray j, grasp g of a
   chunk of C), so the 32 threads of a warp walk one ray of 32 neighbouring grasps and touch consecutive
   words. Only `_sample_kernel` looks the height field up, and the walks keep only the chain's scalars:
-  built for sm_90 (ptxas, `benchmarks/cuda_build.py`, no GPU needed) the sampling kernel takes 120
-  registers and the two walks 72 and 72, none spilling, where the walks that also took their samples took
+  built for sm_90 (ptxas, `benchmarks/cuda_build.py`, no GPU needed) and uncapped, the sampling kernel took
+  120 registers and the two walks 72 and 72, none spilling, where the walks that also took their samples took
   204 and 234, and the single kernel before the split layout 255 registers and 5,208 bytes of stack with
-  3,100 bytes of spill stores.
+  3,100 bytes of spill stores. They are now capped at `SPLIT_MAX_REGISTERS` (below), the sampling kernel
+  spilling about 270 bytes a thread, which more resident warps repay.
 - ``fused`` (the default on the CPU, whose launches run their threads one after another), one thread per
   grasp: it takes every ray's samples under the head first (`_head_scan`), so the first touch, the face level
   and the target, then walks its rays in turn once, from that face, and joins each pair of chains as soon as
