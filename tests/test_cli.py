@@ -43,6 +43,24 @@ def test_scene_writes_a_document_and_its_record(scene_and_view):
     assert [m.data["message"] for m in record.messages(["/events"])] == ["scene generated"]
 
 
+def test_a_record_of_another_command_is_not_replaced_by_a_default_record_name(scene_and_view, tmp_path):
+    """scene --out s.json writes s.mcap; render s.json --out s.npz would write its record there too. It is
+    refused with the way out named, the scene's record is kept, and --record or a second run of scene goes on."""
+    scene = tmp_path / "s.json"
+    assert biggrasp("scene", "--out", str(scene), "--seed", "5", "--settle", "none").returncode == 0
+    before = (tmp_path / "s.mcap").read_bytes()
+    refused = biggrasp("render", str(scene), "--out", str(tmp_path / "s.npz"))
+    assert refused.returncode == 2
+    assert "holds the run record of 'scene'" in refused.stderr and "--record" in refused.stderr, refused.stderr
+    assert (tmp_path / "s.mcap").read_bytes() == before and not (tmp_path / "s.npz").exists()
+    chosen = biggrasp("render", str(scene), "--out", str(tmp_path / "s.npz"), "--record", str(tmp_path / "render.mcap"))
+    assert chosen.returncode == 0, chosen.stderr
+    assert RunRecord(tmp_path / "render.mcap").info()["command"] == "render"
+    again = biggrasp("scene", "--out", str(scene), "--seed", "6", "--settle", "none")  # its own record is replaced
+    assert again.returncode == 0, again.stderr
+    assert RunRecord(tmp_path / "s.mcap").info()["seed"] == 6
+
+
 def test_render_writes_maps_a_picture_and_a_record(scene_and_view):
     with np.load(scene_and_view / "view.npz") as data:
         assert data["depth"].shape == (240, 240) and data["depth"].dtype == np.float32

@@ -101,7 +101,7 @@ def scene(
     from biggrasp.record.topics import log_scene
 
     check_output_file(out_path, "--out")
-    record, record_option = _run_record(record, out_path)
+    record, record_option = _run_record(record, out_path, "scene")
     check_distinct_files({"--out": out_path, record_option: record})
     cfg = _pipeline_config(scenario, objects, config, settle=settle)
     with Recorder(record, command="scene", config=cfg.model_dump(mode="json"), seed=seed, argv=sys.argv) as rec:
@@ -138,7 +138,7 @@ def render(
 
     check_npz_file(out_path, "--out")
     check_picture_file(png, "--png")
-    record, record_option = _run_record(record, out_path)
+    record, record_option = _run_record(record, out_path, "render")
     check_distinct_files({"--out": out_path, "--png": png, record_option: record}, {"the scene document": scene_path})
     check_device(device)
     document = SceneDocument.load(scene_path)
@@ -171,11 +171,26 @@ def render(
     out.print(f"{out_path}: {view.shape[1]} x {view.shape[0]} px, {int(view.mask.sum())} object pixels; record {record}" + (f"; picture {png}" if png else ""))
 
 
-def _run_record(record: Path | None, out_path: Path) -> tuple[Path, str]:
+def _run_record(record: Path | None, out_path: Path, command: str) -> tuple[Path, str]:
     """The run record's path (`--record`, else `--out` with the suffix .mcap), checked as an output, and what
-    messages call it."""
-    what = "--record" if record is not None else "the run record (--out with the suffix .mcap)"
-    return check_output_file(record or out_path.with_suffix(".mcap"), "--record"), what
+    messages call it. The default path is refused where it holds the record of another command (``scene
+    --out s.json`` then ``render s.json --out s.npz`` would both write s.mcap): a record is not lost to a name
+    the user never gave; the same command's record of an earlier run is replaced, as its output is."""
+    if record is not None:
+        return check_output_file(record, "--record"), "--record"
+    path = check_output_file(out_path.with_suffix(".mcap"), "--record")
+    if path.is_file():
+        from biggrasp.errors import RecordError
+        from biggrasp.record import RunRecord
+
+        try:
+            other = str(RunRecord(path).info().get("command", ""))
+        except RecordError:
+            other = ""  # not a readable record: no run's record is lost
+        if other and other != command:
+            raise ConfigError(f"{path} holds the run record of '{other}', which this {command}'s record (--out with the suffix "
+                              f".mcap) would replace: give --record PATH or another --out")
+    return path, "the run record (--out with the suffix .mcap)"
 
 
 GripperOpt = Annotated[str, typer.Option("--gripper", help="registered gripper (see 'biggrasp plugins')")]
@@ -317,7 +332,7 @@ def label(
 
     check_npz_file(out_path, "--out")
     check_picture_file(png, "--png")
-    record, record_option = _run_record(record, out_path)
+    record, record_option = _run_record(record, out_path, "label")
     check_distinct_files({"--out": out_path, "--png": png, record_option: record}, {"the scene document": scene_path})
     check_device(device)
     document = SceneDocument.load(scene_path)
