@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from biggrasp.errors import ConfigError
 from biggrasp.files import save_npz
 
 log = logging.getLogger(__name__)
@@ -31,5 +32,9 @@ def load_arrays(path: Path, names: tuple[str, ...]) -> dict[str, np.ndarray] | N
 def save_arrays(path: Path, **arrays: np.ndarray) -> None:
     """Write `arrays` to the .npz at `path` atomically (`biggrasp.files.save_npz`: write, then rename), zip-compressed,
     readable by every user (mode 0644: a cache shared by several users' workers)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except FileNotFoundError as err:  # a parent that cannot hold folders (e.g. under /proc): the setting's fault
+        raise ConfigError(f"the cache folder {path.parent} cannot be created ({err.strerror}: {err.filename}); "
+                          "set $BIGGRASP_CACHE_DIR or the object set's cache_dir to a folder that can be written") from None
     save_npz(path, arrays, mode=0o644)

@@ -78,6 +78,22 @@ def test_a_cache_entry_write_that_fails_midway_keeps_the_old_entry_and_leaves_no
     assert load_arrays(path, ("a",))["a"].tolist() == [0, 1, 2] and os.listdir(path.parent) == ["entry.npz"]
 
 
+def test_a_cache_folder_that_cannot_be_created_is_named_as_a_setting_to_change(tmp_path, monkeypatch):
+    """mkdir under a parent that holds no folders (/proc on Linux) fails with ENOENT: a configuration error
+    naming the folder and the settings, not a crash."""
+    from pathlib import Path
+
+    from biggrasp.disk_cache import save_arrays
+    from biggrasp.errors import ConfigError
+
+    def refuse(self, *args, **kwargs):
+        raise FileNotFoundError(2, "No such file or directory", str(self))
+
+    monkeypatch.setattr(Path, "mkdir", refuse)
+    with pytest.raises(ConfigError, match=r"the cache folder .*poses cannot be created .*BIGGRASP_CACHE_DIR"):
+        save_arrays(tmp_path / "poses" / "entry.npz", a=np.arange(3))
+
+
 def test_cache_entries_are_readable_by_every_user_whatever_the_umask(tmp_path):
     from biggrasp.disk_cache import save_arrays
 
