@@ -86,6 +86,14 @@ def _sample_kernel(f: FieldArrays, points: wp.array(dtype=wp.vec2), height: wp.a
     gy[i] = sy
 
 
+def assert_warp_samples_equal(field: HeightField, points: np.ndarray, ref) -> None:
+    """The Warp sampler at `points` (N, 2) gives `ref` (`field.sample_slope(points)`) bit for bit."""
+    outs = [wp.zeros(len(points), dtype=float), wp.zeros(len(points), dtype=wp.int32), wp.zeros(len(points), dtype=float), wp.zeros(len(points), dtype=float)]
+    wp.launch(_sample_kernel, dim=len(points), inputs=[field.kernel_arrays("cpu"), wp.array(points, dtype=wp.vec2)], outputs=outs, device="cpu")
+    for name, mine, theirs in zip(("height", "owner", "dh/dx", "dh/dy"), ref, outs):
+        assert np.array_equal(mine, theirs.numpy()), name
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_warp_sampler_equals_numpy_bit_for_bit(seed: int) -> None:
     """Random blocky fields with random wall fractions (saddles included), points inside and around."""
@@ -105,10 +113,7 @@ def test_warp_sampler_equals_numpy_bit_for_bit(seed: int) -> None:
     points = rng.uniform(-0.011, 0.021, (100_000, 2)).astype(np.float32)
     ref = field.sample_slope(points)
     wp.init()
-    outs = [wp.zeros(len(points), dtype=float), wp.zeros(len(points), dtype=wp.int32), wp.zeros(len(points), dtype=float), wp.zeros(len(points), dtype=float)]
-    wp.launch(_sample_kernel, dim=len(points), inputs=[field.kernel_arrays("cpu"), wp.array(points, dtype=wp.vec2)], outputs=outs, device="cpu")
-    for name, mine, theirs in zip(("height", "owner", "dh/dx", "dh/dy"), ref, outs):
-        assert np.array_equal(mine, theirs.numpy()), name
+    assert_warp_samples_equal(field, points, ref)
 
 
 @pytest.mark.parametrize("shape", [(1, 1), (1, 7), (7, 1), (2, 2), (3, 9)])
@@ -124,10 +129,7 @@ def test_warp_sampler_equals_numpy_on_grids_one_or_two_cells_wide(shape: tuple[i
     field = HeightField(height, owner, np.array([0.0, 0.0]), CELL_M, wall_x, wall_y)
     points = rng.uniform(-0.2 * CELL_M, (np.array([nx, ny]) - 0.8) * CELL_M, (5_000, 2)).astype(np.float32)
     ref = field.sample_slope(points)
-    outs = [wp.zeros(len(points), dtype=float), wp.zeros(len(points), dtype=wp.int32), wp.zeros(len(points), dtype=float), wp.zeros(len(points), dtype=float)]
-    wp.launch(_sample_kernel, dim=len(points), inputs=[field.kernel_arrays("cpu"), wp.array(points, dtype=wp.vec2)], outputs=outs, device="cpu")
-    for name, mine, theirs in zip(("height", "owner", "dh/dx", "dh/dy"), ref, outs):
-        assert np.array_equal(mine, theirs.numpy()), name
+    assert_warp_samples_equal(field, points, ref)
 
 
 def test_outside_the_grid_reads_the_table_plane_and_no_owner() -> None:
