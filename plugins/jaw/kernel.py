@@ -53,8 +53,10 @@ class JawGrasps:
         point where there are no two contacts).
     offset_m : (G,) float32, how far the +x finger's contact lies from the -x finger's across the fingers
         (along the frame's y axis; 0 for contacts facing each other, or without both).
-    antipodal : (G,) float32, the smaller cosine between the line joining the contacts and a contact normal
-        (1 for contacts facing each other; antipodal where >= 1 / sqrt(1 + μ²)).
+    antipodal : (G,) float32, the smaller of the two contacts' cosines by the spec's `antipodal_test` (with
+        'squeezed', between a contact normal and the closing axis once the object has turned; with
+        'contact_line', between the line joining the contacts and a contact normal): 1 for contacts facing
+        each other, antipodal where >= 1 / sqrt(1 + μ²).
     quality : (G,) float32 wrench resistance in [0, 1) (`quality.launch_jaw_quality`), or None where the call
         was given no object loads.
     """
@@ -88,6 +90,7 @@ class _Jaw:
     close_steps: int
     close_bisections: int
     slope_rise: float
+    squeezed: int
     contact_tol: float
     cos_limit: float
     dt: float
@@ -155,6 +158,31 @@ def _close(f: FieldArrays, jaw: _Jaw, o: wp.vec3, x: wp.vec3, y: wp.vec3, a: wp.
     return 0.0, -1, 0
 
 
+@wp.func
+def _half_turn(a: float, b: float):
+    """tan((atan a + atan b) / 2) without trigonometry (the half-angle tangent sin / (1 + cos)), so that the
+    NumPy reference rounds the same."""
+    root = wp.sqrt((1.0 + a * a) * (1.0 + b * b))
+    return (a + b) / (root + 1.0 - a * b)
+
+
+@wp.func
+def _edge_turn(reach: _lines, owner: _lines, width_w: wp.array(dtype=float), jb: int, nw: int, ob: float):
+    """The slope across the finger, d(reach)/dw, of the face a finger touches at line jb: one-sided from the
+    next line in where the contact is on an edge line of the finger (0 or nw - 1) and that line touches the same
+    object; 0 otherwise (a contact inside the finger is the face's outermost point, whose normal is the closing axis)."""
+    k = int(-1)
+    if jb == 0:
+        k = 1
+    elif jb == nw - 1:
+        k = nw - 2
+    if k < 0:
+        return 0.0
+    if reach[k] < 0.0 or owner[k] != ob:
+        return 0.0
+    return (reach[jb] - reach[k]) / (width_w[jb] - width_w[k])
+
+
 @wp.kernel
 def _jaw_kernel(
     f: FieldArrays,
@@ -217,6 +245,8 @@ def _jaw_kernel(
         w_minus = float(0.0)
         r_plus = float(0.0)
         r_minus = float(0.0)
+        t_plus = float(0.0)
+        t_minus = float(0.0)
         both = int(1)
         for side in range(2):
             sigma = 1.0 - 2.0 * float(side)
@@ -224,9 +254,11 @@ def _jaw_kernel(
             jb = int(-1)
             ob = int(-1)
             reach = _lines()
+            owner = _lines()
             for j in range(nw):
                 uc, oc, hit = _close(f, jaw, o, x, y, a, sigma, width_w[j], tip)
                 reach[j] = -1.0
+                owner[j] = float(oc)
                 if hit == 1:
                     reach[j] = uc
                 if hit == 1 and uc > best:
@@ -234,6 +266,7 @@ def _jaw_kernel(
                     jb = j
                     ob = oc
             ratio = float(_STEEP)
+            turn = float(0.0)
             wb = float(0.0)
             if jb < 0:
                 failure = failure | _NO_CONTACT
@@ -252,22 +285,34 @@ def _jaw_kernel(
                 u2, o2, hit2 = _close(f, jaw, o, x, y, a, sigma, width_w[jb], tip + jaw.slope_rise)
                 if hit2 == 1:
                     ratio = wp.max((best - u2) / jaw.slope_rise, 0.0)
+                if jaw.squeezed == 1:
+                    turn = _edge_turn(reach, owner, width_w, jb, nw, float(ob))
             if side == 0:
                 u_plus = best
                 w_plus = wb
                 r_plus = ratio
+                t_plus = turn
             else:
                 u_minus = best
                 w_minus = wb
                 r_minus = ratio
+                t_minus = turn
         if both == 1:
             du = u_plus + u_minus
             dw = w_plus - w_minus
             dist = wp.sqrt(du * du + dw * dw)
             if dist > 0.0:
-                c_plus = du / (dist * wp.sqrt(1.0 + r_plus * r_plus))
-                c_minus = du / (dist * wp.sqrt(1.0 + r_minus * r_minus))
-                antipodal = wp.min(c_plus, c_minus)
+                if jaw.squeezed == 1:
+                    # the squeeze turns the object about the approach until its contacts face each other
+                    # along the closing axis, each face turned by half their relative turn
+                    half = _half_turn(t_plus, t_minus)
+                    c_plus = 1.0 / wp.sqrt(1.0 + half * half + r_plus * r_plus)
+                    c_minus = 1.0 / wp.sqrt(1.0 + half * half + r_minus * r_minus)
+                    antipodal = wp.min(c_plus, c_minus)
+                else:
+                    c_plus = du / (dist * wp.sqrt(1.0 + r_plus * r_plus))
+                    c_minus = du / (dist * wp.sqrt(1.0 + r_minus * r_minus))
+                    antipodal = wp.min(c_plus, c_minus)
             if antipodal < jaw.cos_limit:
                 failure = failure | _NOT_ANTIPODAL
             width = du
@@ -293,6 +338,7 @@ def jaw_struct(spec: JawSpec) -> _Jaw:
     jaw.close_steps = spec.close_steps
     jaw.close_bisections = spec.close_bisections
     jaw.slope_rise = spec.slope_rise_m
+    jaw.squeezed = int(spec.antipodal_test == "squeezed")
     jaw.contact_tol = float(np.float32(spec.contact_tolerance_m))
     jaw.cos_limit = float(np.float32(1.0 / np.sqrt(1.0 + spec.friction**2)))
     jaw.dt = spec.line_step_m

@@ -72,6 +72,19 @@ def _close(fr: _Frames, spec: JawSpec, lanes: np.ndarray, sigma: np.float32, w: 
     return contact, owner, hit
 
 
+def _edge_turn(reach: np.ndarray, owner: np.ndarray, width_w: np.ndarray, jb: np.ndarray, ob: np.ndarray) -> np.ndarray:
+    """`kernel._edge_turn` for M grasps: reach and owner (J, M), jb and ob (M,), float32 (M,)."""
+    nw, m = reach.shape
+    cols = np.arange(m)
+    k = np.where(jb == 0, 1, np.where(jb == nw - 1, nw - 2, -1))
+    kk = np.maximum(k, 0)
+    jj = np.maximum(jb, 0)
+    usable = (k >= 0) & (reach[kk, cols] >= _F32(0.0)) & (owner[kk, cols] == ob)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope = ((reach[jj, cols] - reach[kk, cols]) / (width_w[jj] - width_w[kk])).astype(_F32)
+    return np.where(usable, slope, _F32(0.0)).astype(_F32)
+
+
 def evaluate_jaws_reference(heightfield: HeightField, points: np.ndarray, rotation: np.ndarray, spec: JawSpec) -> JawGrasps:
     """`kernel.evaluate_jaws` in NumPy."""
     p, x, y, a = frame_arrays(points, rotation)
@@ -111,9 +124,11 @@ def evaluate_jaws_reference(heightfield: HeightField, points: np.ndarray, rotati
             jb = np.full(m, -1, np.int64)
             ob = np.full(m, -1, np.int32)
             reach = np.full((len(width_w), m), _F32(-1.0), _F32)
+            owner = np.full((len(width_w), m), -1, np.int32)
             for j, w in enumerate(width_w):
                 uc, oc, hit = _close(fr, spec, lanes, sigma, np.full(m, w, _F32), tip[lanes])
                 reach[j] = np.where(hit, uc, _F32(-1.0))
+                owner[j] = oc
                 better = hit & (uc > best)
                 best = np.where(better, uc, best)
                 jb = np.where(better, j, jb)
@@ -138,14 +153,20 @@ def evaluate_jaws_reference(heightfield: HeightField, points: np.ndarray, rotati
                 u2, _, hit2 = _close(fr, spec, lanes[some], sigma, w_first[some], level)
                 r = np.maximum((best[some] - u2) / _F32(spec.slope_rise_m), _F32(0.0)).astype(_F32)
                 ratio[some] = np.where(hit2, r, ratio[some])
-            found[side] = (best, wb, ratio)
-        (u_plus, w_plus, r_plus), (u_minus, w_minus, r_minus) = found[0], found[1]
+            found[side] = (best, wb, ratio, _edge_turn(reach, owner, width_w, jb, ob))
+        (u_plus, w_plus, r_plus, t_plus), (u_minus, w_minus, r_minus, t_minus) = found[0], found[1]
         du = (u_plus + u_minus).astype(_F32)
         dw = (w_plus - w_minus).astype(_F32)
         dist = np.sqrt(du * du + dw * dw).astype(_F32)
         with np.errstate(divide="ignore", invalid="ignore"):
-            c_plus = du / (dist * np.sqrt(_F32(1.0) + r_plus * r_plus))
-            c_minus = du / (dist * np.sqrt(_F32(1.0) + r_minus * r_minus))
+            if spec.antipodal_test == "squeezed":
+                root = np.sqrt((_F32(1.0) + t_plus * t_plus) * (_F32(1.0) + t_minus * t_minus))
+                half = ((t_plus + t_minus) / (root + _F32(1.0) - t_plus * t_minus)).astype(_F32)
+                c_plus = _F32(1.0) / np.sqrt(_F32(1.0) + half * half + r_plus * r_plus)
+                c_minus = _F32(1.0) / np.sqrt(_F32(1.0) + half * half + r_minus * r_minus)
+            else:
+                c_plus = du / (dist * np.sqrt(_F32(1.0) + r_plus * r_plus))
+                c_minus = du / (dist * np.sqrt(_F32(1.0) + r_minus * r_minus))
         anti = np.where(both & (dist > 0), np.minimum(c_plus, c_minus), _F32(0.0)).astype(_F32)
         cos_limit = _F32(1.0 / np.sqrt(1.0 + spec.friction**2))
         fail |= np.where(both & (anti < cos_limit), NOT_ANTIPODAL, 0).astype(np.int32)

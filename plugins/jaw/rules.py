@@ -10,7 +10,7 @@ FINGERS_BLOCKED = 2  # the open fingers cannot get min_depth below the grasp poi
 PALM = 4  # something between the fingers reaches the palm
 NO_CONTACT = 8  # a finger closes to the centre without touching
 OTHER_OBJECT = 16  # a finger touches another object than the target
-NOT_ANTIPODAL = 32  # the line between the contacts leaves a friction cone
+NOT_ANTIPODAL = 32  # a contact normal leaves its friction cone (`JawSpec.antipodal_test`)
 FAILURES = {NO_TARGET: "no target", FINGERS_BLOCKED: "fingers blocked", PALM: "palm collision", NO_CONTACT: "no contact",
             OTHER_OBJECT: "other object", NOT_ANTIPODAL: "not antipodal"}
 ALL_FAILURES = 63

@@ -39,6 +39,10 @@ class JawSpec(Config):
     palm_samples: int = Field(9, ge=2, le=64, description="samples along the closing axis of the region between the fingers")
     close_step_m: float = Field(0.001, gt=1.0e-5, le=0.01, description="step of a closing finger before its contact is bisected, metres")
     close_bisections: int = Field(5, ge=0, le=30, description="halvings of the step that holds a contact (1 mm / 32)")
+    antipodal_test: Literal["squeezed", "contact_line"] = Field(
+        "squeezed", description="'squeezed': the object turns about the approach until its contacts face each other, and each face's "
+        "remaining turn (half the faces' relative turn, from their slope where a finger touches with its edge) and tilt must lie in the "
+        "friction cone; 'contact_line': the line joining the contacts must lie in both cones, with the faces' tilt only (the model before)")
     slope_rise_m: float = Field(0.001, gt=0.0, le=0.02, description="the surface's tilt at a contact: where a finger closing this much higher touches, metres")
     line_step_m: float = Field(0.002, gt=1.0e-5, le=0.01, description="step of the search along a tilted approach axis, metres")
     line_steps: int = Field(30, ge=1, le=1000, description="steps up or down before that search gives up")
