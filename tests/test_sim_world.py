@@ -92,3 +92,42 @@ def test_a_settled_pile_stands_in_the_picking_world(registry, pose_cache):
             total += 1
             moved += np.linalg.norm(np.asarray(after.centre_of_mass_m) - np.asarray(before.centre_of_mass_m)) > 0.005
     assert total > 20 and moved / total <= 0.05
+
+
+def test_a_pile_at_rest_takes_one_window_of_the_rest_test(pile):
+    scene, parts = pile
+    world = SimWorld(scene, parts, ToolConfig(), RobotPlacement(), REST_POSTURE)
+    physics = world.config.physics
+    assert world.come_to_rest(2.0)
+    window = int(np.ceil(physics.rest_duration_s / physics.timestep_s - 1e-9))
+    assert world.time_s == pytest.approx(window * physics.timestep_s)
+
+
+def test_a_pushed_object_is_waited_for_until_it_rests(pile):
+    scene, parts = pile
+    world = SimWorld(scene, parts, ToolConfig(), RobotPlacement(), REST_POSTURE)
+    physics = world.config.physics
+    window_s = np.ceil(physics.rest_duration_s / physics.timestep_s - 1e-9) * physics.timestep_s
+    can = world.bodies[1]
+    can.body.set_linear_velocity(np.array([0.0, 1.0, 0.0], dtype=np.float32))  # slides towards the free +y side
+    assert not world.come_to_rest(0.02)  # still sliding after a short limit
+    start, t_start = world.centre_of_mass(1), world.time_s
+    assert world.come_to_rest(3.0)
+    assert world.time_s - t_start > 1.5 * window_s  # more than the one window a pile at rest takes
+    assert np.linalg.norm(world.centre_of_mass(1)[:2] - start[:2]) > 0.02  # it slid on while waited for
+    assert np.linalg.norm(np.asarray(can.body.linear_velocity)) < physics.rest_linear_speed_m_s
+
+
+def test_an_object_falling_off_the_table_is_not_waited_for(pile):
+    scene, parts = pile
+    world = SimWorld(scene, parts, ToolConfig(), RobotPlacement(), REST_POSTURE)
+    cube = world.bodies[2]
+    T = cube.T()
+    T[:3, 3] = (world.document.table_size_m, 0.0, -0.2)  # beside and below the table: it falls for ever
+    from biggrasp.scene.settle import _sapien_pose
+
+    cube.entity.set_pose(_sapien_pose(T))
+    physics = world.config.physics
+    assert world.come_to_rest(2.0)
+    window = int(np.ceil(physics.rest_duration_s / physics.timestep_s - 1e-9))
+    assert world.time_s == pytest.approx(window * physics.timestep_s)

@@ -62,10 +62,14 @@ def _pose_messages(attempt: dict, start_ns: int) -> list[tuple[int, dict, Any]]:
     for k, state in enumerate(states):
         frames = [(WORLD_FRAME, f"object_{oid}", np.asarray(T)) for oid, T in state["objects"].items()]
         rows.append((_stamp(start_ns, state["time_s"]), 0, k, {"stage": state["stage"], "time_s": state["time_s"], "position_rad": state["q"]}, frames))
-    for k, sample in enumerate(attempt.get("samples") or []):
+    samples = attempt.get("samples") or []
+    for k, sample in enumerate(samples):
         children = list(sample["link_names"]) + [f"object_{oid}" for oid in sample["object_ids"]]
         poses = np.concatenate([np.asarray(sample["links"], dtype=np.float64).reshape(-1, 7), np.asarray(sample["objects"], dtype=np.float64).reshape(-1, 7)])
-        data = {"stage": stage_of(sample["time_s"], states), "sample": k, "time_s": sample["time_s"],
+        # the last sample is the attempt's end, even where the stage before ended at the same instant (a pile
+        # emptied by the attempt has nothing left to come to rest)
+        stage = states[-1]["stage"] if states and k == len(samples) - 1 else stage_of(sample["time_s"], states)
+        data = {"stage": stage, "sample": k, "time_s": sample["time_s"],
                 "position_rad": [float(v) for v in sample["q"]]}
         rows.append((_stamp(start_ns, sample["time_s"]), 1, k, data, (children, poses)))
     rows.sort(key=lambda r: r[:3])

@@ -56,6 +56,7 @@ class PickBenchmarkConfig(Config):
     spec: dict = Field(default_factory=dict, description="gripper spec overrides (SI units)")
     replans: int = Field(3, ge=0, le=50, description="grasps the arm's motion planner may turn down (unreachable, colliding approach) before each attempt, the planner asked again each time (0: every chosen grasp is attempted)")
     sample_s: float | None = Field(0.2, gt=0.0, le=10.0, description="the arm and the pile are sampled this often per attempt for the record, simulated seconds (`PickConfig.sample_s`; None: stage ends only)")
+    settle_after_s: float = Field(5.0, ge=0.0, le=10.0, description="after an attempt the pile is simulated until it is at rest, at most this long, seconds (`PickConfig.settle_after_s`)")
 
     def pipeline_config(self):
         """The scene pipeline of the piles: scenario s1's table and camera, N objects, the layout's stacking."""
@@ -117,7 +118,7 @@ def run_round(config: PickBenchmarkConfig, index: int) -> dict:
     model = make_contact_model(definition, spec, config.device)
     executor = make_executor(definition, spec)
     result = declutter_round(pipeline, scene, model, executor, make_planner(config.planner, config.gripper, registry, config.approach), seed,
-                             PickConfig(sample_s=config.sample_s), max_attempts=config.max_attempts, replans=config.replans)
+                             PickConfig(sample_s=config.sample_s, settle_after_s=config.settle_after_s), max_attempts=config.max_attempts, replans=config.replans)
     from biggrasp.sim.pick import _json_ready
 
     attempts = [{"labelled": a.labelled, "depth": a.depth, "samples": a.result.samples,

@@ -15,7 +15,8 @@ sequence of `pick` calls on one world; `pick_once` is one attempt on a fresh wor
 4. lifts by `lift_height_m` along world +z and holds `hold_s`, the executor watching for slip;
 5. succeeds when the planned object is held, its mass centre risen by at least `lift_height_m` -
    `lift_tolerance_m`; the held object is then removed from the world, the arm set back to its home
-   posture and the pile given `settle_after_s` to come to rest.
+   posture and the pile simulated until it is at rest again (the settle stage's rest test), for at most
+   `settle_after_s`.
 
 Every attempt ends in a `PickResult` whose ``reason`` is one of `REASONS`.
 """
@@ -62,7 +63,9 @@ class PickConfig(Config):
     home_tcp_m: tuple[float, float, float] = Field((-0.15, 0.0, 0.40), description="TCP position of the home posture, world metres (tool pointing down)")
     hold_s: float = Field(1.0, ge=0.0, le=10.0, description="how long the lifted object must stay held, seconds")
     lift_tolerance_m: float = Field(0.02, ge=0.0, le=0.1, description="success needs the mass centre risen by at least lift_height_m minus this, metres")
-    settle_after_s: float = Field(0.2, ge=0.0, le=5.0, description="simulated time the pile is given after an attempt, seconds")
+    # 5 s: a can rolling to the table's edge after an attempt took 3.2 s to leave it (a 2 s limit left it to roll
+    # off under the next grasp); a pile at rest costs one rest window (docs/picking.md, "The pile comes to rest").
+    settle_after_s: float = Field(5.0, ge=0.0, le=10.0, description="after an attempt the pile is simulated until it is at rest (`SimWorld.come_to_rest`), at most this long, seconds")
     collision_margin_m: float = Field(0.002, ge=0.0, le=0.05, description="planned motions keep this far from the scene, metres")
     # 0.2 s: an attempt of about 6 s gives about 30 samples, a 5 frames per second replay animation; sampling and
     # recording everything took 2.83 % of a 3-pile pick run (benchmarks/bench_replay.py; 3.35 % at 0.1 s).
@@ -315,10 +318,10 @@ class PickSimulation:
 
     def _reset(self, grip: Grip | None) -> None:
         """The arm back at home (set, not simulated: it has lifted clear or never left), the gripper let go and
-        opened, the pile given time to rest, objects that fell off the table removed."""
+        opened, the pile simulated until it is at rest, objects that fell off the table removed."""
         self.world.set_robot(self.reach.q_home)
         self.executor.release(self.world, grip)
-        self.world.hold(self.config.settle_after_s)
+        self.world.come_to_rest(self.config.settle_after_s)
         half = self.world.document.table_size_m / 2.0
         for oid in list(self.world.bodies):
             com = self.world.centre_of_mass(oid)

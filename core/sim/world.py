@@ -31,7 +31,7 @@ from biggrasp.scene.scene import Scene
 
 # The settle stage's own construction of the pile's bodies and of the scene with its table, reused so
 # that both simulations are the same physics (no copy to drift apart).
-from biggrasp.scene.settle import SettleConfig, _Body, _matrix, _physx_scene, _sapien_pose
+from biggrasp.scene.settle import SettleConfig, _Body, _matrix, _PileState, _physx_scene, _sapien_pose
 
 ROBOT_COLLISION_GROUPS = [1, 1, 1 << 30, 0]  # shapes sharing a bit of the third group never collide: no robot self-collision
 
@@ -183,6 +183,31 @@ class SimWorld:
                 if stopped:
                     return stopped
         return ""
+
+    def come_to_rest(self, limit_s: float) -> bool:
+        """Keep the arm on its targets until every object on the table is at rest, for at most `limit_s`
+        simulated seconds; whether the pile came to rest.
+
+        At rest is the settle stage's test (`SettleConfig`): over a window of `rest_duration_s`, every mass
+        centre moved less than `rest_linear_speed_m_s` times the window and turned less than
+        `rest_angular_speed_rad_s` times it. Windows follow each other from now on, so a pile already at
+        rest costs one window (the last one shorter where `limit_s` ends it); an object whose mass centre is
+        off the table square or below its top is not waited for (the caller removes it).
+        """
+        physics = self.config.physics
+        window = max(1, int(np.ceil(physics.rest_duration_s / self.timestep_s - 1e-9)))
+        left = int(np.ceil(limit_s / self.timestep_s - 1e-9))
+        bodies = list(self.bodies.values())
+        half = self.document.table_size_m / 2.0
+        while bodies and left > 0:
+            mark = _PileState(bodies)
+            steps = min(window, left)
+            self.step(steps)
+            left -= steps
+            state = _PileState(bodies)
+            if (state.rested(mark, physics, steps * self.timestep_s) | state.off_table(half)).all():
+                return True
+        return not bodies
 
     # -- physics and the pile ---------------------------------------------------------------------
 
