@@ -63,7 +63,7 @@ class PickConfig(Config):
     home_tcp_m: tuple[float, float, float] = Field((-0.15, 0.0, 0.40), description="TCP position of the home posture, world metres (tool pointing down)")
     hold_s: float = Field(1.0, ge=0.0, le=10.0, description="how long the lifted object must stay held, seconds")
     lift_tolerance_m: float = Field(0.02, ge=0.0, le=0.1, description="success needs the mass centre risen by at least lift_height_m minus this, metres")
-    # 5 s: a can rolling to the table's edge after an attempt took 3.2 s to leave it (a 2 s limit left it to roll
+    # 5 s: a can rolling to the table's edge after an attempt took about 3 s to leave it (a 2 s limit left it to roll
     # off under the next grasp); a pile at rest costs one rest window (docs/picking.md, "The pile comes to rest").
     settle_after_s: float = Field(5.0, ge=0.0, le=10.0, description="after an attempt the pile is simulated until it is at rest (`SimWorld.come_to_rest`), at most this long, seconds")
     collision_margin_m: float = Field(0.002, ge=0.0, le=0.05, description="planned motions keep this far from the scene, metres")
