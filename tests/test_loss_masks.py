@@ -266,14 +266,16 @@ def jaw_dataset(tmp_path_factory) -> Path:
 
 
 def test_a_short_cpu_run_of_the_jaw_head_learns_its_angle_and_width_where_grasps_have_quality(jaw_dataset, tmp_path, capsys):
-    """150 steps of 4 with the plugin's head (angle and width where Q > 0): on the held-out scenes, at the
+    """300 steps of 4 with the plugin's head (angle and width where Q > 0): on the held-out scenes, at the
     pixels whose quality label is above 0, the angle and width errors fall below those of predicting the
-    training means, and so does the quality's over the foreground. (Measured here: cos 2φ 0.79, sin 2φ 0.94,
-    width 0.48 of the training means' errors there; the quality 0.92 of theirs over the foreground.)"""
+    training means, and so does the quality's over the foreground. (Measured here with the labels of the
+    squeezed antipodal test: cos 2φ 0.84, sin 2φ 0.93, width 0.43 of the training means' errors there; the
+    quality 0.89 of theirs over the foreground. With these labels 150 steps left cos 2φ at 0.90 and sin 2φ at
+    1.00; with the contact_line test's labels 150 steps gave 0.79 and 0.94.)"""
     from biggrasp.cli.main import run as cli_run
     from biggrasp.network.train import TrainConfig, train
 
-    config = TrainConfig.parse({"data": str(jaw_dataset), "gripper": "jaw", "epochs": 1000, "max_steps": 150, "batch": 4, "lr": 2e-3,
+    config = TrainConfig.parse({"data": str(jaw_dataset), "gripper": "jaw", "epochs": 1000, "max_steps": 300, "batch": 4, "lr": 2e-3,
                                 "test_fraction": 0.25, "checkpoint_every": 150, "sample_images": 0,
                                 "network": {"encoder_channels": [16, 8, 8], "encoder_kernels": [9, 3, 3]}})
     summary = train(config, tmp_path / "run", progress=False, cache=True)
