@@ -87,7 +87,7 @@ def main() -> None:
         lifted = sum(p["reason"] == "success" for p in group)
         outcomes = ", ".join(f"{k} {v}" for k, v in sorted(Counter(p["reason"] for p in group).items()))
         print(f"  {name:26s} {lifted:3d} of {len(group):3d} lifted ({outcomes})")
-    for t, (accept_index) in zip(TESTS, (0, 1)):
+    for accept_index, t in enumerate(TESTS):  # GROUPS' verdicts are in TESTS' order
         for verdict in (True, False):
             group = [p for p in reached if GROUPS[p["group"]][accept_index] == verdict]
             lifted = sum(p["reason"] == "success" for p in group)

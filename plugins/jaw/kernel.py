@@ -308,11 +308,10 @@ def _jaw_kernel(
                     half = _half_turn(t_plus, t_minus)
                     c_plus = 1.0 / wp.sqrt(1.0 + half * half + r_plus * r_plus)
                     c_minus = 1.0 / wp.sqrt(1.0 + half * half + r_minus * r_minus)
-                    antipodal = wp.min(c_plus, c_minus)
                 else:
                     c_plus = du / (dist * wp.sqrt(1.0 + r_plus * r_plus))
                     c_minus = du / (dist * wp.sqrt(1.0 + r_minus * r_minus))
-                    antipodal = wp.min(c_plus, c_minus)
+                antipodal = wp.min(c_plus, c_minus)
             if antipodal < jaw.cos_limit:
                 failure = failure | _NOT_ANTIPODAL
             width = du
