@@ -146,6 +146,21 @@ def test_export_draws_one_gif_per_attempt_with_a_frame_per_pose_sample(server, p
     assert not any("animation" in n for n in index["notes"])
 
 
+def test_the_contact_sheet_of_a_pick_record_lays_its_views_out_in_rows(server, picked, tmp_path):
+    """One camera view an attempt: the sheet wraps them into rows of SHEET_COLUMNS, not one column of steps."""
+    from matplotlib.image import imread
+
+    from biggrasp.record.export import SHEET_COLUMNS
+
+    out = tmp_path / "export"
+    ok(server, "replay", picked / "pick.mcap", "--export", out)
+    views = [e for e in json.loads((out / "index.json").read_text())["pictures"] if e["topic"] == "/camera/depth"]
+    assert len(views) >= 2
+    cols, rows = min(len(views), SHEET_COLUMNS), -(-len(views) // SHEET_COLUMNS)
+    height, width = imread(out / "contact_sheet.png").shape[:2]
+    assert abs(width - 1.9 * cols * 80) <= 1 and abs(height - (2.05 * rows + 0.4) * 80) <= 1, (width, height, len(views))
+
+
 def test_animation_of_a_record_without_pose_samples_shows_the_stage_ends(tmp_path):
     """Records written before pose samples were recorded still animate (objects only, one frame per stage end)."""
     from biggrasp.cli.pick import run_cell

@@ -183,19 +183,25 @@ def _sheet(rows: list[list[Picture]], total_steps: int, path: Path, title: str) 
     import matplotlib.pyplot as plt
 
     shown = rows[:SHEET_ROWS]
-    cols = max(min(len(r), SHEET_COLUMNS) for r in shown)
-    fig, axes = plt.subplots(len(shown), cols, figsize=(1.9 * cols, 2.05 * len(shown) + 0.4), squeeze=False)
-    for r, pictures in enumerate(shown):
+    step_title = lambda p: f"#{p.step} {p.topic.rsplit('/', 2)[-2]}/{p.topic.rsplit('/', 1)[-1]}"  # noqa: E731
+    if all(len(r) == 1 for r in shown):
+        # one picture a step (a pick record's camera views): the steps wrap into rows of SHEET_COLUMNS
+        flat = [r[0] for r in shown]
+        grid = [[(p, step_title(p)) for p in flat[i:i + SHEET_COLUMNS]] for i in range(0, len(flat), SHEET_COLUMNS)]
+    else:  # a row per step, its first picture titled with the step
+        grid = [[(p, step_title(p) if c == 0 else p.topic.rsplit("/", 1)[-1]) for c, p in enumerate(r[:SHEET_COLUMNS])] for r in shown]
+    cols = max(len(r) for r in grid)
+    fig, axes = plt.subplots(len(grid), cols, figsize=(1.9 * cols, 2.05 * len(grid) + 0.4), squeeze=False)
+    for r, cells in enumerate(grid):
         for c in range(cols):
             ax = axes[r, c]
             ax.set_xticks([])
             ax.set_yticks([])
-            if c >= len(pictures):
+            if c >= len(cells):
                 ax.axis("off")
                 continue
-            picture = pictures[c]
+            picture, label = cells[c]
             ax.imshow(picture.rgba, interpolation="nearest")
-            label = picture.topic.rsplit("/", 1)[-1] if c else f"#{picture.step} {picture.topic.rsplit('/', 2)[-2]}/{picture.topic.rsplit('/', 1)[-1]}"
             ax.set_title(label, fontsize=7)
     more = f" (first {SHEET_ROWS} of {len(rows)} steps with pictures)" if len(rows) > SHEET_ROWS else ""
     fig.suptitle(title + more, fontsize=9)
