@@ -15,7 +15,7 @@ from biggrasp.render.camera import CameraConfig, overhead_camera
 from biggrasp.render.raycast import MeshBank
 from biggrasp.render.view import render_view
 from biggrasp.sim import REASONS
-from biggrasp.sim.planners import CentroidPlanner, OraclePlanner, RandomPlanner, label_pixels, make_planner, top_object
+from biggrasp.sim.planners import CentroidPlanner, OraclePlanner, RandomPlanner, interior, label_pixels, make_planner, top_object
 from biggrasp.sim.scenes import builtin_objects_scene
 
 
@@ -63,14 +63,39 @@ def test_random_labels_one_foreground_pixel_reproducibly(labelled):
         assert choice.labelled == 1 and view.mask[v, u] and choice.grasp.object_id == view.object_ids[v, u]
 
 
-def test_oracle_takes_the_best_holding_pixel(labelled):
+def test_oracle_takes_the_best_holding_pixel_inside_its_holding_region(labelled):
     scene, view, executor, labels = labelled
-    choice = OraclePlanner().choose(view, scene, executor.model, executor, np.random.default_rng(0))
     holds = labels.maps["holds"] > 0.5
+    inner = interior(holds & view.mask, view.object_ids, 2)
+    assert 0 < inner.sum() < holds.sum()
+    choice = OraclePlanner().choose(view, scene, executor.model, executor, np.random.default_rng(0))
     assert choice.labelled == view.mask.sum()
-    assert choice.grasp.quality == pytest.approx(float(labels.maps["quality"][holds].max()), rel=1e-6)
+    assert choice.grasp.quality == pytest.approx(float(labels.maps["quality"][inner].max()), rel=1e-6)
     u, v = choice.grasp.pixel
-    assert holds[v, u]
+    assert inner[v, u]
+    edge = OraclePlanner(margin_px=0).choose(view, scene, executor.model, executor, np.random.default_rng(0))
+    assert edge.grasp.quality == pytest.approx(float(labels.maps["quality"][holds].max()), rel=1e-6)
+
+
+def test_interior_keeps_the_pixels_a_margin_inside_a_region_of_one_object():
+    ids = np.zeros((9, 12), np.int32)
+    ids[1:8, 1:6] = 1  # a 7 x 5 block of object 1 beside a 7 x 5 block of object 2, touching
+    ids[1:8, 6:11] = 2
+    region = ids > 0
+    np.testing.assert_array_equal(interior(region, ids, 0), region)
+    one = np.zeros_like(region)
+    one[2:7, 2:5] = one[2:7, 7:10] = True  # each block less its outer ring: the objects' common edge is an edge too
+    np.testing.assert_array_equal(interior(region, ids, 1), one)
+    two = np.zeros_like(region)
+    two[3:6, 3] = two[3:6, 8] = True
+    np.testing.assert_array_equal(interior(region, ids, 2), two)
+    assert not interior(region, ids, 3).any()
+    border = np.ones((4, 4), bool)  # beyond the image counts as outside
+    np.testing.assert_array_equal(interior(border, np.ones((4, 4), np.int32), 1), np.pad(np.ones((2, 2), bool), 1))
+    with pytest.raises(ValueError, match="margin_px"):
+        interior(region, ids, -1)
+    with pytest.raises(ValueError, match="margin_px"):
+        OraclePlanner(margin_px=-1)
 
 
 def test_the_oracle_finds_no_grasp_where_nothing_has_quality(labelled):

@@ -12,7 +12,9 @@ mask cut down to them), and turns the one it prefers into a `Grasp` through the 
 - ``oracle``: the simulator's own labels of every foreground pixel; the best-quality pixel among those whose
   grasp holds its object (``holds``), else the best-quality pixel; no grasp when every quality is 0. Where
   the gripper's head decoding prefers top-layer objects (the chameleon's), a pixel of an object nothing
-  rests on (`biggrasp.layers`, from the simulated poses) comes before any other that holds as well.
+  rests on (`biggrasp.layers`, from the simulated poses) comes before any other that holds as well. Among
+  pixels alike in these, one at least `margin_px` (2) pixels inside its object's holding pixels comes first
+  (`interior`), so that the grasp does not sit where its verdict changes.
 - ``bignet:CKPT``: a trained BIG-Net checkpoint (`biggrasp train`) of the same gripper: its maps of the
   view's depth, decoded as the gripper's head declares (the best peak of the smoothed quality, posed along
   the predicted direction and, for a jaw, the predicted angle; top-layer objects first where the decoding
@@ -155,15 +157,41 @@ def centroid_candidates(view: RenderedView, scene: Scene, radius_px: float = 10.
     return v[near], u[near]
 
 
+def interior(region: np.ndarray, object_ids: np.ndarray, margin_px: int) -> np.ndarray:
+    """(H, W) bool: the pixels of `region` ((H, W) bool) whose every pixel within `margin_px` (the
+    (2 margin_px + 1)² square around it) is in `region` and sees the same object (`object_ids`, (H, W));
+    `region` itself for a margin of 0. Pixels beyond the image's border count as outside the region."""
+    if margin_px < 0:
+        raise ValueError(f"margin_px must be >= 0, got {margin_px}")
+    inside = region.copy()
+    height, width = region.shape
+    for dv in range(-margin_px, margin_px + 1):
+        for du in range(-margin_px, margin_px + 1):
+            if dv == 0 and du == 0:
+                continue
+            same = np.zeros_like(region)
+            # same[v, u] = region[v + dv, u + du] and the two pixels see one object
+            vs, vd = slice(max(dv, 0), height + min(dv, 0)), slice(max(-dv, 0), height + min(-dv, 0))
+            us, ud = slice(max(du, 0), width + min(du, 0)), slice(max(-du, 0), width + min(-du, 0))
+            same[vd, ud] = region[vs, us] & (object_ids[vs, us] == object_ids[vd, ud])
+            inside &= same
+    return inside
+
+
 class OraclePlanner:
     """The simulator's labels of every foreground pixel: the best pixel that holds, else the best one (none
     when every pixel's quality is 0); with `prefer_top_layer`, among those first the pixels of top-layer
-    objects (`biggrasp.layers.top_layer_ids` of the scene)."""
+    objects (`biggrasp.layers.top_layer_ids` of the scene). Among pixels alike in both, those `margin_px`
+    or more inside their object's holding pixels (`interior`) come first: a grasp on the edge of the region
+    its labels hold in changes verdict when the arm arrives a little off."""
 
     name = "oracle"
 
-    def __init__(self, prefer_top_layer: bool = False) -> None:
+    def __init__(self, prefer_top_layer: bool = False, margin_px: int = 2) -> None:
         self.prefer_top_layer = bool(prefer_top_layer)
+        if margin_px < 0:
+            raise ValueError(f"margin_px must be >= 0, got {margin_px}")
+        self.margin_px = int(margin_px)
 
     def choose(self, view, scene, model, executor, rng, exclude=None) -> Choice:
         if not allowed(view, exclude).any():
@@ -179,8 +207,12 @@ class OraclePlanner:
             top = np.isin(view.object_ids[v, u], sorted(top_layer_ids(scene)))
         if len(v) == 0:
             return Choice(None, 0)
-        # best first by: holds (where any pixel holds), then on a top-layer object, then quality
-        k = int(np.lexsort((-quality, ~top, ~holds))[0])
+        holding = np.zeros_like(labels.mask)
+        holding[v[holds], u[holds]] = True
+        inner = interior(holding, view.object_ids, self.margin_px)[v, u]
+        # best first by: holds (where any pixel holds), then on a top-layer object, then inside the holding
+        # region, then quality
+        k = int(np.lexsort((-quality, ~inner, ~top, ~holds))[0])
         if not quality[k] > 0.0:
             k = int(np.argmax(quality))
             if not quality[k] > 0.0:
