@@ -163,19 +163,11 @@ def interior(region: np.ndarray, object_ids: np.ndarray, margin_px: int) -> np.n
     `region` itself for a margin of 0. Pixels beyond the image's border count as outside the region."""
     if margin_px < 0:
         raise ValueError(f"margin_px must be >= 0, got {margin_px}")
-    inside = region.copy()
-    height, width = region.shape
-    for dv in range(-margin_px, margin_px + 1):
-        for du in range(-margin_px, margin_px + 1):
-            if dv == 0 and du == 0:
-                continue
-            same = np.zeros_like(region)
-            # same[v, u] = region[v + dv, u + du] and the two pixels see one object
-            vs, vd = slice(max(dv, 0), height + min(dv, 0)), slice(max(-dv, 0), height + min(-dv, 0))
-            us, ud = slice(max(du, 0), width + min(du, 0)), slice(max(-du, 0), width + min(-du, 0))
-            same[vd, ud] = region[vs, us] & (object_ids[vs, us] == object_ids[vd, ud])
-            inside &= same
-    return inside
+    from scipy.ndimage import binary_erosion, maximum_filter, minimum_filter
+
+    size = 2 * margin_px + 1
+    inside = binary_erosion(region, structure=np.ones((size, size), bool), border_value=0)
+    return inside & (minimum_filter(object_ids, size) == maximum_filter(object_ids, size))
 
 
 class OraclePlanner:
